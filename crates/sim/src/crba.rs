@@ -1,0 +1,94 @@
+//! Composite-rigid-body algorithm for the joint-space mass matrix, and its tree-sparse
+//! `Lᵀ D L` factorisation (Featherstone, RBDA §6.2 and §6.5).
+//!
+//!   I^c_i = I_i + Σ_{children k} I^c_k
+//!   M_ii = S_iᵀ I^c_i S_i + armature_i
+//!   M_ij = M_ji = S_jᵀ (I^c_i S_i)   for every ancestor j of i
+//! In world coordinates no transform is needed between links.
+
+use crate::data::Data;
+use crate::model::Model;
+
+/// Fills `data.qm` (full symmetric nv×nv, armature included). Needs kinematics.
+pub fn mass_matrix(model: &Model, data: &mut Data) {
+    let nv = model.nv;
+    data.qm.fill(0.0);
+    // Composite inertias, accumulated leaf to root in the scratch of ABA (free here).
+    let ic = &mut data.aba_ia;
+    ic.copy_from_slice(&data.dof_inertia);
+    for i in (0..nv).rev() {
+        if let Some(p) = model.dof_parent[i] {
+            let child = ic[i];
+            ic[p] += child;
+        }
+    }
+    for i in 0..nv {
+        let f = ic[i].mul_motion(&data.cdof[i]);
+        data.qm[i * nv + i] = data.cdof[i].dot(&f) + model.dof_armature[i];
+        let mut j = model.dof_parent[i];
+        while let Some(jj) = j {
+            let mij = data.cdof[jj].dot(&f);
+            data.qm[i * nv + jj] = mij;
+            data.qm[jj * nv + i] = mij;
+            j = model.dof_parent[jj];
+        }
+    }
+}
+
+/// Factorises `data.qm` as `M = Lᵀ D L` with `L` unit lower-triangular and with the sparsity of
+/// the dof tree (`L_ki ≠ 0` only for ancestors `i` of `k`). Result in `qld` / `qld_diag`.
+/// Returns false if a pivot is not positive (M not positive definite).
+pub fn factor_mass_matrix(model: &Model, data: &mut Data) -> bool {
+    let nv = model.nv;
+    let h = &mut data.qld;
+    h.copy_from_slice(&data.qm);
+    for k in (0..nv).rev() {
+        let hkk = h[k * nv + k];
+        if !(hkk > 0.0) {
+            return false;
+        }
+        let mut i = model.dof_parent[k];
+        while let Some(ii) = i {
+            let a = h[k * nv + ii] / hkk;
+            let mut j = Some(ii);
+            while let Some(jj) = j {
+                h[ii * nv + jj] -= a * h[k * nv + jj];
+                j = model.dof_parent[jj];
+            }
+            h[k * nv + ii] = a;
+            i = model.dof_parent[ii];
+        }
+    }
+    for k in 0..nv {
+        data.qld_diag[k] = h[k * nv + k];
+    }
+    true
+}
+
+/// Solves `M x = b` in place with the factors of [`factor_mass_matrix`].
+pub fn solve_mass_matrix(model: &Model, data: &Data, x: &mut [f64]) {
+    let nv = model.nv;
+    let l = &data.qld;
+    // Lᵀ z = b, leaves to root.
+    for k in (0..nv).rev() {
+        let xk = x[k];
+        let mut i = model.dof_parent[k];
+        while let Some(ii) = i {
+            x[ii] -= l[k * nv + ii] * xk;
+            i = model.dof_parent[ii];
+        }
+    }
+    for k in 0..nv {
+        x[k] /= data.qld_diag[k];
+    }
+    // L x = w, root to leaves.
+    for k in 0..nv {
+        let mut acc = x[k];
+        let mut i = model.dof_parent[k];
+        while let Some(ii) = i {
+            acc -= l[k * nv + ii] * x[ii];
+            i = model.dof_parent[ii];
+        }
+        x[k] = acc;
+    }
+}

@@ -1,0 +1,190 @@
+//! One env's mutable state and all the scratch its computations need, sized once.
+
+use crate::model::{JointKind, Model};
+use crate::spatial::{SpatialInertia, SpatialVec};
+use glam::{DMat3, DQuat, DVec3};
+
+/// Mutable state of one env. Created by [`Data::new`]; every array has its final size, so a
+/// step allocates nothing.
+#[derive(Clone, Debug)]
+pub struct Data {
+    /// Simulation time (s).
+    pub time: f64,
+    /// Generalized positions, MuJoCo's `qpos` layout.
+    pub q: Vec<f64>,
+    /// Generalized velocities, MuJoCo's `qvel` layout.
+    pub qd: Vec<f64>,
+    /// Generalized accelerations from the last forward-dynamics call.
+    pub qacc: Vec<f64>,
+    /// Applied generalized force (MuJoCo's `qfrc_applied`).
+    pub qfrc_applied: Vec<f64>,
+    /// Actuator controls.
+    pub ctrl: Vec<f64>,
+
+    // --- kinematics (world frame) ---
+    /// Body frame origins (m).
+    pub xpos: Vec<DVec3>,
+    /// Body orientations.
+    pub xquat: Vec<DQuat>,
+    /// Body rotation matrices (columns = body axes in world).
+    pub xmat: Vec<DMat3>,
+    /// Body COM positions (m).
+    pub xipos: Vec<DVec3>,
+    /// Body inertias at the world origin.
+    pub cinert: Vec<SpatialInertia>,
+    /// Joint anchors and axes in world coordinates.
+    pub xanchor: Vec<DVec3>,
+    pub xaxis: Vec<DVec3>,
+    /// Motion subspace column `S_i` of each dof (world Plücker coordinates).
+    pub cdof: Vec<SpatialVec>,
+    /// Sum of the inertias of the bodies that move with each dof (`I_i` of the dof tree).
+    pub dof_inertia: Vec<SpatialInertia>,
+
+    // --- velocities ---
+    /// Spatial velocity of the dof-tree link after dof `i`.
+    pub cvel: Vec<SpatialVec>,
+    /// `Ṡ_i` such that the velocity-product acceleration of dof `i` is `c_i = Ṡ_i q̇_i`.
+    pub cdof_dot: Vec<SpatialVec>,
+
+    // --- dynamics ---
+    /// Joint-space mass matrix (row-major nv×nv; armature included). Only entries of dof pairs
+    /// in an ancestor relation are non-zero.
+    pub qm: Vec<f64>,
+    /// `L` (strictly lower part, tree-sparse) and `D` of `M = Lᵀ D L`.
+    pub qld: Vec<f64>,
+    pub qld_diag: Vec<f64>,
+    /// Bias force `C(q, q̇) = RNEA(q, q̇, 0)`, gravity included (MuJoCo's `qfrc_bias`).
+    pub qfrc_bias: Vec<f64>,
+    /// Spring and damper forces (MuJoCo's `qfrc_passive`).
+    pub qfrc_passive: Vec<f64>,
+    /// Actuator forces in joint space.
+    pub qfrc_actuator: Vec<f64>,
+
+    // --- scratch for RNEA and ABA (Featherstone's names) ---
+    /// RNEA: link accelerations and forces.
+    pub rnea_acc: Vec<SpatialVec>,
+    pub rnea_force: Vec<SpatialVec>,
+    /// ABA: articulated inertias `I_A`, bias forces `p_A`, `U = I_A S`, `D = Sᵀ U + armature`,
+    /// `u = τ − Sᵀ p_A`, velocity-product accelerations `c`.
+    pub aba_ia: Vec<SpatialInertia>,
+    pub aba_pa: Vec<SpatialVec>,
+    pub aba_u_vec: Vec<SpatialVec>,
+    pub aba_d: Vec<f64>,
+    pub aba_u: Vec<f64>,
+    pub aba_c: Vec<SpatialVec>,
+    /// Generic nv-sized scratch.
+    pub scratch_nv: Vec<f64>,
+
+    /// Number of times this env's state went non-finite or ran away.
+    pub bad_state_count: u64,
+    /// Set when the state is non-finite or ran away; cleared by a reset.
+    pub bad_state: bool,
+}
+
+impl Data {
+    /// A state at the model's reference configuration `qpos0`, at rest.
+    pub fn new(model: &Model) -> Self {
+        let nb = model.nbody();
+        let nv = model.nv;
+        let nj = model.joints.len();
+        Data {
+            time: 0.0,
+            q: model.qpos0.clone(),
+            qd: vec![0.0; nv],
+            qacc: vec![0.0; nv],
+            qfrc_applied: vec![0.0; nv],
+            ctrl: vec![0.0; model.nu()],
+            xpos: vec![DVec3::ZERO; nb],
+            xquat: vec![DQuat::IDENTITY; nb],
+            xmat: vec![DMat3::IDENTITY; nb],
+            xipos: vec![DVec3::ZERO; nb],
+            cinert: vec![SpatialInertia::ZERO; nb],
+            xanchor: vec![DVec3::ZERO; nj],
+            xaxis: vec![DVec3::Z; nj],
+            cdof: vec![SpatialVec::ZERO; nv],
+            dof_inertia: vec![SpatialInertia::ZERO; nv],
+            cvel: vec![SpatialVec::ZERO; nv],
+            cdof_dot: vec![SpatialVec::ZERO; nv],
+            qm: vec![0.0; nv * nv],
+            qld: vec![0.0; nv * nv],
+            qld_diag: vec![0.0; nv],
+            qfrc_bias: vec![0.0; nv],
+            qfrc_passive: vec![0.0; nv],
+            qfrc_actuator: vec![0.0; nv],
+            rnea_acc: vec![SpatialVec::ZERO; nv],
+            rnea_force: vec![SpatialVec::ZERO; nv],
+            aba_ia: vec![SpatialInertia::ZERO; nv],
+            aba_pa: vec![SpatialVec::ZERO; nv],
+            aba_u_vec: vec![SpatialVec::ZERO; nv],
+            aba_d: vec![0.0; nv],
+            aba_u: vec![0.0; nv],
+            aba_c: vec![SpatialVec::ZERO; nv],
+            scratch_nv: vec![0.0; nv],
+            bad_state_count: 0,
+            bad_state: false,
+        }
+    }
+
+    /// Puts the state back at `qpos0`, at rest, time 0 (keeps the counters).
+    pub fn reset(&mut self, model: &Model) {
+        self.time = 0.0;
+        self.q.copy_from_slice(&model.qpos0);
+        self.qd.fill(0.0);
+        self.qacc.fill(0.0);
+        self.qfrc_applied.fill(0.0);
+        self.ctrl.fill(0.0);
+        self.bad_state = false;
+    }
+
+    /// Sets `q` and `q̇`, checking lengths. Quaternions are used as given (normalised later).
+    pub fn set_state(&mut self, q: &[f64], qd: &[f64]) -> Result<(), String> {
+        if q.len() != self.q.len() {
+            return Err(format!(
+                "q has {} values, the model has nq = {}",
+                q.len(),
+                self.q.len()
+            ));
+        }
+        if qd.len() != self.qd.len() {
+            return Err(format!(
+                "qd has {} values, the model has nv = {}",
+                qd.len(),
+                self.qd.len()
+            ));
+        }
+        self.q.copy_from_slice(q);
+        self.qd.copy_from_slice(qd);
+        Ok(())
+    }
+}
+
+/// Reads the unit quaternion stored at `q[adr..adr + 4]` as w,x,y,z; a zero quaternion reads as
+/// identity.
+#[inline]
+pub fn quat_from_q(q: &[f64], adr: usize) -> DQuat {
+    let raw = DQuat::from_xyzw(q[adr + 1], q[adr + 2], q[adr + 3], q[adr]);
+    let n = raw.length();
+    if n > 0.0 && n.is_finite() {
+        raw / n
+    } else {
+        DQuat::IDENTITY
+    }
+}
+
+/// Writes `quat` into `q[adr..adr + 4]` as w,x,y,z.
+#[inline]
+pub fn quat_to_q(quat: DQuat, q: &mut [f64], adr: usize) {
+    q[adr] = quat.w;
+    q[adr + 1] = quat.x;
+    q[adr + 2] = quat.y;
+    q[adr + 3] = quat.z;
+}
+
+/// Number of quaternion-carrying joints (free or ball), for callers that normalise states.
+pub fn quaternion_joints(model: &Model) -> impl Iterator<Item = usize> + '_ {
+    model.joints.iter().filter_map(|j| match j.kind {
+        JointKind::Free => Some(j.qpos_adr + 3),
+        JointKind::Ball => Some(j.qpos_adr),
+        _ => None,
+    })
+}

@@ -1,0 +1,43 @@
+//! The driver: lists the stages of smooth forward dynamics in order.
+
+use crate::data::Data;
+use crate::model::Model;
+use crate::{aba, crba, kinematics, passive, rnea, velocity};
+
+/// Position- and velocity-dependent quantities: kinematics, velocities, passive forces.
+pub fn position_velocity(model: &Model, data: &mut Data) {
+    kinematics::forward_kinematics(model, data);
+    velocity::compute_velocities(model, data);
+    passive::compute_passive(model, data);
+}
+
+/// Unconstrained forward dynamics with ABA: `qacc = M⁻¹ (qfrc_applied + qfrc_passive +
+/// qfrc_actuator − C)`. Fills `qacc` (and the stages before it); `qfrc_actuator` is used as it is.
+pub fn forward_dynamics_aba(model: &Model, data: &mut Data) {
+    position_velocity(model, data);
+    let mut tau = std::mem::take(&mut data.scratch_nv);
+    for i in 0..model.nv {
+        tau[i] = data.qfrc_applied[i] + data.qfrc_passive[i] + data.qfrc_actuator[i];
+    }
+    aba::forward_dynamics(model, data, &tau);
+    data.scratch_nv = tau;
+}
+
+/// The same accelerations through CRBA, RNEA and the `Lᵀ D L` factorisation; also leaves
+/// `qm` and `qfrc_bias` filled. Returns false if M is not positive definite.
+pub fn forward_dynamics_crba(model: &Model, data: &mut Data) -> bool {
+    position_velocity(model, data);
+    crba::mass_matrix(model, data);
+    rnea::compute_bias(model, data);
+    if !crba::factor_mass_matrix(model, data) {
+        return false;
+    }
+    let mut x = std::mem::take(&mut data.qacc);
+    for i in 0..model.nv {
+        x[i] =
+            data.qfrc_applied[i] + data.qfrc_passive[i] + data.qfrc_actuator[i] - data.qfrc_bias[i];
+    }
+    crba::solve_mass_matrix(model, data, &mut x);
+    data.qacc = x;
+    true
+}

@@ -1,0 +1,99 @@
+//! Forward kinematics: body poses, COMs, world inertias, joint axes and the motion subspace.
+//!
+//! Per body, in MuJoCo's order: start from the parent frame moved by the body's fixed offset,
+//!   R = R_parent · quat_body,  p = p_parent + R_parent · pos_body,
+//! then apply its joints in the order listed:
+//!   hinge: anchor a = p + R·pos_j, axis â = R·axis_j, R ← R · rot(axis_j, q − q0), p ← a − R·pos_j;
+//!   slide: â = R·axis_j, p ← p + â (q − q0);
+//!   ball:  a = p + R·pos_j, R ← R · quat(q), p ← a − R·pos_j;
+//!   free:  p = q[0..3], R = quat(q[3..7]).
+//! Motion subspace columns `S` (world Plücker): hinge `[â; a × â]`, slide `[0; â]`, ball and
+//! free rotations `[R e_k; a × R e_k]` (axes of the frame after the joint), free translations
+//! `[0; e_k]`.
+
+use crate::data::{quat_from_q, Data};
+use crate::model::{JointKind, Model};
+use crate::spatial::{SpatialInertia, SpatialVec};
+use glam::{DMat3, DQuat, DVec3};
+
+/// Computes `xpos, xquat, xmat, xipos, cinert, xanchor, xaxis, cdof, dof_inertia` from `q`.
+pub fn forward_kinematics(model: &Model, data: &mut Data) {
+    data.xpos[0] = DVec3::ZERO;
+    data.xquat[0] = DQuat::IDENTITY;
+    data.xmat[0] = DMat3::IDENTITY;
+    data.xipos[0] = DVec3::ZERO;
+    data.cinert[0] = SpatialInertia::ZERO;
+
+    for b in 1..model.nbody() {
+        let body = &model.bodies[b];
+        let parent = body.parent;
+        let mut rot = data.xquat[parent] * body.quat;
+        let mut pos = data.xpos[parent] + data.xmat[parent] * body.pos;
+
+        for j in body.joint_adr..body.joint_adr + body.joint_num {
+            let joint = &model.joints[j];
+            let qa = joint.qpos_adr;
+            let da = joint.dof_adr;
+            match joint.kind {
+                JointKind::Free => {
+                    pos = DVec3::new(data.q[qa], data.q[qa + 1], data.q[qa + 2]);
+                    rot = quat_from_q(&data.q, qa + 3);
+                    data.xanchor[j] = pos;
+                    data.xaxis[j] = DVec3::Z;
+                    let m = DMat3::from_quat(rot);
+                    for k in 0..3 {
+                        data.cdof[da + k] = SpatialVec::translation_along(DVec3::AXES[k]);
+                        data.cdof[da + 3 + k] = SpatialVec::rotation_about(m.col(k), pos);
+                    }
+                }
+                JointKind::Ball => {
+                    let anchor = pos + rot * joint.pos;
+                    rot = rot * quat_from_q(&data.q, qa);
+                    pos = anchor - rot * joint.pos;
+                    data.xanchor[j] = anchor;
+                    data.xaxis[j] = rot * DVec3::Z;
+                    let m = DMat3::from_quat(rot);
+                    for k in 0..3 {
+                        data.cdof[da + k] = SpatialVec::rotation_about(m.col(k), anchor);
+                    }
+                }
+                JointKind::Hinge => {
+                    let anchor = pos + rot * joint.pos;
+                    let axis = rot * joint.axis;
+                    let angle = data.q[qa] - model.qpos0[qa];
+                    rot = rot * DQuat::from_axis_angle(joint.axis, angle);
+                    pos = anchor - rot * joint.pos;
+                    data.xanchor[j] = anchor;
+                    data.xaxis[j] = axis;
+                    data.cdof[da] = SpatialVec::rotation_about(axis, anchor);
+                }
+                JointKind::Slide => {
+                    let anchor = pos + rot * joint.pos;
+                    let axis = rot * joint.axis;
+                    pos += axis * (data.q[qa] - model.qpos0[qa]);
+                    data.xanchor[j] = anchor;
+                    data.xaxis[j] = axis;
+                    data.cdof[da] = SpatialVec::translation_along(axis);
+                }
+            }
+        }
+
+        let rot = rot.normalize();
+        let mat = DMat3::from_quat(rot);
+        data.xquat[b] = rot;
+        data.xmat[b] = mat;
+        data.xpos[b] = pos;
+        let com = pos + mat * body.com;
+        data.xipos[b] = com;
+        // Rotational inertia about the COM in world axes: R I_body Rᵀ.
+        let inertia_world = mat * body.inertia * mat.transpose();
+        data.cinert[b] = SpatialInertia::rigid(body.mass, com, inertia_world);
+    }
+
+    data.dof_inertia.fill(SpatialInertia::ZERO);
+    for b in 1..model.nbody() {
+        if let Some(d) = model.bodies[b].motion_dof {
+            data.dof_inertia[d] += data.cinert[b];
+        }
+    }
+}

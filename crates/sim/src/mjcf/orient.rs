@@ -1,0 +1,114 @@
+//! MJCF frame orientations: `quat`, `axisangle`, `euler`, `xyaxes`, `zaxis`.
+
+use super::attrs::Attrs;
+use super::error::MjcfError;
+use glam::{DMat3, DQuat, DVec3};
+
+/// Compiler settings that affect how angles and orientations are read.
+#[derive(Clone, Debug)]
+pub struct AngleSettings {
+    /// Radians per unit of angle in the file (1 for radian, π/180 for degree).
+    pub scale: f64,
+    /// Euler sequence, e.g. "xyz" (lower case: rotating axes; upper case: fixed axes).
+    pub eulerseq: [u8; 3],
+}
+
+impl Default for AngleSettings {
+    fn default() -> Self {
+        Self {
+            scale: std::f64::consts::PI / 180.0,
+            eulerseq: *b"xyz",
+        }
+    }
+}
+
+const ORIENTATION_KEYS: [&str; 5] = ["quat", "axisangle", "euler", "xyaxes", "zaxis"];
+
+/// The orientation given by at most one of the orientation attributes (identity if none).
+pub fn read_orientation(attrs: &Attrs, angles: &AngleSettings) -> Result<DQuat, MjcfError> {
+    let given: Vec<&str> = ORIENTATION_KEYS
+        .iter()
+        .copied()
+        .filter(|k| attrs.element.attr(k).is_some())
+        .collect();
+    if given.len() > 1 {
+        return Err(attrs.error(
+            given[1],
+            format!("more than one orientation given ({})", given.join(", ")),
+        ));
+    }
+    if let Some(q) = attrs.array::<4>("quat")? {
+        let quat = DQuat::from_xyzw(q[1], q[2], q[3], q[0]);
+        let n = quat.length();
+        if n < 1e-12 {
+            return Err(attrs.error("quat", "quaternion has zero length"));
+        }
+        return Ok(quat / n);
+    }
+    if let Some(a) = attrs.array::<4>("axisangle")? {
+        let axis = DVec3::new(a[0], a[1], a[2]);
+        let n = axis.length();
+        if n < 1e-12 {
+            return Err(attrs.error("axisangle", "axis has zero length"));
+        }
+        return Ok(DQuat::from_axis_angle(axis / n, a[3] * angles.scale));
+    }
+    if let Some(e) = attrs.array::<3>("euler")? {
+        return Ok(euler_to_quat(e, angles));
+    }
+    if let Some(v) = attrs.array::<6>("xyaxes")? {
+        let x = DVec3::new(v[0], v[1], v[2]);
+        let y = DVec3::new(v[3], v[4], v[5]);
+        let xn = x.length();
+        if xn < 1e-12 {
+            return Err(attrs.error("xyaxes", "x axis has zero length"));
+        }
+        let x = x / xn;
+        let y = y - x * x.dot(y);
+        let yn = y.length();
+        if yn < 1e-12 {
+            return Err(attrs.error("xyaxes", "y axis is parallel to x"));
+        }
+        let y = y / yn;
+        let z = x.cross(y);
+        return Ok(DQuat::from_mat3(&DMat3::from_cols(x, y, z)).normalize());
+    }
+    if let Some(z) = attrs.array::<3>("zaxis")? {
+        let zv = DVec3::from_array(z);
+        if zv.length() < 1e-12 {
+            return Err(attrs.error("zaxis", "axis has zero length"));
+        }
+        return Ok(z_to_quat(zv.normalize()));
+    }
+    Ok(DQuat::IDENTITY)
+}
+
+/// Minimal rotation taking +z to the unit vector `z` (π about x when `z` = −z).
+pub fn z_to_quat(z: DVec3) -> DQuat {
+    let axis = DVec3::Z.cross(z);
+    let s = axis.length();
+    if s < 1e-14 {
+        return if z.z > 0.0 {
+            DQuat::IDENTITY
+        } else {
+            DQuat::from_axis_angle(DVec3::X, std::f64::consts::PI)
+        };
+    }
+    DQuat::from_axis_angle(axis / s, s.atan2(z.z))
+}
+
+/// Euler angles in the compiler's sequence: a lower-case axis rotates about the current
+/// (rotated) axis, q ← q·R; an upper-case axis about the fixed axis, q ← R·q.
+pub fn euler_to_quat(e: [f64; 3], angles: &AngleSettings) -> DQuat {
+    let mut q = DQuat::IDENTITY;
+    for (i, &c) in angles.eulerseq.iter().enumerate() {
+        let axis = match c.to_ascii_lowercase() {
+            b'x' => DVec3::X,
+            b'y' => DVec3::Y,
+            _ => DVec3::Z,
+        };
+        let r = DQuat::from_axis_angle(axis, e[i] * angles.scale);
+        q = if c.is_ascii_lowercase() { q * r } else { r * q };
+    }
+    q.normalize()
+}

@@ -1,0 +1,216 @@
+//! The immutable model: bodies, joints, degrees of freedom, geoms, actuators and options.
+//!
+//! Built once (by the MJCF loader) and shared by every env through `Arc<Model>`.
+//! Index 0 of `bodies` is the world body, as in MuJoCo. Frames and units follow MuJoCo:
+//! Z up, SI units, quaternions w,x,y,z in `q` (glam's `DQuat` is x,y,z,w in memory).
+
+use glam::{DMat3, DQuat, DVec3};
+
+/// Joint types with MuJoCo's `qpos`/`qvel` layouts.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum JointKind {
+    /// 7 qpos (position, quaternion w,x,y,z), 6 qvel (world linear velocity, body-frame ω).
+    Free,
+    /// 4 qpos (quaternion w,x,y,z), 3 qvel (angular velocity in the child frame).
+    Ball,
+    /// 1 qpos (m), 1 qvel, translation along `axis`.
+    Slide,
+    /// 1 qpos (rad), 1 qvel, rotation about `axis` through `pos`.
+    Hinge,
+}
+
+impl JointKind {
+    pub fn nq(self) -> usize {
+        match self {
+            JointKind::Free => 7,
+            JointKind::Ball => 4,
+            JointKind::Slide | JointKind::Hinge => 1,
+        }
+    }
+
+    pub fn nv(self) -> usize {
+        match self {
+            JointKind::Free => 6,
+            JointKind::Ball => 3,
+            JointKind::Slide | JointKind::Hinge => 1,
+        }
+    }
+}
+
+/// One joint. Positions and axes are in the frame of the body that owns it.
+#[derive(Clone, Debug)]
+pub struct Joint {
+    pub name: String,
+    pub kind: JointKind,
+    pub body: usize,
+    pub qpos_adr: usize,
+    pub dof_adr: usize,
+    /// Anchor in the body frame (m).
+    pub pos: DVec3,
+    /// Unit axis in the body frame (hinge, slide).
+    pub axis: DVec3,
+    /// Whether `range` is enforced as a constraint.
+    pub limited: bool,
+    /// Hinge: rad; slide: m; ball: `[0, max angle]` rad.
+    pub range: [f64; 2],
+    /// Spring stiffness toward `springref` (N·m/rad or N/m).
+    pub stiffness: f64,
+    /// Coulomb friction loss (N·m or N), a constraint; not a passive force.
+    pub frictionloss: f64,
+    /// Clamp of the total actuator force on this joint, if any (N·m or N).
+    pub actuator_force_range: Option<[f64; 2]>,
+}
+
+/// One body. `pos`/`quat` place it in its parent's frame; inertia is about its COM.
+#[derive(Clone, Debug)]
+pub struct Body {
+    pub name: String,
+    /// Parent body index (the world body is its own parent).
+    pub parent: usize,
+    pub pos: DVec3,
+    pub quat: DQuat,
+    /// Mass (kg).
+    pub mass: f64,
+    /// COM in the body frame (m).
+    pub com: DVec3,
+    /// Rotational inertia about the COM, in body-frame axes (kg·m²).
+    pub inertia: DMat3,
+    /// First joint index and number of joints.
+    pub joint_adr: usize,
+    pub joint_num: usize,
+    /// The degree of freedom whose motion this body shares: its own last dof, or the nearest
+    /// ancestor's. `None` for bodies welded to the world.
+    pub motion_dof: Option<usize>,
+}
+
+/// Primitive geom shapes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum GeomKind {
+    Plane,
+    Sphere,
+    Capsule,
+    Cylinder,
+    Ellipsoid,
+    Box,
+}
+
+/// A collision geom, placed in its body's frame.
+#[derive(Clone, Debug)]
+pub struct Geom {
+    pub name: String,
+    pub kind: GeomKind,
+    pub body: usize,
+    pub pos: DVec3,
+    pub quat: DQuat,
+    /// MuJoCo's size: sphere `[r]`, capsule/cylinder `[r, half length]`, box half sizes,
+    /// ellipsoid radii, plane `[half x, half y, grid]` (m).
+    pub size: DVec3,
+    /// Sliding, torsional, rolling friction coefficients.
+    pub friction: [f64; 3],
+    pub contype: u32,
+    pub conaffinity: u32,
+    pub condim: u32,
+}
+
+/// How an actuator turns its control into a joint force.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum ActuatorKind {
+    /// `force = gear · ctrl`.
+    Motor,
+    /// `force = kp (ctrl − q) − kv q̇`: a PD servo with a position target.
+    Position { kp: f64, kv: f64 },
+}
+
+#[derive(Clone, Debug)]
+pub struct Actuator {
+    pub name: String,
+    pub kind: ActuatorKind,
+    /// Joint driven by the actuator (hinge or slide).
+    pub joint: usize,
+    pub gear: f64,
+    pub ctrl_range: Option<[f64; 2]>,
+    pub force_range: Option<[f64; 2]>,
+}
+
+/// Global options from MJCF `<option>`.
+#[derive(Clone, Debug)]
+pub struct Options {
+    /// Physics time step (s).
+    pub timestep: f64,
+    /// Gravitational acceleration, world frame (m/s²).
+    pub gravity: DVec3,
+}
+
+impl Default for Options {
+    fn default() -> Self {
+        Self {
+            timestep: 0.002,
+            gravity: DVec3::new(0.0, 0.0, -9.81),
+        }
+    }
+}
+
+/// The immutable model shared by all envs.
+#[derive(Clone, Debug)]
+pub struct Model {
+    pub name: String,
+    pub opt: Options,
+    pub bodies: Vec<Body>,
+    pub joints: Vec<Joint>,
+    pub geoms: Vec<Geom>,
+    pub actuators: Vec<Actuator>,
+    /// Pairs of bodies excluded from collision (MJCF `<contact><exclude>`).
+    pub contact_excludes: Vec<(usize, usize)>,
+    pub nq: usize,
+    pub nv: usize,
+    /// Reference configuration (MuJoCo's `qpos0`): hinge/slide angles are measured from it.
+    pub qpos0: Vec<f64>,
+    /// Spring rest configuration (MuJoCo's `qpos_spring`).
+    pub qpos_spring: Vec<f64>,
+    /// Per dof: parent dof in the kinematic tree (`None` at a root).
+    pub dof_parent: Vec<Option<usize>>,
+    pub dof_body: Vec<usize>,
+    pub dof_joint: Vec<usize>,
+    /// Rotor inertia added to the mass-matrix diagonal.
+    pub dof_armature: Vec<f64>,
+    /// Viscous damping coefficient (N·m·s/rad or N·s/m).
+    pub dof_damping: Vec<f64>,
+}
+
+impl Model {
+    pub fn nbody(&self) -> usize {
+        self.bodies.len()
+    }
+
+    pub fn nu(&self) -> usize {
+        self.actuators.len()
+    }
+
+    pub fn body_id(&self, name: &str) -> Option<usize> {
+        self.bodies.iter().position(|b| b.name == name)
+    }
+
+    pub fn joint_id(&self, name: &str) -> Option<usize> {
+        self.joints.iter().position(|j| j.name == name)
+    }
+
+    /// Total mass of all bodies (kg).
+    pub fn total_mass(&self) -> f64 {
+        self.bodies.iter().map(|b| b.mass).sum()
+    }
+
+    /// Whether dof `ancestor` lies on the path from dof `dof` to its root (itself included).
+    pub fn dof_is_ancestor(&self, ancestor: usize, dof: usize) -> bool {
+        let mut d = Some(dof);
+        while let Some(i) = d {
+            if i == ancestor {
+                return true;
+            }
+            if i < ancestor {
+                return false;
+            }
+            d = self.dof_parent[i];
+        }
+        false
+    }
+}
