@@ -39,9 +39,25 @@ pub fn mass_matrix(model: &Model, data: &mut Data) {
 /// the dof tree (`L_ki ≠ 0` only for ancestors `i` of `k`). Result in `qld` / `qld_diag`.
 /// Returns false if a pivot is not positive (M not positive definite).
 pub fn factor_mass_matrix(model: &Model, data: &mut Data) -> bool {
+    data.qld.copy_from_slice(&data.qm);
+    factor_in_place(model, &mut data.qld, &mut data.qld_diag)
+}
+
+/// Factorises `M + diag(extra)` (e.g. the implicit damping and stiffness terms of a step).
+pub fn factor_mass_matrix_plus_diagonal(model: &Model, data: &mut Data, extra: &[f64]) -> bool {
     let nv = model.nv;
-    let h = &mut data.qld;
-    h.copy_from_slice(&data.qm);
+    data.qld.copy_from_slice(&data.qm);
+    for i in 0..nv {
+        data.qld[i * nv + i] += extra[i];
+    }
+    factor_in_place(model, &mut data.qld, &mut data.qld_diag)
+}
+
+/// In-place `Lᵀ D L` factorisation of the symmetric tree-sparse matrix `h` (RBDA §6.5):
+/// for k = n−1 … 0, for each ancestor i of k: a = H_ki / H_kk, H_ij −= a H_kj for the
+/// ancestors j of i (i included), H_ki = a.
+fn factor_in_place(model: &Model, h: &mut [f64], diag: &mut [f64]) -> bool {
+    let nv = model.nv;
     for k in (0..nv).rev() {
         let hkk = h[k * nv + k];
         if !(hkk > 0.0) {
@@ -60,15 +76,19 @@ pub fn factor_mass_matrix(model: &Model, data: &mut Data) -> bool {
         }
     }
     for k in 0..nv {
-        data.qld_diag[k] = h[k * nv + k];
+        diag[k] = h[k * nv + k];
     }
     true
 }
 
 /// Solves `M x = b` in place with the factors of [`factor_mass_matrix`].
 pub fn solve_mass_matrix(model: &Model, data: &Data, x: &mut [f64]) {
+    solve_with_factor(model, &data.qld, &data.qld_diag, x);
+}
+
+/// Solves `Lᵀ D L x = b` in place, given `L` (tree-sparse, row-major nv×nv) and `D`.
+pub fn solve_with_factor(model: &Model, l: &[f64], d: &[f64], x: &mut [f64]) {
     let nv = model.nv;
-    let l = &data.qld;
     // Lᵀ z = b, leaves to root.
     for k in (0..nv).rev() {
         let xk = x[k];
@@ -79,7 +99,7 @@ pub fn solve_mass_matrix(model: &Model, data: &Data, x: &mut [f64]) {
         }
     }
     for k in 0..nv {
-        x[k] /= data.qld_diag[k];
+        x[k] /= d[k];
     }
     // L x = w, root to leaves.
     for k in 0..nv {

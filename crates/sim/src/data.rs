@@ -1,5 +1,7 @@
 //! One env's mutable state and all the scratch its computations need, sized once.
 
+use crate::collision::Contact;
+use crate::constraint::ConstraintRows;
 use crate::model::{JointKind, Model};
 use crate::spatial::{SpatialInertia, SpatialVec};
 use glam::{DMat3, DQuat, DVec3};
@@ -57,8 +59,14 @@ pub struct Data {
     pub qfrc_bias: Vec<f64>,
     /// Spring and damper forces (MuJoCo's `qfrc_passive`).
     pub qfrc_passive: Vec<f64>,
-    /// Actuator forces in joint space.
+    /// Actuator forces in joint space (explicit part).
     pub qfrc_actuator: Vec<f64>,
+    /// Per-dof coefficient of the implicit servo damping `g² (kp h + kv)`.
+    pub actuator_implicit: Vec<f64>,
+    /// Diagonal added to M in the velocity update of a step.
+    pub implicit_diag: Vec<f64>,
+    /// Positions at the start of the current step (restored if the step goes bad).
+    pub q_prev: Vec<f64>,
 
     // --- scratch for RNEA and ABA (Featherstone's names) ---
     /// RNEA: link accelerations and forces.
@@ -74,6 +82,17 @@ pub struct Data {
     pub aba_c: Vec<SpatialVec>,
     /// Generic nv-sized scratch.
     pub scratch_nv: Vec<f64>,
+
+    // --- collision and constraints ---
+    /// World poses of the geoms.
+    pub geom_xpos: Vec<DVec3>,
+    pub geom_xmat: Vec<DMat3>,
+    /// Contacts of the current step (capacity `max_contacts`, never grown).
+    pub contacts: Vec<Contact>,
+    /// Contacts found beyond capacity in the last step (the deepest were kept).
+    pub contacts_dropped: usize,
+    /// Constraint rows of the current step; see [`crate::constraint`].
+    pub efc: ConstraintRows,
 
     /// Number of times this env's state went non-finite or ran away.
     pub bad_state_count: u64,
@@ -111,6 +130,9 @@ impl Data {
             qfrc_bias: vec![0.0; nv],
             qfrc_passive: vec![0.0; nv],
             qfrc_actuator: vec![0.0; nv],
+            actuator_implicit: vec![0.0; nv],
+            implicit_diag: vec![0.0; nv],
+            q_prev: model.qpos0.clone(),
             rnea_acc: vec![SpatialVec::ZERO; nv],
             rnea_force: vec![SpatialVec::ZERO; nv],
             aba_ia: vec![SpatialInertia::ZERO; nv],
@@ -120,6 +142,11 @@ impl Data {
             aba_u: vec![0.0; nv],
             aba_c: vec![SpatialVec::ZERO; nv],
             scratch_nv: vec![0.0; nv],
+            geom_xpos: vec![DVec3::ZERO; model.geoms.len()],
+            geom_xmat: vec![DMat3::IDENTITY; model.geoms.len()],
+            contacts: Vec::with_capacity(model.opt.solver.max_contacts),
+            contacts_dropped: 0,
+            efc: ConstraintRows::new(model),
             bad_state_count: 0,
             bad_state: false,
         }

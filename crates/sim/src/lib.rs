@@ -24,13 +24,20 @@
 //!   `D_i = S_iᵀ U_i + armature_i`, `u_i = τ_i − S_iᵀ p^A_i`.
 //!
 //! # Stages
-//! [`kinematics`] → [`velocity`] → [`passive`] → [`rnea`] / [`crba`] / [`aba`]; [`forward`]
-//! lists them in order.
+//! Smooth dynamics: [`kinematics`] → [`velocity`] → [`passive`] → [`rnea`] / [`crba`] /
+//! [`aba`]; [`forward`] lists them in order. A time step ([`step`]): those, then
+//! [`actuation`], [`collision`], [`constraint`] and [`integrate`]. [`batch`] steps many envs that
+//! share one model on a rayon pool.
 
 pub mod aba;
+pub mod actuation;
+pub mod batch;
+pub mod collision;
+pub mod constraint;
 pub mod crba;
 pub mod data;
 pub mod forward;
+pub mod integrate;
 pub mod jacobian;
 pub mod kinematics;
 pub mod mjcf;
@@ -38,7 +45,10 @@ pub mod model;
 pub mod passive;
 pub mod rnea;
 pub mod spatial;
+pub mod step;
 pub mod velocity;
 
+pub use actuation::ControlMode;
+pub use batch::Batch;
 pub use data::Data;
 pub use model::Model;

@@ -94,6 +94,20 @@ pub enum GeomKind {
     Box,
 }
 
+impl GeomKind {
+    /// Order used to put pairs in canonical form (lower first).
+    pub fn order(self) -> u8 {
+        match self {
+            GeomKind::Plane => 0,
+            GeomKind::Sphere => 1,
+            GeomKind::Capsule => 2,
+            GeomKind::Cylinder => 3,
+            GeomKind::Ellipsoid => 4,
+            GeomKind::Box => 5,
+        }
+    }
+}
+
 /// A collision geom, placed in its body's frame.
 #[derive(Clone, Debug)]
 pub struct Geom {
@@ -132,13 +146,14 @@ pub struct Actuator {
     pub force_range: Option<[f64; 2]>,
 }
 
-/// Global options from MJCF `<option>`.
+/// Global options from MJCF `<option>`, plus the constraint solver's settings.
 #[derive(Clone, Debug)]
 pub struct Options {
     /// Physics time step (s).
     pub timestep: f64,
     /// Gravitational acceleration, world frame (m/s²).
     pub gravity: DVec3,
+    pub solver: SolverSettings,
 }
 
 impl Default for Options {
@@ -146,8 +161,60 @@ impl Default for Options {
         Self {
             timestep: 0.002,
             gravity: DVec3::new(0.0, 0.0, -9.81),
+            solver: SolverSettings::default(),
         }
     }
+}
+
+/// Settings of the velocity-level constraint solver (see [`crate::constraint`]). MJCF's
+/// `solref`/`solimp` describe MuJoCo's soft constraints and are not used: our contacts and limits
+/// are hard.
+#[derive(Clone, Debug)]
+pub struct SolverSettings {
+    /// Contacts are generated for geom pairs closer than this (m); a gap `d > 0` may close in
+    /// one step but no further (speculative contact), so nothing tunnels.
+    pub contact_margin: f64,
+    /// Joint-limit rows are generated when a joint is closer than this to its limit (rad or m).
+    pub limit_margin: f64,
+    /// Fraction of the penetration beyond `slop` removed per step (Baumgarte factor, 0..1).
+    pub baumgarte: f64,
+    /// Penetration tolerated without correction (m).
+    pub slop: f64,
+    /// Largest correction speed (m/s) from penetration recovery.
+    pub max_correction_speed: f64,
+    /// Projected Gauss–Seidel sweeps at most.
+    pub iterations: usize,
+    /// Early exit when no impulse changed by more than this (N·s).
+    pub tolerance: f64,
+    /// Contacts kept per env and step (the deepest ones are kept).
+    pub max_contacts: usize,
+}
+
+impl Default for SolverSettings {
+    fn default() -> Self {
+        Self {
+            contact_margin: 0.01,
+            limit_margin: 0.05,
+            baumgarte: 0.2,
+            slop: 0.0005,
+            max_correction_speed: 1.0,
+            iterations: 100,
+            tolerance: 1e-9,
+            max_contacts: 40,
+        }
+    }
+}
+
+/// A geom pair that may collide (passes contype/conaffinity, the parent–child filter and the
+/// excludes). `geom1` has the lower shape order (plane < sphere < capsule < ...).
+#[derive(Clone, Copy, Debug)]
+pub struct CollisionPair {
+    pub geom1: usize,
+    pub geom2: usize,
+    /// Combined friction (MuJoCo: element-wise max of the two geoms).
+    pub friction: f64,
+    /// Combined contact dimensionality (max of the two).
+    pub condim: u32,
 }
 
 /// The immutable model shared by all envs.
@@ -161,6 +228,10 @@ pub struct Model {
     pub actuators: Vec<Actuator>,
     /// Pairs of bodies excluded from collision (MJCF `<contact><exclude>`).
     pub contact_excludes: Vec<(usize, usize)>,
+    /// Candidate collision pairs, computed once from the geoms and the filters.
+    pub collision_pairs: Vec<CollisionPair>,
+    /// Radius of a sphere about each geom's centre that bounds it (m); infinite for planes.
+    pub geom_rbound: Vec<f64>,
     pub nq: usize,
     pub nv: usize,
     /// Reference configuration (MuJoCo's `qpos0`): hinge/slide angles are measured from it.
@@ -178,6 +249,71 @@ pub struct Model {
 }
 
 impl Model {
+    /// Computes the derived collision data (`geom_rbound`, `collision_pairs`) from the geoms,
+    /// bodies and excludes, with MuJoCo's filters: contype/conaffinity bitmasks, no pairs
+    /// within one rigid body (bodies welded without joints count as one), no parent–child pairs
+    /// unless the parent is the world, and the `<contact><exclude>` list.
+    pub fn finalize_collisions(&mut self) {
+        self.geom_rbound = self
+            .geoms
+            .iter()
+            .map(|g| match g.kind {
+                GeomKind::Plane => f64::INFINITY,
+                GeomKind::Sphere => g.size.x,
+                GeomKind::Capsule => g.size.x + g.size.y,
+                GeomKind::Cylinder => (g.size.x * g.size.x + g.size.y * g.size.y).sqrt(),
+                GeomKind::Ellipsoid => g.size.max_element(),
+                GeomKind::Box => g.size.length(),
+            })
+            .collect();
+        // weld[b]: the nearest body at or above b that has joints (0 = welded to the world).
+        let mut weld = vec![0usize; self.bodies.len()];
+        for b in 1..self.bodies.len() {
+            weld[b] = if self.bodies[b].joint_num > 0 {
+                b
+            } else {
+                weld[self.bodies[b].parent]
+            };
+        }
+        let mut pairs = Vec::new();
+        for i in 0..self.geoms.len() {
+            for j in i + 1..self.geoms.len() {
+                let (gi, gj) = (&self.geoms[i], &self.geoms[j]);
+                if (gi.contype & gj.conaffinity) == 0 && (gj.contype & gi.conaffinity) == 0 {
+                    continue;
+                }
+                let (wi, wj) = (weld[gi.body], weld[gj.body]);
+                if wi == wj {
+                    continue;
+                }
+                let parent_i = weld[self.bodies[wi].parent];
+                let parent_j = weld[self.bodies[wj].parent];
+                if wi != 0 && wj != 0 && (parent_i == wj || parent_j == wi) {
+                    continue;
+                }
+                let key = (gi.body.min(gj.body), gi.body.max(gj.body));
+                if self.contact_excludes.contains(&key) {
+                    continue;
+                }
+                if gi.kind == GeomKind::Plane && gj.kind == GeomKind::Plane {
+                    continue;
+                }
+                let (a, b) = if gi.kind.order() <= gj.kind.order() {
+                    (i, j)
+                } else {
+                    (j, i)
+                };
+                pairs.push(CollisionPair {
+                    geom1: a,
+                    geom2: b,
+                    friction: gi.friction[0].max(gj.friction[0]),
+                    condim: gi.condim.max(gj.condim),
+                });
+            }
+        }
+        self.collision_pairs = pairs;
+    }
+
     pub fn nbody(&self) -> usize {
         self.bodies.len()
     }

@@ -5,10 +5,21 @@
 //!   out: {"nq", "nv", "nbody", "body_names", "total_mass", "body_pos", "body_quat",
 //!         "mass_matrix", "bias", "passive", "qacc"} with MuJoCo's meanings (xpos, xquat, qM,
 //!         qfrc_bias, qfrc_passive, unconstrained qacc with qfrc_applied = tau).
+//!
+//! `sim-inspect rollout MODEL.xml < in.json > out.json`
+//!   in:  {"q0": [nq], "qd0": [nv], "dt": s, "steps": N, "mode": "torque"|"pd",
+//!         "ctrl": [[nu]...] (one row per step, or one row held throughout),
+//!         "contacts": true|false, "record_every": k}
+//!   out: {"time": [...], "q": [[nq]...], "qd": [[nv]...], "ncon": [...]}, one record after
+//!         every k-th step. `dt` overrides the model's timestep. "contacts": false disables
+//!         every constraint (contacts, joint limits, friction loss). "torque": ctrl × gear for
+//!         every actuator; "pd": position targets of the model's `position` actuators.
+//!
 //! Bad input → exit code 2 and one line on stderr.
 
 use serde::{Deserialize, Serialize};
-use sim::{crba, forward, rnea, Data, Model};
+use sim::model::ActuatorKind;
+use sim::{crba, forward, rnea, ControlMode, Data, Model};
 use std::io::{Read, Write};
 use std::process::ExitCode;
 
@@ -35,8 +46,109 @@ struct DynamicsOutput {
     qacc: Vec<Vec<f64>>,
 }
 
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RolloutInput {
+    q0: Vec<f64>,
+    qd0: Vec<f64>,
+    dt: f64,
+    steps: usize,
+    mode: String,
+    ctrl: Vec<Vec<f64>>,
+    contacts: bool,
+    record_every: usize,
+}
+
+#[derive(Serialize)]
+struct RolloutOutput {
+    time: Vec<f64>,
+    q: Vec<Vec<f64>>,
+    qd: Vec<Vec<f64>>,
+    ncon: Vec<usize>,
+    bad_state_count: u64,
+}
+
+/// Most steps one rollout may ask for.
+const MAX_ROLLOUT_STEPS: usize = 10_000_000;
+
+fn rollout(model_path: &str) -> Result<String, String> {
+    let mut model = load_model(model_path)?;
+    let text = read_stdin()?;
+    let input: RolloutInput =
+        serde_json::from_str(&text).map_err(|e| format!("malformed input JSON: {e}"))?;
+    check_rows("q0", std::slice::from_ref(&input.q0), model.nq, "nq")?;
+    check_rows("qd0", std::slice::from_ref(&input.qd0), model.nv, "nv")?;
+    if !(input.dt.is_finite() && input.dt > 0.0) {
+        return Err(format!("dt must be a positive number, got {}", input.dt));
+    }
+    if input.steps > MAX_ROLLOUT_STEPS {
+        return Err(format!(
+            "steps = {} is over the limit of {MAX_ROLLOUT_STEPS}",
+            input.steps
+        ));
+    }
+    if input.record_every == 0 {
+        return Err("record_every must be at least 1".into());
+    }
+    let mode = match input.mode.as_str() {
+        "torque" => ControlMode::Torque,
+        "pd" => {
+            if model.actuators.is_empty()
+                || !model
+                    .actuators
+                    .iter()
+                    .all(|a| matches!(a.kind, ActuatorKind::Position { .. }))
+            {
+                return Err(
+                    "mode \"pd\" needs a model whose actuators are all <position> actuators".into(),
+                );
+            }
+            ControlMode::Native
+        }
+        other => {
+            return Err(format!(
+                "mode must be \"torque\" or \"pd\", got \"{other}\""
+            ))
+        }
+    };
+    if input.ctrl.len() != 1 && input.ctrl.len() != input.steps {
+        return Err(format!(
+            "ctrl must have 1 row or one row per step ({}), got {}",
+            input.steps,
+            input.ctrl.len()
+        ));
+    }
+    check_rows("ctrl", &input.ctrl, model.nu(), "nu")?;
+    model.opt.timestep = input.dt;
+    let mut data = Data::new(&model);
+    data.set_state(&input.q0, &input.qd0)?;
+    let mut out = RolloutOutput {
+        time: vec![],
+        q: vec![],
+        qd: vec![],
+        ncon: vec![],
+        bad_state_count: 0,
+    };
+    for s in 0..input.steps {
+        let ctrl = if input.ctrl.len() == 1 {
+            &input.ctrl[0]
+        } else {
+            &input.ctrl[s]
+        };
+        sim::step::step(&model, &mut data, ctrl, mode, input.contacts);
+        if (s + 1) % input.record_every == 0 {
+            out.time.push(data.time);
+            out.q.push(data.q.clone());
+            out.qd.push(data.qd.clone());
+            out.ncon.push(data.contacts.len());
+        }
+    }
+    out.bad_state_count = data.bad_state_count;
+    serde_json::to_string(&out).map_err(|e| format!("cannot write output: {e}"))
+}
+
 fn usage() -> String {
-    "usage: sim-inspect dynamics MODEL.xml < in.json > out.json".to_string()
+    "usage: sim-inspect dynamics|rollout MODEL.xml < in.json > out.json".to_string()
 }
 
 fn load_model(path: &str) -> Result<Model, String> {
@@ -126,6 +238,7 @@ fn dynamics(model_path: &str) -> Result<String, String> {
 fn run(args: &[String]) -> Result<String, String> {
     match args {
         [cmd, model] if cmd == "dynamics" => dynamics(model),
+        [cmd, model] if cmd == "rollout" => rollout(model),
         _ => Err(usage()),
     }
 }

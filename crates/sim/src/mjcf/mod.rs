@@ -252,7 +252,7 @@ impl Loader {
             }
         }
         let nv = self.dof_parent.len();
-        Ok(Model {
+        let mut model = Model {
             name: root.attr("model").unwrap_or("MuJoCo Model").to_string(),
             opt: self.opt,
             bodies: self.bodies,
@@ -269,7 +269,11 @@ impl Loader {
             dof_joint: self.dof_joint,
             dof_armature: self.dof_armature,
             dof_damping: self.dof_damping,
-        })
+            collision_pairs: Vec::new(),
+            geom_rbound: Vec::new(),
+        };
+        model.finalize_collisions();
+        Ok(model)
     }
 
     fn warn_skip(&mut self, e: &Element) {

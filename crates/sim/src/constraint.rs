@@ -1,0 +1,431 @@
+//! Velocity-level constraint solve: contacts with Coulomb friction, joint limits and joint
+//! friction loss, by projected Gauss–Seidel (PGS) on impulses in joint space.
+//!
+//! # What is solved
+//! Given the unconstrained next velocity `v* = q̇ + h M̃⁻¹ (τ − C)` (see [`crate::step`]), find
+//! impulses `λ` (N·s) on constraint rows `J` with
+//!   q̇⁺ = v* + M̃⁻¹ Jᵀ λ
+//! such that, per contact (normal n, tangents t₁, t₂, friction μ):
+//!   λ_n ≥ 0,  J_n q̇⁺ ≥ b,  λ_n (J_n q̇⁺ − b) = 0,   ‖λ_t‖ ≤ μ λ_n, and λ_t opposes sliding;
+//! per limit row: the same unilateral law without friction; per friction-loss row:
+//! |λ| ≤ frictionloss·h with zero velocity while inside the bound. No restitution.
+//!
+//! # Targets
+//! With signed distance `d` (m or rad; negative = penetration):
+//!   d ≥ 0:  b = −d / h  (a gap may close within this step but no further: speculative rows,
+//!           so a contact is in place the moment two geoms touch and nothing tunnels);
+//!   d < 0:  b = min(β · (−d − slop) / h, v_max)  (Baumgarte-style recovery beyond the slop).
+//! The parameters are [`crate::model::SolverSettings`]. MJCF's `solref`/`solimp` (MuJoCo's soft
+//! constraints) are ignored: these constraints are hard. condim 1 gives a frictionless contact;
+//! condim 3, 4 and 6 give sliding friction only (torsional and rolling friction are not modelled).
+//!
+//! # How
+//! PGS over blocks (a contact's normal, then its two tangents as one 2×2 block projected onto
+//! the friction disk; limits and friction loss as scalars), warm-started from the previous
+//! step's impulses of the same contacts, until no impulse changes by more than `tolerance`.
+
+use crate::collision::Contact;
+use crate::crba;
+use crate::data::Data;
+use crate::jacobian::for_each_chain_dof;
+use crate::model::{JointKind, Model};
+use glam::DVec3;
+
+/// What a block of rows constrains.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum BlockKind {
+    /// A contact: one normal row, then two tangent rows if it has friction.
+    Contact { friction: f64 },
+    /// A joint limit (unilateral, one row).
+    Limit,
+    /// Joint friction loss: |λ| ≤ bound (one row).
+    FrictionLoss { bound: f64 },
+}
+
+/// A group of consecutive rows solved together.
+#[derive(Clone, Copy, Debug)]
+pub struct Block {
+    pub kind: BlockKind,
+    pub start: usize,
+    pub dim: usize,
+    /// Identifies the same constraint in the next step (for warm starts).
+    pub key: u64,
+    /// 1 / A_nn of the first row.
+    pub inv_a00: f64,
+    /// Inverse of the 2×2 tangent block of a frictional contact, row-major.
+    pub inv_att: [f64; 4],
+}
+
+/// The constraint rows of one step and the solver's scratch; sized once from the model.
+#[derive(Clone, Debug)]
+pub struct ConstraintRows {
+    pub nv: usize,
+    pub max_rows: usize,
+    pub nrows: usize,
+    /// Row-major `J` (max_rows × nv) and `M̃⁻¹ Jᵀ` stored as rows (max_rows × nv).
+    pub j: Vec<f64>,
+    pub minv_jt: Vec<f64>,
+    /// Lower bound `b` on the row velocity (unilateral rows) or 0.
+    pub target: Vec<f64>,
+    pub lambda: Vec<f64>,
+    pub blocks: Vec<Block>,
+    /// Warm-start memory: keys and impulses of the previous step's blocks.
+    pub prev_keys: Vec<u64>,
+    pub prev_lambda: Vec<[f64; 3]>,
+    /// Velocity being solved for (nv).
+    pub velocity: Vec<f64>,
+    /// Sweeps used by the last solve.
+    pub iterations_used: usize,
+}
+
+impl ConstraintRows {
+    pub fn new(model: &Model) -> Self {
+        let nv = model.nv;
+        let max_contacts = model.opt.solver.max_contacts;
+        let limited = model
+            .joints
+            .iter()
+            .filter(|j| j.limited && matches!(j.kind, JointKind::Hinge | JointKind::Slide))
+            .count();
+        let friction = model
+            .joints
+            .iter()
+            .filter(|j| j.frictionloss > 0.0)
+            .map(|j| j.kind.nv())
+            .sum::<usize>();
+        let max_blocks = max_contacts + 2 * limited + friction;
+        let max_rows = 3 * max_contacts + 2 * limited + friction;
+        ConstraintRows {
+            nv,
+            max_rows,
+            nrows: 0,
+            j: vec![0.0; max_rows * nv],
+            minv_jt: vec![0.0; max_rows * nv],
+            target: vec![0.0; max_rows],
+            lambda: vec![0.0; max_rows],
+            blocks: Vec::with_capacity(max_blocks),
+            prev_keys: Vec::with_capacity(max_blocks),
+            prev_lambda: Vec::with_capacity(max_blocks),
+            velocity: vec![0.0; nv],
+            iterations_used: 0,
+        }
+    }
+
+    fn row_mut(&mut self, r: usize) -> &mut [f64] {
+        &mut self.j[r * self.nv..(r + 1) * self.nv]
+    }
+}
+
+/// Tangent directions of a contact normal, deterministic.
+pub fn tangent_frame(n: DVec3) -> (DVec3, DVec3) {
+    let a = if n.x.abs() < 0.57 {
+        DVec3::X
+    } else if n.y.abs() < 0.57 {
+        DVec3::Y
+    } else {
+        DVec3::Z
+    };
+    let t1 = n.cross(a).normalize();
+    (t1, n.cross(t1))
+}
+
+/// Velocity target of a unilateral row at signed distance `d`.
+fn unilateral_target(model: &Model, d: f64, h: f64) -> f64 {
+    let s = &model.opt.solver;
+    if d >= 0.0 {
+        -d / h
+    } else {
+        (s.baumgarte * (-d - s.slop).max(0.0) / h).min(s.max_correction_speed)
+    }
+}
+
+/// Builds the rows for `data.contacts`, the joint limits and the friction loss, solves for the
+/// impulses, and leaves the constrained velocity in `data.efc.velocity`, which must hold `v*`
+/// on entry. `M̃` must be factored in `data.qld`/`data.qld_diag`.
+pub fn solve_constraints(model: &Model, data: &mut Data, h: f64) {
+    build_rows(model, data, h);
+    let efc = &mut data.efc;
+    let nv = efc.nv;
+    // M̃⁻¹ Jᵀ, one row at a time.
+    for r in 0..efc.nrows {
+        let (src, dst) = (
+            &efc.j[r * nv..(r + 1) * nv],
+            &mut efc.minv_jt[r * nv..(r + 1) * nv],
+        );
+        dst.copy_from_slice(src);
+        crba::solve_with_factor(model, &data.qld, &data.qld_diag, dst);
+    }
+    prepare_blocks(efc);
+    warm_start(efc);
+    pgs(model, efc);
+    // Remember the impulses for the next step.
+    efc.prev_keys.clear();
+    efc.prev_lambda.clear();
+    for b in &efc.blocks {
+        let mut l = [0.0; 3];
+        l[..b.dim].copy_from_slice(&efc.lambda[b.start..b.start + b.dim]);
+        efc.prev_keys.push(b.key);
+        efc.prev_lambda.push(l);
+    }
+}
+
+fn build_rows(model: &Model, data: &mut Data, h: f64) {
+    let nv = model.nv;
+    let efc = &mut data.efc;
+    efc.nrows = 0;
+    efc.blocks.clear();
+    for c in &data.contacts {
+        let frictional = c.condim > 1 && c.friction > 0.0;
+        let dim = if frictional { 3 } else { 1 };
+        if efc.nrows + dim > efc.max_rows {
+            break;
+        }
+        let start = efc.nrows;
+        let (t1, t2) = tangent_frame(c.normal);
+        let dirs = [c.normal, t1, t2];
+        for (k, dir) in dirs.iter().take(dim).enumerate() {
+            let r = start + k;
+            efc.row_mut(r).fill(0.0);
+            contact_row(model, &data.cdof, c, *dir, &mut efc.j[r * nv..(r + 1) * nv]);
+            efc.target[r] = 0.0;
+        }
+        efc.target[start] = unilateral_target(model, c.dist, h);
+        efc.blocks.push(Block {
+            kind: if frictional {
+                BlockKind::Contact {
+                    friction: c.friction,
+                }
+            } else {
+                BlockKind::Contact { friction: 0.0 }
+            },
+            start,
+            dim,
+            key: c.key(),
+            inv_a00: 0.0,
+            inv_att: [0.0; 4],
+        });
+        efc.nrows += dim;
+    }
+    for (jid, joint) in model.joints.iter().enumerate() {
+        if joint.limited && matches!(joint.kind, JointKind::Hinge | JointKind::Slide) {
+            let q = data.q[joint.qpos_adr];
+            let qd = efc.velocity[joint.dof_adr];
+            let reach = model.opt.solver.limit_margin + qd.abs() * h;
+            for (side, d, sign) in [
+                (0u64, q - joint.range[0], 1.0),
+                (1u64, joint.range[1] - q, -1.0),
+            ] {
+                if d < reach && efc.nrows < efc.max_rows {
+                    let r = efc.nrows;
+                    efc.row_mut(r).fill(0.0);
+                    efc.j[r * nv + joint.dof_adr] = sign;
+                    efc.target[r] = unilateral_target(model, d, h);
+                    efc.blocks.push(Block {
+                        kind: BlockKind::Limit,
+                        start: r,
+                        dim: 1,
+                        key: (1u64 << 62) | ((jid as u64) << 1) | side,
+                        inv_a00: 0.0,
+                        inv_att: [0.0; 4],
+                    });
+                    efc.nrows += 1;
+                }
+            }
+        }
+        if joint.frictionloss > 0.0 {
+            for k in 0..joint.kind.nv() {
+                if efc.nrows >= efc.max_rows {
+                    break;
+                }
+                let r = efc.nrows;
+                efc.row_mut(r).fill(0.0);
+                efc.j[r * nv + joint.dof_adr + k] = 1.0;
+                efc.target[r] = 0.0;
+                efc.blocks.push(Block {
+                    kind: BlockKind::FrictionLoss {
+                        bound: joint.frictionloss * h,
+                    },
+                    start: r,
+                    dim: 1,
+                    key: (1u64 << 63) | ((joint.dof_adr + k) as u64),
+                    inv_a00: 0.0,
+                    inv_att: [0.0; 4],
+                });
+                efc.nrows += 1;
+            }
+        }
+    }
+}
+
+/// `row = dirᵀ (J_p,2(p) − J_p,1(p))`: relative velocity of geom2's body over geom1's at the
+/// contact point along `dir`.
+fn contact_row(
+    model: &Model,
+    cdof: &[crate::spatial::SpatialVec],
+    c: &Contact,
+    dir: DVec3,
+    row: &mut [f64],
+) {
+    let b1 = model.geoms[c.geom1].body;
+    let b2 = model.geoms[c.geom2].body;
+    for_each_chain_dof(model, b2, |i| row[i] += dir.dot(cdof[i].velocity_at(c.pos)));
+    for_each_chain_dof(model, b1, |i| row[i] -= dir.dot(cdof[i].velocity_at(c.pos)));
+}
+
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
+}
+
+fn axpy(y: &mut [f64], a: f64, x: &[f64]) {
+    for (yi, xi) in y.iter_mut().zip(x) {
+        *yi += a * xi;
+    }
+}
+
+/// Diagonal blocks of the Delassus matrix `A = J M̃⁻¹ Jᵀ`, inverted.
+fn prepare_blocks(efc: &mut ConstraintRows) {
+    let nv = efc.nv;
+    for b in efc.blocks.iter_mut() {
+        let row = |r: usize| &efc.j[r * nv..(r + 1) * nv];
+        let mrow = |r: usize| &efc.minv_jt[r * nv..(r + 1) * nv];
+        let a00 = dot(row(b.start), mrow(b.start));
+        b.inv_a00 = if a00 > 1e-14 { 1.0 / a00 } else { 0.0 };
+        if b.dim == 3 {
+            let (r1, r2) = (b.start + 1, b.start + 2);
+            let a11 = dot(row(r1), mrow(r1));
+            let a12 = dot(row(r1), mrow(r2));
+            let a22 = dot(row(r2), mrow(r2));
+            let eps = 1e-12 * (a11 + a22).max(1e-12);
+            let (a11, a22) = (a11 + eps, a22 + eps);
+            let det = a11 * a22 - a12 * a12;
+            b.inv_att = if det > 0.0 {
+                [a22 / det, -a12 / det, -a12 / det, a11 / det]
+            } else {
+                [0.0; 4]
+            };
+        }
+    }
+}
+
+fn warm_start(efc: &mut ConstraintRows) {
+    let nv = efc.nv;
+    efc.lambda[..efc.nrows].fill(0.0);
+    for bi in 0..efc.blocks.len() {
+        let b = efc.blocks[bi];
+        if let Some(p) = efc.prev_keys.iter().position(|k| *k == b.key) {
+            let prev = efc.prev_lambda[p];
+            for k in 0..b.dim {
+                let r = b.start + k;
+                efc.lambda[r] = prev[k];
+                let (v, m) = (&mut efc.velocity, &efc.minv_jt[r * nv..(r + 1) * nv]);
+                axpy(v, prev[k], m);
+            }
+        }
+    }
+}
+
+/// The exact Coulomb update of one contact's tangential impulse, with the other impulses fixed.
+///
+/// With `A` the 2×2 tangent block, `v` the current tangential velocity and `λ₀` the current
+/// impulse, `w = v − A λ₀` is the velocity without this friction. Sticking needs
+/// `λ = −A⁻¹ w`; if that lies inside the disk ‖λ‖ ≤ r it is the answer. Otherwise the contact
+/// slides and friction opposes the resulting velocity (maximal dissipation):
+/// `λ = −r u`, `w − r A u = s u` with s > 0, i.e. `u = (r A + s I)⁻¹ w`, ‖u‖ = 1, a scalar
+/// equation in s solved by bisection (‖u‖ decreases with s; s = ‖w‖ is an upper bound).
+fn friction_block(inv_a: [f64; 4], v: [f64; 2], old: [f64; 2], r: f64) -> [f64; 2] {
+    if r <= 0.0 {
+        return [0.0, 0.0];
+    }
+    // Recover A from its inverse.
+    let det_inv = inv_a[0] * inv_a[3] - inv_a[1] * inv_a[2];
+    if det_inv <= 0.0 {
+        return [0.0, 0.0];
+    }
+    let a = [
+        inv_a[3] / det_inv,
+        -inv_a[1] / det_inv,
+        -inv_a[2] / det_inv,
+        inv_a[0] / det_inv,
+    ];
+    let w = [
+        v[0] - (a[0] * old[0] + a[1] * old[1]),
+        v[1] - (a[2] * old[0] + a[3] * old[1]),
+    ];
+    let stick = [
+        -(inv_a[0] * w[0] + inv_a[1] * w[1]),
+        -(inv_a[2] * w[0] + inv_a[3] * w[1]),
+    ];
+    if stick[0] * stick[0] + stick[1] * stick[1] <= r * r {
+        return stick;
+    }
+    let u_of = |s: f64| {
+        let (m00, m01, m11) = (r * a[0] + s, r * a[1], r * a[3] + s);
+        let det = m00 * m11 - m01 * m01;
+        [
+            (m11 * w[0] - m01 * w[1]) / det,
+            (m00 * w[1] - m01 * w[0]) / det,
+        ]
+    };
+    let (mut lo, mut hi) = (0.0, (w[0] * w[0] + w[1] * w[1]).sqrt());
+    for _ in 0..50 {
+        let mid = 0.5 * (lo + hi);
+        let u = u_of(mid);
+        if u[0] * u[0] + u[1] * u[1] > 1.0 {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    let u = u_of(hi);
+    let n = (u[0] * u[0] + u[1] * u[1]).sqrt();
+    if n > 0.0 {
+        [-r * u[0] / n, -r * u[1] / n]
+    } else {
+        [0.0, 0.0]
+    }
+}
+
+fn pgs(model: &Model, efc: &mut ConstraintRows) {
+    let nv = efc.nv;
+    let settings = &model.opt.solver;
+    let mut used = 0;
+    for _ in 0..settings.iterations {
+        used += 1;
+        let mut max_change: f64 = 0.0;
+        for bi in 0..efc.blocks.len() {
+            let b = efc.blocks[bi];
+            let r0 = b.start;
+            let old0 = efc.lambda[r0];
+            let v0 = dot(&efc.j[r0 * nv..(r0 + 1) * nv], &efc.velocity);
+            let mut new0 = old0 + (efc.target[r0] - v0) * b.inv_a00;
+            new0 = match b.kind {
+                BlockKind::Contact { .. } | BlockKind::Limit => new0.max(0.0),
+                BlockKind::FrictionLoss { bound } => new0.clamp(-bound, bound),
+            };
+            let d0 = new0 - old0;
+            if d0 != 0.0 {
+                efc.lambda[r0] = new0;
+                axpy(&mut efc.velocity, d0, &efc.minv_jt[r0 * nv..(r0 + 1) * nv]);
+                max_change = max_change.max(d0.abs());
+            }
+            if let (BlockKind::Contact { friction }, 3) = (b.kind, b.dim) {
+                let (r1, r2) = (r0 + 1, r0 + 2);
+                let v1 = dot(&efc.j[r1 * nv..(r1 + 1) * nv], &efc.velocity);
+                let v2 = dot(&efc.j[r2 * nv..(r2 + 1) * nv], &efc.velocity);
+                let (o1, o2) = (efc.lambda[r1], efc.lambda[r2]);
+                let [n1, n2] =
+                    friction_block(b.inv_att, [v1, v2], [o1, o2], friction * efc.lambda[r0]);
+                let (d1, d2) = (n1 - o1, n2 - o2);
+                efc.lambda[r1] = n1;
+                efc.lambda[r2] = n2;
+                axpy(&mut efc.velocity, d1, &efc.minv_jt[r1 * nv..(r1 + 1) * nv]);
+                axpy(&mut efc.velocity, d2, &efc.minv_jt[r2 * nv..(r2 + 1) * nv]);
+                max_change = max_change.max(d1.abs()).max(d2.abs());
+            }
+        }
+        if max_change <= settings.tolerance {
+            break;
+        }
+    }
+    efc.iterations_used = used;
+}

@@ -1,0 +1,106 @@
+//! One physics step of semi-implicit Euler with implicit damping, springs and PD gains, and a
+//! velocity-level constraint solve.
+//!
+//! 1. kinematics, velocities, passive forces, M (CRBA), C (RNEA), actuator forces;
+//! 2. unconstrained velocity from
+//!      M̃ v* = M q̇ + h (τ_applied + τ_spring + τ_actuator − C),
+//!      M̃ = M + h diag(b + h k + D_act)      (b damping, k hinge/slide stiffness, D_act servo),
+//!    which treats damping, joint springs and servo gains implicitly (MuJoCo's Euler does the
+//!    same for damping);
+//! 3. collision detection and constraint impulses ([`crate::constraint`]): q̇⁺ = v* + M̃⁻¹ Jᵀ λ;
+//! 4. q⁺ = q ⊕ h q̇⁺ ([`crate::integrate`]);
+//! 5. health check: a non-finite or runaway state (|q̇| > 1e3 or |q| > 1e4) restores the
+//!    pre-step positions with zero velocity, sets `bad_state` and counts it; it never panics.
+
+use crate::actuation::{compute_actuation, ControlMode};
+use crate::data::Data;
+use crate::model::{JointKind, Model};
+use crate::{collision, constraint, crba, forward, integrate, rnea};
+
+/// Largest |q̇| (rad/s or m/s) before a state counts as runaway.
+pub const RUNAWAY_VELOCITY: f64 = 1e3;
+/// Largest |q| (m or rad) before a state counts as runaway.
+pub const RUNAWAY_POSITION: f64 = 1e4;
+
+/// Advances one env by `model.opt.timestep` with controls `ctrl` (length nu; extra values are
+/// ignored, missing ones read as 0). Constraints (contacts, limits, friction loss) are solved
+/// when `constraints` is true.
+pub fn step(model: &Model, data: &mut Data, ctrl: &[f64], mode: ControlMode, constraints: bool) {
+    let h = model.opt.timestep;
+    let nv = model.nv;
+    data.q_prev.copy_from_slice(&data.q);
+    for (i, c) in data.ctrl.iter_mut().enumerate() {
+        *c = ctrl.get(i).copied().unwrap_or(0.0);
+    }
+
+    forward::position_velocity(model, data);
+    crba::mass_matrix(model, data);
+    rnea::compute_bias(model, data);
+    compute_actuation(model, data, mode, h);
+
+    // Implicit diagonal h (b + h k + D_act) and the right-hand side M q̇ + h (...).
+    for i in 0..nv {
+        data.implicit_diag[i] = h * (model.dof_damping[i] + data.actuator_implicit[i]);
+    }
+    for joint in &model.joints {
+        if matches!(joint.kind, JointKind::Hinge | JointKind::Slide) {
+            data.implicit_diag[joint.dof_adr] += h * h * joint.stiffness;
+        }
+    }
+    let extra = std::mem::take(&mut data.implicit_diag);
+    let positive_definite = crba::factor_mass_matrix_plus_diagonal(model, data, &extra);
+    data.implicit_diag = extra;
+    if !positive_definite {
+        mark_bad(data);
+        return;
+    }
+    for i in 0..nv {
+        let row = &data.qm[i * nv..(i + 1) * nv];
+        let m_qd: f64 = row.iter().zip(&data.qd).map(|(a, b)| a * b).sum();
+        // qfrc_passive holds −b q̇ explicitly; add it back since damping is implicit here.
+        let tau = data.qfrc_applied[i]
+            + data.qfrc_passive[i]
+            + model.dof_damping[i] * data.qd[i]
+            + data.qfrc_actuator[i]
+            - data.qfrc_bias[i];
+        data.efc.velocity[i] = m_qd + h * tau;
+    }
+    crba::solve_with_factor(model, &data.qld, &data.qld_diag, &mut data.efc.velocity);
+
+    if constraints {
+        collision::detect_contacts(model, data);
+        constraint::solve_constraints(model, data, h);
+    } else {
+        data.contacts.clear();
+        data.efc.nrows = 0;
+    }
+
+    for i in 0..nv {
+        let v = data.efc.velocity[i];
+        data.qacc[i] = (v - data.qd[i]) / h;
+        data.qd[i] = v;
+    }
+    integrate::integrate_positions(model, data, h);
+    data.time += h;
+
+    let healthy = data
+        .q
+        .iter()
+        .all(|v| v.is_finite() && v.abs() < RUNAWAY_POSITION)
+        && data
+            .qd
+            .iter()
+            .all(|v| v.is_finite() && v.abs() < RUNAWAY_VELOCITY);
+    if !healthy {
+        mark_bad(data);
+    }
+}
+
+/// Restores the pre-step positions at rest and flags the env.
+fn mark_bad(data: &mut Data) {
+    data.q.copy_from_slice(&data.q_prev);
+    data.qd.fill(0.0);
+    data.qacc.fill(0.0);
+    data.bad_state = true;
+    data.bad_state_count += 1;
+}
