@@ -5,12 +5,13 @@
 //!   f = kp (ctrl − g q⁺) − kv g q̇⁺ with q⁺ = q + h q̇⁺
 //!     = kp (ctrl − g q) − g (kp h + kv) q̇⁺,
 //! so the explicit joint force is `g kp (ctrl − g q)` and `g² (kp h + kv)` is added to the
-//! diagonal of the velocity system. When the force predicted at the current velocity leaves
+//! diagonal of the velocity system (`g² kv` only with `ImplicitTerms::Damping`, MuJoCo's
+//! scheme, which keeps `kp` explicit). When the force predicted at the current velocity leaves
 //! `forcerange` (or the joint's `actuatorfrcrange`), the clamped force is applied explicitly
 //! instead (a saturated servo is a constant torque).
 
 use crate::data::Data;
-use crate::model::{ActuatorKind, Model};
+use crate::model::{ActuatorKind, ImplicitTerms, Model};
 
 /// How controls are read.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -44,7 +45,13 @@ pub fn compute_actuation(model: &Model, data: &mut Data, mode: ControlMode, h: f
         match (mode, act.kind) {
             (ControlMode::Native, ActuatorKind::Position { kp, kv }) => {
                 let length = g * data.q[qa];
-                let damping = kp * h + kv;
+                // With ImplicitTerms::Damping only kv is implicit (MuJoCo's scheme).
+                let stiff = if model.opt.implicit == ImplicitTerms::DampingAndStiffness {
+                    kp * h
+                } else {
+                    0.0
+                };
+                let damping = stiff + kv;
                 let predicted = kp * (ctrl - length) - damping * g * data.qd[da];
                 if clamp(predicted) != predicted {
                     data.qfrc_actuator[da] += g * clamp(predicted);

@@ -154,6 +154,19 @@ pub struct Options {
     /// Gravitational acceleration, world frame (m/s²).
     pub gravity: DVec3,
     pub solver: SolverSettings,
+    /// Which stiff terms the velocity update treats implicitly (see [`crate::step`]).
+    pub implicit: ImplicitTerms,
+}
+
+/// Terms of the velocity update that are integrated implicitly.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ImplicitTerms {
+    /// Joint damping and servo `kv` only: MuJoCo's Euler/implicitfast scheme (springs and `kp`
+    /// explicit), for step-by-step comparisons with MuJoCo.
+    Damping,
+    /// Damping, joint stiffness and servo `kp` ("stable PD"): unconditionally stable for stiff
+    /// gains at large steps. The default.
+    DampingAndStiffness,
 }
 
 impl Default for Options {
@@ -162,6 +175,7 @@ impl Default for Options {
             timestep: 0.002,
             gravity: DVec3::new(0.0, 0.0, -9.81),
             solver: SolverSettings::default(),
+            implicit: ImplicitTerms::DampingAndStiffness,
         }
     }
 }

@@ -6,7 +6,8 @@
 //!      M̃ v* = M q̇ + h (τ_applied + τ_spring + τ_actuator − C),
 //!      M̃ = M + h diag(b + h k + D_act)      (b damping, k hinge/slide stiffness, D_act servo),
 //!    which treats damping, joint springs and servo gains implicitly (MuJoCo's Euler does the
-//!    same for damping);
+//!    same for damping only; `ImplicitTerms::Damping` reproduces that scheme, with k = 0 and
+//!    the servo's kp explicit);
 //! 3. collision detection and constraint impulses ([`crate::constraint`]): q̇⁺ = v* + M̃⁻¹ Jᵀ λ;
 //! 4. q⁺ = q ⊕ h q̇⁺ ([`crate::integrate`]);
 //! 5. health check: a non-finite or runaway state (|q̇| > 1e3 or |q| > 1e4) restores the
@@ -14,7 +15,7 @@
 
 use crate::actuation::{compute_actuation, ControlMode};
 use crate::data::Data;
-use crate::model::{JointKind, Model};
+use crate::model::{ImplicitTerms, JointKind, Model};
 use crate::{collision, constraint, crba, forward, integrate, rnea};
 
 /// Largest |q̇| (rad/s or m/s) before a state counts as runaway.
@@ -42,8 +43,9 @@ pub fn step(model: &Model, data: &mut Data, ctrl: &[f64], mode: ControlMode, con
     for i in 0..nv {
         data.implicit_diag[i] = h * (model.dof_damping[i] + data.actuator_implicit[i]);
     }
+    let implicit_springs = model.opt.implicit == ImplicitTerms::DampingAndStiffness;
     for joint in &model.joints {
-        if matches!(joint.kind, JointKind::Hinge | JointKind::Slide) {
+        if implicit_springs && matches!(joint.kind, JointKind::Hinge | JointKind::Slide) {
             data.implicit_diag[joint.dof_adr] += h * h * joint.stiffness;
         }
     }

@@ -14,11 +14,13 @@
 //!         every k-th step. `dt` overrides the model's timestep. "contacts": false disables
 //!         every constraint (contacts, joint limits, friction loss). "torque": ctrl × gear for
 //!         every actuator; "pd": position targets of the model's `position` actuators.
+//!         Optional "integrator": "implicit_pd" (default: damping, springs and kp implicit) or
+//!         "mujoco_euler" (damping and kv implicit, as MuJoCo's Euler/implicitfast).
 //!
 //! Bad input → exit code 2 and one line on stderr.
 
 use serde::{Deserialize, Serialize};
-use sim::model::ActuatorKind;
+use sim::model::{ActuatorKind, ImplicitTerms};
 use sim::{crba, forward, rnea, ControlMode, Data, Model};
 use std::io::{Read, Write};
 use std::process::ExitCode;
@@ -57,6 +59,8 @@ struct RolloutInput {
     ctrl: Vec<Vec<f64>>,
     contacts: bool,
     record_every: usize,
+    #[serde(default)]
+    integrator: Option<String>,
 }
 
 #[derive(Serialize)]
@@ -120,6 +124,15 @@ fn rollout(model_path: &str) -> Result<String, String> {
     }
     check_rows("ctrl", &input.ctrl, model.nu(), "nu")?;
     model.opt.timestep = input.dt;
+    model.opt.implicit = match input.integrator.as_deref() {
+        None | Some("implicit_pd") => ImplicitTerms::DampingAndStiffness,
+        Some("mujoco_euler") => ImplicitTerms::Damping,
+        Some(other) => {
+            return Err(format!(
+                "integrator must be \"implicit_pd\" or \"mujoco_euler\", got \"{other}\""
+            ))
+        }
+    };
     let mut data = Data::new(&model);
     data.set_state(&input.q0, &input.qd0)?;
     let mut out = RolloutOutput {

@@ -32,10 +32,6 @@ impl<'a> Attrs<'a> {
         self.element.error(Some(attribute), message)
     }
 
-    pub fn has(&self, key: &str) -> bool {
-        self.values.iter().any(|(k, _)| k == key)
-    }
-
     pub fn str(&self, key: &str) -> Option<&str> {
         self.values
             .iter()
@@ -120,13 +116,28 @@ impl<'a> Attrs<'a> {
         }
     }
 
-    /// `true`/`false`/`auto` with autolimits: `auto` (or absent) means "limited iff the range
-    /// attribute is given" when `autolimits`, else false.
+    /// `true`/`false`/`auto` as MuJoCo resolves them: `auto` (or absent) means "limited iff a
+    /// range other than `0 0` is given"; without `autolimits` such a range with `auto` is an
+    /// error (MuJoCo's `checklimited`), and no range means not limited.
     pub fn limited(&self, key: &str, range_key: &str, autolimits: bool) -> Result<bool, MjcfError> {
         match self.str(key) {
             Some("true") => Ok(true),
             Some("false") => Ok(false),
-            None | Some("auto") => Ok(autolimits && self.has(range_key)),
+            None | Some("auto") => {
+                let has_range = self
+                    .numbers(range_key)?
+                    .is_some_and(|r| r.iter().any(|v| *v != 0.0));
+                if has_range && !autolimits {
+                    return Err(self.error(
+                        range_key,
+                        format!(
+                            "'{range_key}' is given without '{key}' while compiler autolimits is \
+                             false: give '{key}' explicitly or set autolimits=\"true\""
+                        ),
+                    ));
+                }
+                Ok(has_range)
+            }
             Some(t) => Err(self.error(key, format!("'{t}' is not true, false or auto"))),
         }
     }

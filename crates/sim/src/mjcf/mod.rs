@@ -479,11 +479,12 @@ impl Loader {
         }
     }
 
-    fn class_index(&self, e: &Element, name: &str) -> Result<usize, MjcfError> {
+    /// The class named `name`, given in attribute `attribute` (`class` or `childclass`) of `e`.
+    fn class_index(&self, e: &Element, attribute: &str, name: &str) -> Result<usize, MjcfError> {
         self.classes
             .iter()
             .position(|c| c.name == name)
-            .ok_or_else(|| e.error(Some("class"), format!("unknown default class '{name}'")))
+            .ok_or_else(|| e.error(Some(attribute), format!("unknown default class '{name}'")))
     }
 
     /// Attribute layers of `tags` along the class chain, outermost first.
@@ -510,7 +511,7 @@ impl Loader {
         childclass: usize,
     ) -> Result<Attrs<'e>, MjcfError> {
         let class = match e.attr("class") {
-            Some(name) => self.class_index(e, name)?,
+            Some(name) => self.class_index(e, "class", name)?,
             None => childclass,
         };
         Ok(Attrs::resolve(e, &self.default_layers(class, tags)))
@@ -550,7 +551,7 @@ impl Loader {
         allowed.extend_from_slice(ORIENT);
         e.check_attrs(&allowed)?;
         let childclass = match e.attr("childclass") {
-            Some(name) => self.class_index(e, name)?,
+            Some(name) => self.class_index(e, "childclass", name)?,
             None => childclass,
         };
         let a = Attrs::resolve(e, &[]);
@@ -704,6 +705,12 @@ impl Loader {
             "slide" => JointKind::Slide,
             _ => JointKind::Hinge,
         };
+        // A free joint must be alone in its body, whichever comes first (MuJoCo: "free joint can
+        // only appear by itself"); the joints of `body` are the last ones read.
+        let body_joints = &self.joints[self.bodies[body].joint_adr..];
+        if body_joints.iter().any(|j| j.kind == JointKind::Free) {
+            return Err(e.error(None, "a free joint must be the only joint of its body"));
+        }
         if kind == JointKind::Free {
             if self.bodies[body].parent != 0 || self.bodies[body].joint_num > 0 {
                 return Err(a.error(
@@ -740,7 +747,8 @@ impl Loader {
         let range = [range[0] * angle_scale, range[1] * angle_scale];
         if limited {
             let ok = match kind {
-                JointKind::Ball => range[1] > 0.0,
+                // MuJoCo: "range[0] should be 0 in ball joint"; range[1] is the largest angle.
+                JointKind::Ball => range[0] == 0.0 && range[1] > 0.0,
                 _ => range[0] < range[1],
             };
             if !ok {
