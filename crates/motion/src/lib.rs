@@ -3,3 +3,7 @@
 //!
 //! Frame conventions of the sources differ (BVH and glTF and DeepMimic are Y up, MuJoCo is
 //! Z up); every conversion is a named function with a round-trip test.
+
+pub mod axes;
+pub mod readers;
+pub mod skeleton;
