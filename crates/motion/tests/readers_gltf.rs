@@ -183,6 +183,7 @@ fn joint_positions_match_an_independent_node_graph_evaluation() {
         );
         // Fox is in centimetres.
         let tol = if file == "Fox.glb" { 1e-3 } else { 1e-5 };
+        eprintln!("{file} {anim:?}: {compared} frames, worst joint difference {worst:.1e}");
         assert!(worst < tol, "{file} {anim:?}: joints differ by {worst}");
     }
 }
