@@ -1,0 +1,275 @@
+"""gRPC session wrapper of the rollout service, with zero-copy NumPy views of its tensors.
+
+The Python stubs are generated from proto/ into py_client/_gen/ by ``py_client/gen_proto.py``
+(the set-up command); no copy of them is kept in the tree. If they are missing or older than
+the .proto file, ``load_stubs`` regenerates them with that script (or, equivalently, with
+grpc_tools.protoc directly if the script is absent).
+
+Tensors (proto ``Tensor``: dtype, shape, little-endian row-major bytes) become NumPy arrays
+with ``np.frombuffer`` on the message's bytes: no copy, read-only. ``as_torch`` wraps such an
+array as a tensor sharing the same memory (also to be treated as read-only).
+"""
+
+from __future__ import annotations
+
+import importlib
+import subprocess
+import sys
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+from types import ModuleType
+
+import numpy as np
+import torch
+
+REPO_ROOT = Path(__file__).resolve().parent.parent
+PROTO_ROOT = REPO_ROOT / "proto"
+PROTO_FILE = PROTO_ROOT / "rollout" / "v1" / "rollout.proto"
+GEN_DIR = Path(__file__).resolve().parent / "_gen"
+GEN_SCRIPT = Path(__file__).resolve().parent / "gen_proto.py"
+
+#: Default gRPC message limit (both directions), bytes: 1 GiB, for large batches.
+MAX_MESSAGE_BYTES = 1 << 30
+
+
+def _generated_files() -> list[Path]:
+    return [
+        GEN_DIR / "rollout" / "v1" / "rollout_pb2.py",
+        GEN_DIR / "rollout" / "v1" / "rollout_pb2_grpc.py",
+    ]
+
+
+def _stale() -> bool:
+    files = _generated_files()
+    if not all(f.is_file() for f in files):
+        return True
+    return min(f.stat().st_mtime for f in files) < PROTO_FILE.stat().st_mtime
+
+
+def generate_stubs() -> None:
+    """Generate py_client/_gen/rollout/v1/rollout_pb2{,_grpc}.py from proto/."""
+    if GEN_SCRIPT.is_file():
+        cmd = [sys.executable, str(GEN_SCRIPT)]
+    else:
+        GEN_DIR.mkdir(parents=True, exist_ok=True)
+        cmd = [
+            sys.executable,
+            "-m",
+            "grpc_tools.protoc",
+            f"-I{PROTO_ROOT}",
+            f"--python_out={GEN_DIR}",
+            f"--grpc_python_out={GEN_DIR}",
+            str(PROTO_FILE),
+        ]
+    proc = subprocess.run(cmd, capture_output=True, text=True, cwd=REPO_ROOT)
+    if proc.returncode != 0:
+        raise RuntimeError(f"generating the gRPC stubs failed ({' '.join(cmd)}):\n{proc.stderr}")
+
+
+def load_stubs() -> tuple[ModuleType, ModuleType]:
+    """(rollout_pb2, rollout_pb2_grpc), generating them first if missing or stale."""
+    if PROTO_FILE.is_file() and _stale():
+        generate_stubs()
+    if str(GEN_DIR) not in sys.path:
+        sys.path.insert(0, str(GEN_DIR))
+    pb2 = importlib.import_module("rollout.v1.rollout_pb2")
+    pb2_grpc = importlib.import_module("rollout.v1.rollout_pb2_grpc")
+    return pb2, pb2_grpc
+
+
+pb, pb_grpc = load_stubs()
+
+import grpc  # noqa: E402  (after the stubs, which import grpc themselves)
+
+_DTYPES = {
+    pb.DTYPE_FLOAT32: np.dtype("<f4"),
+    pb.DTYPE_FLOAT64: np.dtype("<f8"),
+    pb.DTYPE_INT32: np.dtype("<i4"),
+    pb.DTYPE_INT64: np.dtype("<i8"),
+    pb.DTYPE_UINT8: np.dtype("u1"),
+}
+_CODES = {v: k for k, v in _DTYPES.items()}
+
+
+def to_numpy(t) -> np.ndarray:
+    """A read-only NumPy view of proto Tensor `t` (no copy of its bytes)."""
+    if t.dtype not in _DTYPES:
+        raise ValueError(f"tensor with unsupported dtype {t.dtype}")
+    dtype = _DTYPES[t.dtype]
+    shape = tuple(int(s) for s in t.shape)
+    want = int(np.prod(shape, dtype=np.int64)) * dtype.itemsize
+    if len(t.data) != want:
+        raise ValueError(f"tensor of shape {shape} {dtype} holds {len(t.data)} bytes, not {want}")
+    return np.frombuffer(t.data, dtype=dtype).reshape(shape)
+
+
+def as_torch(a: np.ndarray) -> torch.Tensor:
+    """A tensor sharing `a`'s memory (read-only arrays too: do not write to the result)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)  # "the given NumPy array is not writable"
+        return torch.from_numpy(a)
+
+
+def from_numpy(a: np.ndarray):
+    """A proto Tensor holding `a` (as little-endian bytes; booleans as uint8; one copy)."""
+    a = np.asarray(a)
+    if a.dtype == np.bool_:
+        a = a.astype(np.uint8)
+    little = a.dtype.newbyteorder("<")
+    code = next((c for c, dt in _DTYPES.items() if dt == little), None)
+    if code is None:
+        raise ValueError(f"no proto dtype for {a.dtype}")
+    data = np.ascontiguousarray(a, dtype=_DTYPES[code]).tobytes()
+    return pb.Tensor(dtype=code, shape=list(a.shape), data=data)
+
+
+@dataclass
+class StepResult:
+    """NumPy views (read-only, zero-copy) of one StepResponse; shapes for N envs."""
+
+    observation: np.ndarray  # [N, obs_dim] float32 (first obs of the new episode where done)
+    reward: np.ndarray  # [N] float32, pose-tracking reward r^G
+    reward_components: np.ndarray  # [N, n_components]
+    terminated: np.ndarray  # [N] bool
+    truncated: np.ndarray  # [N] bool
+    pose_error: np.ndarray  # [N] metres
+    global_error: np.ndarray  # [N] metres
+    local_features: np.ndarray  # [N, 2, local_dim]
+    global_features: np.ndarray  # [N, global_dim]
+    final_observation: np.ndarray  # [N, obs_dim], rows valid where done
+    final_local_features: np.ndarray  # [N, 2, local_dim], rows valid where done
+    final_global_features: np.ndarray  # [N, global_dim], rows valid where done
+    physics_reset: np.ndarray  # [N] bool
+    step_count: int
+
+
+def _opt(msg, name: str, like: np.ndarray | None = None) -> np.ndarray:
+    """The field's array, or an empty/zero one if the server left the tensor unset."""
+    if msg.HasField(name) and len(getattr(msg, name).shape):
+        return to_numpy(getattr(msg, name))
+    return np.zeros_like(like) if like is not None else np.zeros((0,), np.float32)
+
+
+def parse_step(msg) -> StepResult:
+    """StepResult views of a StepResponse message."""
+    obs = to_numpy(msg.observation)
+    n = obs.shape[0]
+    lf = _opt(msg, "local_features")
+    gf = _opt(msg, "global_features")
+    zeros_n = np.zeros(n, np.uint8)
+    return StepResult(
+        observation=obs,
+        reward=to_numpy(msg.reward),
+        reward_components=_opt(msg, "reward_components"),
+        terminated=_opt(msg, "terminated", zeros_n).view(np.bool_),
+        truncated=_opt(msg, "truncated", zeros_n).view(np.bool_),
+        pose_error=_opt(msg, "pose_error", np.zeros(n, np.float32)),
+        global_error=_opt(msg, "global_error", np.zeros(n, np.float32)),
+        local_features=lf,
+        global_features=gf,
+        final_observation=_opt(msg, "final_observation", obs),
+        final_local_features=_opt(msg, "final_local_features", lf),
+        final_global_features=_opt(msg, "final_global_features", gf),
+        physics_reset=_opt(msg, "physics_reset", zeros_n).view(np.bool_),
+        step_count=int(msg.step_count),
+    )
+
+
+def connect(address: str, max_message_bytes: int = MAX_MESSAGE_BYTES) -> grpc.Channel:
+    """An insecure channel to `address` (HOST:PORT) with large message limits."""
+    opts = [
+        ("grpc.max_send_message_length", max_message_bytes),
+        ("grpc.max_receive_message_length", max_message_bytes),
+    ]
+    return grpc.insecure_channel(address, options=opts)
+
+
+class RolloutClient:
+    """The service's RPCs on one channel (plain calls, messages in and out)."""
+
+    def __init__(self, address: str, timeout_s: float = 600.0):
+        self.address = address
+        self.channel = connect(address)
+        self.stub = pb_grpc.RolloutStub(self.channel)
+        self.timeout_s = timeout_s
+
+    def wait_ready(self, timeout_s: float) -> None:
+        """Block until the channel is connected (grpc.FutureTimeoutError after timeout_s)."""
+        grpc.channel_ready_future(self.channel).result(timeout=timeout_s)
+
+    def server_info(self):
+        return self.stub.GetServerInfo(pb.GetServerInfoRequest(), timeout=self.timeout_s)
+
+    def create_session(self, config) -> Session:
+        """A Session for SessionConfig `config`."""
+        resp = self.stub.CreateSession(
+            pb.CreateSessionRequest(config=config), timeout=self.timeout_s
+        )
+        return Session(self, resp.spec)
+
+    def query_dynamics(self, model: str, q: np.ndarray, qd: np.ndarray | None = None):
+        """Body positions (and dynamics) of states q [n, nq]; returns the response message."""
+        q = np.asarray(q, np.float64)
+        req = pb.QueryDynamicsRequest(model=model, q=from_numpy(q))
+        if qd is not None:
+            req.qd.CopyFrom(from_numpy(np.asarray(qd, np.float64)))
+        return self.stub.QueryDynamics(req, timeout=self.timeout_s)
+
+    def close(self) -> None:
+        self.channel.close()
+
+
+class Session:
+    """One server session: its spec, and reset/step returning zero-copy StepResult views."""
+
+    def __init__(self, client: RolloutClient, spec):
+        self.client = client
+        self.spec = spec
+        self.id = spec.session_id
+        self.num_envs = int(spec.num_envs)
+        self.obs_dim = int(np.prod(spec.observation.shape))
+        self.act_dim = int(np.prod(spec.action.shape))
+        self.local_dim = int(np.prod(spec.local_features.shape)) if spec.local_features.shape else 0
+        self.global_dim = (
+            int(np.prod(spec.global_features.shape)) if spec.global_features.shape else 0
+        )
+        self.closed = False
+
+    def reset(self, env_ids: list[int] | None = None) -> StepResult:
+        """Reset all envs (or `env_ids`) with reference state initialisation."""
+        req = pb.ResetRequest(session_id=self.id, env_ids=list(env_ids or []))
+        return parse_step(self.client.stub.Reset(req, timeout=self.client.timeout_s))
+
+    def step(self, actions: np.ndarray) -> StepResult:
+        """One control step; `actions` [num_envs, act_dim] in [-1, 1] (sent as float32)."""
+        a = np.ascontiguousarray(actions, dtype="<f4")
+        if a.shape != (self.num_envs, self.act_dim):
+            want = (self.num_envs, self.act_dim)
+            raise ValueError(f"actions of shape {a.shape}, expected {want}")
+        req = pb.StepRequest(session_id=self.id, actions=from_numpy(a))
+        return parse_step(self.client.stub.Step(req, timeout=self.client.timeout_s))
+
+    def sample_reference(self, n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+        """(local_pairs [n, 2, local_dim], global_windows [n, global_dim]) reference samples.
+
+        `seed` != 0 makes the draw a function of the seed alone (0 = session stream)."""
+        req = pb.SampleReferenceRequest(session_id=self.id, num_samples=n, seed=seed)
+        resp = self.client.stub.SampleReference(req, timeout=self.client.timeout_s)
+        gw = _opt(resp, "global_windows")
+        return to_numpy(resp.local_pairs), gw
+
+    def query_reference(self, clip: int, times: list[float]):
+        """The reference of clip `clip` at `times` (s): the QueryReferenceResponse message."""
+        req = pb.QueryReferenceRequest(session_id=self.id, clip=clip, times=list(times))
+        return self.client.stub.QueryReference(req, timeout=self.client.timeout_s)
+
+    def close(self) -> None:
+        """Close the session on the server (idempotent; errors of a gone server ignored)."""
+        if self.closed:
+            return
+        self.closed = True
+        try:
+            self.client.stub.CloseSession(pb.CloseSessionRequest(session_id=self.id), timeout=10)
+        except grpc.RpcError:
+            pass

@@ -1,0 +1,176 @@
+"""Start the project's rollout server on a free loopback port, wait until it answers, stop it.
+
+``ServerProcess`` launches ``target/release/server`` (built by ``cargo build --release
+--workspace``) bound to 127.0.0.1 on a port picked free by the OS, polls GetServerInfo until
+the service answers, and stops the process (SIGTERM, then SIGKILL after a grace period) when
+``stop`` is called, at interpreter exit (atexit), on SIGTERM/SIGINT/SIGHUP, and, through
+PR_SET_PDEATHSIG on Linux, even when the Python process is killed outright.
+"""
+
+from __future__ import annotations
+
+import atexit
+import contextlib
+import ctypes
+import os
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+REPO_ROOT = Path(__file__).resolve().parent.parent
+DEFAULT_BINARY = REPO_ROOT / "target" / "release" / "server"
+
+#: Command-line arguments of the server; {addr} is replaced by HOST:PORT, {threads} by the
+#: physics thread count.
+ARGS_TEMPLATE = ["--addr", "{addr}", "--threads", "{threads}"]
+
+
+def free_port(host: str = "127.0.0.1") -> int:
+    """A TCP port on `host` that was free a moment ago (bound to port 0 and released)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind((host, 0))
+        return int(s.getsockname()[1])
+
+
+def _die_with_parent() -> None:  # runs in the child between fork and exec
+    try:
+        libc = ctypes.CDLL("libc.so.6", use_errno=True)
+        libc.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except OSError:
+        pass
+
+
+class ServerProcess:
+    """A server child process on 127.0.0.1:<free port>. Use as a context manager or call
+    ``start`` / ``stop``. ``address`` is the HOST:PORT to connect to."""
+
+    _live: list[ServerProcess] = []
+    _handlers_installed = False
+
+    def __init__(
+        self,
+        binary: str | Path = DEFAULT_BINARY,
+        threads: int = 0,
+        extra_args: list[str] | None = None,
+        startup_timeout_s: float = 60.0,
+    ):
+        """`threads`: physics threads (0 = the server's default, all cores)."""
+        self.binary = Path(binary)
+        if not self.binary.is_absolute():
+            self.binary = REPO_ROOT / self.binary
+        self.threads = threads
+        self.extra_args = list(extra_args or [])
+        self.startup_timeout_s = startup_timeout_s
+        self.proc: subprocess.Popen | None = None
+        self.address = ""
+        self.log_path: Path | None = None
+
+    def start(self) -> str:
+        """Launch the server and wait until GetServerInfo answers; returns the address."""
+        if not self.binary.is_file():
+            raise FileNotFoundError(
+                f"server binary {self.binary} not found: build it with "
+                "`cargo build --release --workspace` (or `make build`), or pass --server HOST:PORT"
+            )
+        self.address = f"127.0.0.1:{free_port()}"
+        args = [
+            a.format(addr=self.address, threads=self.threads)
+            for a in ARGS_TEMPLATE
+            if not (self.threads == 0 and a in ("--threads", "{threads}"))
+        ]
+        fd, log = tempfile.mkstemp(prefix="rollout-server-", suffix=".log")
+        self.log_path = Path(log)
+        self.proc = subprocess.Popen(
+            [str(self.binary), *args, *self.extra_args],
+            stdout=fd,
+            stderr=subprocess.STDOUT,
+            stdin=subprocess.DEVNULL,
+            preexec_fn=_die_with_parent if sys.platform.startswith("linux") else None,
+        )
+        os.close(fd)
+        ServerProcess._live.append(self)
+        self._install_handlers()
+        self._wait_ready()
+        return self.address
+
+    def _wait_ready(self) -> None:
+        from py_client.client import RolloutClient, grpc
+
+        deadline = time.monotonic() + self.startup_timeout_s
+        client = RolloutClient(self.address, timeout_s=2.0)
+        try:
+            while True:
+                if self.proc.poll() is not None:
+                    raise RuntimeError(
+                        f"server exited with code {self.proc.returncode} at start-up:\n"
+                        f"{self.log_tail()}"
+                    )
+                try:
+                    client.server_info()
+                    return
+                except grpc.RpcError:
+                    if time.monotonic() > deadline:
+                        self.stop()
+                        raise TimeoutError(
+                            f"server at {self.address} did not answer within "
+                            f"{self.startup_timeout_s:.0f} s:\n{self.log_tail()}"
+                        ) from None
+                    time.sleep(0.1)
+        finally:
+            client.close()
+
+    def log_tail(self, n: int = 40) -> str:
+        """The last `n` lines of the server's output."""
+        if not self.log_path or not self.log_path.is_file():
+            return ""
+        return "\n".join(self.log_path.read_text(errors="replace").splitlines()[-n:])
+
+    def stop(self, grace_s: float = 5.0) -> None:
+        """Stop the server: SIGTERM, then SIGKILL after `grace_s` seconds. Idempotent."""
+        proc, self.proc = self.proc, None
+        if proc is not None and proc.poll() is None:
+            proc.terminate()
+            try:
+                proc.wait(timeout=grace_s)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+        if self in ServerProcess._live:
+            ServerProcess._live.remove(self)
+        if self.log_path is not None:
+            with contextlib.suppress(OSError):
+                self.log_path.unlink()
+            self.log_path = None
+
+    def __enter__(self) -> ServerProcess:
+        self.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+    @classmethod
+    def _stop_all(cls) -> None:
+        for s in list(cls._live):
+            s.stop()
+
+    @classmethod
+    def _install_handlers(cls) -> None:
+        if cls._handlers_installed:
+            return
+        cls._handlers_installed = True
+        atexit.register(cls._stop_all)
+
+        def handler(signum, frame):
+            cls._stop_all()
+            raise SystemExit(128 + signum)
+
+        for sig in (signal.SIGTERM, signal.SIGHUP):
+            with contextlib.suppress(ValueError, OSError):  # not the main thread
+                if signal.getsignal(sig) in (signal.SIG_DFL, None):
+                    signal.signal(sig, handler)
+        # SIGINT raises KeyboardInterrupt, which unwinds to `with`/atexit: nothing to add.

@@ -1,0 +1,638 @@
+"""Train a humanoid to imitate mocap with PPO and one of three discriminator algorithms.
+
+    python py_client/train.py --algo amp|adaptive|hier [--dataset NAME] [--iterations N]
+        [--config configs/default.yaml] [--set section.field=value ...] [--server HOST:PORT]
+        [--resume RUN_DIR_OR_CHECKPOINT]
+
+Without --server the script starts target/release/server on a free loopback port and stops
+it at exit. Every config field is listed by ``--help`` (and in py_client/README.md).
+
+One iteration, in the order of this file:
+  1. env      (re)create the session when due (seeded from (seed, iteration); see below)
+  2. rollout  T steps of all envs with the stochastic policy; features, pose errors
+  3. reward   r = algorithm's mix of the pose-tracking reward r^G and the style reward,
+              computed with the discriminator as it was before this iteration's update
+  4. GAE      advantages, terminations and truncations handled separately
+  5. PPO      clipped-surrogate epochs over minibatches
+  6. disc     discriminator steps on rollout + replay samples against reference samples
+  7. log      TensorBoard scalars, metrics.jsonl, progress bar; periodic evaluation
+  8. save     versioned checkpoint every ``checkpoint_every`` iterations
+
+Exact resume: the envs' physical state cannot be read back from the server, so the training
+session is re-created with a seed derived from (seed, iteration) at every checkpoint
+boundary (an episode boundary for all envs; each rollout's end is a bootstrap point anyway).
+A run resumed from the checkpoint at iteration k therefore replays iteration k exactly as
+the uninterrupted run did: same session seed, same networks, optimisers, normalisers,
+replay buffer and RNG states.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import random
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from py_client import checkpoint as ckpt  # noqa: E402
+from py_client.client import RolloutClient, as_torch, pb  # noqa: E402
+from py_client.config import (  # noqa: E402
+    REPO_ROOT,
+    Config,
+    add_config_arguments,
+    config_from_args,
+    from_dict,
+    to_dict,
+)
+from py_client.discriminators import Discriminator, make_discriminator  # noqa: E402
+from py_client.discriminators.base import mean_stats  # noqa: E402
+from py_client.normalizer import RunningNormalizer  # noqa: E402
+from py_client.ppo import PPO, Batch, compute_gae, lr_factor  # noqa: E402
+from py_client.replay import ReplayBuffer  # noqa: E402
+from py_client.server_process import ServerProcess  # noqa: E402
+from py_client.vec_env import RolloutVecEnv  # noqa: E402
+
+#: The server's default pose-tracking reward weights and scales (crates/server reward.rs),
+#: the base that ``env.reward`` overrides are applied to.
+DEFAULT_REWARD = {
+    "pose": 0.5,
+    "velocity": 0.1,
+    "end_effector": 0.15,
+    "root": 0.25,
+    "pose_scale": 0.25,
+    "velocity_scale": 0.01,
+    "end_effector_scale": 10.0,
+    "root_scale": 5.0,
+}
+
+#: An episode fails when the mean global body position error exceeds this (m).
+SUCCESS_THRESHOLD_M = 0.5
+
+
+def derived_seed(*parts: int) -> int:
+    """A nonzero 63-bit seed that is a fixed function of the integer `parts`."""
+    s = int(np.random.SeedSequence([int(p) & 0xFFFFFFFF for p in parts]).generate_state(2)[0])
+    return s or 1
+
+
+# ============================================================================================
+# 1. Config
+# ============================================================================================
+
+
+def parse_args(argv: list[str] | None) -> tuple[Config, argparse.Namespace, dict | None]:
+    """(config, parsed arguments, checkpoint to resume from or None)."""
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument(
+        "--resume", type=Path, default=None, help="run directory or checkpoint to continue"
+    )
+    add_config_arguments(parser)
+    args = parser.parse_args(argv)
+    state = None
+    if args.resume is not None:
+        state = ckpt.load(args.resume)
+        cfg = config_from_args(args, base=from_dict(state["config"]))
+    else:
+        cfg = config_from_args(args)
+    return cfg, args, state
+
+
+def git_revision() -> str:
+    """`git describe`-like revision of the checkout: commit hash, '+dirty' if modified."""
+    try:
+        rev = subprocess.run(
+            ["git", "rev-parse", "HEAD"], cwd=REPO_ROOT, capture_output=True, text=True
+        ).stdout.strip()
+        dirty = subprocess.run(
+            ["git", "status", "--porcelain", "--untracked-files=no"],
+            cwd=REPO_ROOT,
+            capture_output=True,
+            text=True,
+        ).stdout.strip()
+        return (rev or "unknown") + ("+dirty" if dirty else "")
+    except OSError:
+        return "unknown"
+
+
+def make_run_dir(cfg: Config) -> Path:
+    """Create the run directory (config.yaml and git.txt written by the caller)."""
+    if cfg.run_dir:
+        path = Path(cfg.run_dir)
+    else:
+        stamp = time.strftime("%Y%m%d-%H%M%S")
+        path = REPO_ROOT / "runs" / f"{cfg.algo}_{cfg.env.dataset or 'default'}_s{cfg.seed}_{stamp}"
+    path.mkdir(parents=True, exist_ok=True)
+    return path
+
+
+def seed_everything(seed: int) -> torch.Generator:
+    """Seed Python, NumPy and PyTorch; returns the generator of the action noise."""
+    random.seed(seed)
+    np.random.seed(seed % 2**32)
+    torch.manual_seed(seed)
+    gen = torch.Generator()
+    gen.manual_seed(derived_seed(seed, 1))
+    return gen
+
+
+# ============================================================================================
+# 2. Env
+# ============================================================================================
+
+
+def session_config(cfg: Config, seed: int, evaluation: bool = False):
+    """The SessionConfig message of the training (or evaluation) session."""
+    e = cfg.env
+    msg = pb.SessionConfig(
+        model=e.model,
+        dataset=e.dataset,
+        num_envs=cfg.eval_envs if evaluation else e.num_envs,
+        control_hz=e.control_hz,
+        substeps=e.substeps,
+        episode_length=cfg.eval_steps if evaluation else e.episode_length,
+        seed=seed,
+        contact_allowed_bodies=list(e.contact_allowed_bodies),
+        enable_termination=False if evaluation else e.enable_termination,
+        rsi_start_at_zero_prob=1.0 if evaluation else e.rsi_start_at_zero_prob,
+        reference_frames_in_obs=e.reference_frames_in_obs,
+        global_window=cfg.hier.window,
+    )
+    if e.reward:
+        unknown = set(e.reward) - set(DEFAULT_REWARD)
+        if unknown:
+            raise ValueError(f"env.reward: unknown keys {sorted(unknown)}")
+        msg.reward.CopyFrom(pb.RewardWeights(**{**DEFAULT_REWARD, **e.reward}))
+    return msg
+
+
+def connect_server(cfg: Config) -> tuple[RolloutClient, ServerProcess | None]:
+    """A client of ``cfg.server``, or of a server process started here."""
+    proc = None
+    address = cfg.server
+    if not address:
+        proc = ServerProcess(cfg.server_binary, threads=cfg.env.server_threads)
+        address = proc.start()
+    client = RolloutClient(address)
+    client.wait_ready(30.0)
+    return client, proc
+
+
+# ============================================================================================
+# 3. Networks
+# ============================================================================================
+
+
+@dataclass
+class Learner:
+    """Everything that learns or is updated from data, and is checkpointed."""
+
+    ppo: PPO
+    obs_norm: RunningNormalizer
+    disc: Discriminator
+    replay: ReplayBuffer
+    gen: torch.Generator  # action noise
+    rng: np.random.Generator  # minibatch permutations and replay sampling
+
+
+def build_learner(cfg: Config, env: RolloutVecEnv) -> Learner:
+    """Networks for the session's observation, action and feature sizes."""
+    gen = seed_everything(cfg.seed)
+    obs_dim = env.single_observation_space.shape[0]
+    act_dim = env.single_action_space.shape[0]
+    ppo = PPO(obs_dim, act_dim, cfg.ppo)
+    obs_norm = RunningNormalizer(
+        obs_dim, clip=cfg.ppo.obs_clip, max_samples=cfg.ppo.obs_norm_max_samples
+    )
+    disc = make_discriminator(cfg, env.local_dim, env.global_dim)
+    return Learner(
+        ppo=ppo,
+        obs_norm=obs_norm,
+        disc=disc,
+        replay=ReplayBuffer(cfg.disc.replay_size),
+        gen=gen,
+        rng=np.random.default_rng(derived_seed(cfg.seed, 2)),
+    )
+
+
+# ============================================================================================
+# 4. Rollout
+# ============================================================================================
+
+
+@dataclass
+class Rollout:
+    """T steps of N envs (tensors [T, N, ...]) and per-episode results that ended in it."""
+
+    obs: torch.Tensor
+    actions: torch.Tensor
+    logp: torch.Tensor
+    values: torch.Tensor
+    next_values: torch.Tensor
+    reward_task: torch.Tensor
+    reward_components: torch.Tensor
+    terminated: torch.Tensor
+    truncated: torch.Tensor
+    pose_error: torch.Tensor
+    global_error: torch.Tensor
+    features: dict  # "local" [T*N, 2*local_dim], "global" [T*N, global_dim]
+    episodes: dict  # lists over episodes that ended: length, success, terminated
+
+
+class EpisodeTracker:
+    """Per-env running episode length and max global error (for the success rate)."""
+
+    def __init__(self, n: int):
+        self.length = np.zeros(n, np.int64)
+        self.max_err = np.zeros(n, np.float64)
+
+    def step(self, global_error: np.ndarray, terminated: np.ndarray, done: np.ndarray) -> dict:
+        self.length += 1
+        self.max_err = np.maximum(self.max_err, global_error)
+        ended = {
+            "length": self.length[done].tolist(),
+            "success": (self.max_err[done] <= SUCCESS_THRESHOLD_M).tolist(),
+            "terminated": terminated[done].tolist(),
+        }
+        self.length[done] = 0
+        self.max_err[done] = 0.0
+        return ended
+
+
+@torch.no_grad()
+def collect_rollout(
+    env: RolloutVecEnv, learner: Learner, obs: np.ndarray, tracker: EpisodeTracker, cfg: Config
+) -> tuple[Rollout, np.ndarray]:
+    """Run ``ppo.steps_per_iter`` steps from `obs`; returns the rollout and the last obs."""
+    T, N = cfg.ppo.steps_per_iter, env.num_envs
+    ppo, norm = learner.ppo, learner.obs_norm
+    keys = learner.disc.feature_keys
+    buf: dict[str, list] = {k: [] for k in Rollout.__dataclass_fields__ if k != "episodes"}
+    feats: dict[str, list] = {k: [] for k in keys}
+    episodes: dict[str, list] = {"length": [], "success": [], "terminated": []}
+    for _ in range(T):
+        raw = torch.from_numpy(np.array(obs, dtype=np.float32))
+        norm.update(raw)
+        x = norm(raw)
+        action, logp, value = ppo.act(x, learner.gen)
+        obs_next, reward, term, trunc, info = env.step(action.numpy())
+        done = term | trunc
+        next_value = torch.zeros(N)
+        if done.any():
+            idx = np.flatnonzero(done)
+            final = as_torch(info["final_obs"][idx]).float()
+            next_value[idx] = ppo.critic(norm(final))
+        if "local" in keys:
+            lf = np.where(done[:, None, None], info["final_local_features"], info["local_features"])
+            feats["local"].append(torch.from_numpy(lf.reshape(N, -1).astype(np.float32)))
+        if "global" in keys:
+            gf = np.where(done[:, None], info["final_global_features"], info["global_features"])
+            feats["global"].append(torch.from_numpy(gf.astype(np.float32)))
+        for k, v in tracker.step(info["global_error"], term, done).items():
+            episodes[k] += v
+        buf["obs"].append(x)
+        buf["actions"].append(action)
+        buf["logp"].append(logp)
+        buf["values"].append(value)
+        buf["next_values"].append(next_value)
+        buf["reward_task"].append(torch.from_numpy(np.array(reward, dtype=np.float32)))
+        buf["reward_components"].append(torch.tensor(np.array(info["reward_components"])))
+        buf["terminated"].append(torch.from_numpy(term.copy()))
+        buf["truncated"].append(torch.from_numpy(trunc.copy()))
+        buf["pose_error"].append(torch.from_numpy(np.array(info["pose_error"])))
+        buf["global_error"].append(torch.from_numpy(np.array(info["global_error"])))
+        obs = obs_next
+    last_value = ppo.critic(norm(torch.from_numpy(np.array(obs, dtype=np.float32))))
+    out = {k: torch.stack(v) for k, v in buf.items()}
+    # Where an episode did not end, the next state's value is V of the next step's obs.
+    following = torch.cat([out["values"][1:], last_value[None]])
+    ended = out["terminated"] | out["truncated"]
+    out["next_values"] = torch.where(ended, out["next_values"], following)
+    rollout = Rollout(
+        **out, features={k: torch.cat(v) for k, v in feats.items()}, episodes=episodes
+    )
+    return rollout, obs
+
+
+# ============================================================================================
+# 5. Advantage estimation
+# ============================================================================================
+
+
+def estimate_advantages(rollout: Rollout, reward: torch.Tensor, cfg: Config) -> Batch:
+    """GAE on the total reward; the rollout flattened to [T*N, ...] for the update."""
+    adv, ret = compute_gae(
+        reward,
+        rollout.values,
+        rollout.next_values,
+        rollout.terminated,
+        rollout.truncated,
+        cfg.ppo.gamma,
+        cfg.ppo.lam,
+    )
+    flat = lambda t: t.reshape(-1, *t.shape[2:])  # noqa: E731
+    return Batch(
+        obs=flat(rollout.obs),
+        actions=flat(rollout.actions),
+        logp=flat(rollout.logp),
+        values=flat(rollout.values),
+        advantages=flat(adv),
+        returns=flat(ret),
+    )
+
+
+# ============================================================================================
+# 6. Discriminator update
+# ============================================================================================
+
+
+def disc_update(
+    env: RolloutVecEnv, learner: Learner, rollout: Rollout, cfg: Config, iteration: int
+) -> dict[str, float]:
+    """``disc.epochs`` passes over the rollout's policy samples (part replaced by replay
+    samples) against as many fresh reference samples; then the rollout enters the replay."""
+    dc, disc = cfg.disc, learner.disc
+    policy = rollout.features
+    m = next(iter(policy.values())).shape[0]
+    mb = min(dc.minibatch_size, m)
+    steps_per_epoch = max(1, m // mb)
+    n_ref = dc.epochs * steps_per_epoch * mb
+    local, glob = env.sample_reference(n_ref, seed=derived_seed(cfg.seed, iteration, 3))
+    reference = {"local": torch.from_numpy(local.reshape(n_ref, -1).astype(np.float32))}
+    if "global" in disc.feature_keys:
+        reference["global"] = torch.from_numpy(np.array(glob, dtype=np.float32))
+    disc.update_normalizers(policy, reference)
+    history = []
+    k = 0
+    for _ in range(dc.epochs):
+        perm = torch.from_numpy(learner.rng.permutation(m))
+        for j in range(steps_per_epoch):
+            idx = perm[j * mb : (j + 1) * mb]
+            n_replay = int(round(mb * dc.replay_fraction)) if len(learner.replay) >= mb else 0
+            pol = {key: v[idx[: mb - n_replay]] for key, v in policy.items()}
+            if n_replay:
+                old = learner.replay.sample(n_replay, learner.rng)
+                pol = {key: torch.cat([pol[key], old[key]]) for key in pol}
+            ref = {key: v[k * mb : (k + 1) * mb] for key, v in reference.items()}
+            k += 1
+            history.append(disc.step(pol, ref))
+    learner.replay.add(policy)
+    return mean_stats(history)
+
+
+# ============================================================================================
+# 7. Logging and evaluation
+# ============================================================================================
+
+
+class Logger:
+    """TensorBoard scalars plus one JSON line per iteration in <run>/metrics.jsonl."""
+
+    def __init__(self, run_dir: Path, start_iteration: int):
+        from torch.utils.tensorboard import SummaryWriter
+
+        self.tb = SummaryWriter(str(run_dir / "tb"))
+        self.run_dir = run_dir
+        for name in ("metrics.jsonl", "eval.jsonl"):  # drop lines past a resumed checkpoint
+            path = run_dir / name
+            if path.is_file():
+                keep = [
+                    line
+                    for line in path.read_text().splitlines()
+                    if line.strip() and json.loads(line)["iteration"] <= start_iteration
+                ]
+                path.write_text("".join(line + "\n" for line in keep))
+
+    def write(self, name: str, iteration: int, step: int, scalars: dict[str, float]) -> None:
+        for key, value in scalars.items():
+            if value is not None and math.isfinite(value):
+                self.tb.add_scalar(key, value, iteration)
+        with open(self.run_dir / name, "a") as f:
+            f.write(json.dumps({"iteration": iteration, "global_step": step, **scalars}) + "\n")
+
+    def close(self) -> None:
+        self.tb.close()
+
+
+def rollout_scalars(rollout: Rollout, reward_parts: dict, total: torch.Tensor, names) -> dict:
+    """Reward components, tracking errors and episode statistics of one rollout."""
+    ep = rollout.episodes
+    out = {
+        "reward/total": float(total.mean()),
+        "tracking/pose_error": float(rollout.pose_error.mean()),
+        "tracking/global_error": float(rollout.global_error.mean()),
+        "tracking/success_rate": float(np.mean(ep["success"])) if ep["success"] else None,
+        "episode/length": float(np.mean(ep["length"])) if ep["length"] else None,
+        "episode/termination_rate": float(np.mean(ep["terminated"])) if ep["terminated"] else None,
+        "episode/count": float(len(ep["length"])),
+    }
+    for key, value in reward_parts.items():
+        out[f"reward/{key}"] = float(value.mean())
+    comps = rollout.reward_components
+    for i, name in enumerate(names):
+        if comps.ndim == 3 and i < comps.shape[-1]:
+            out[f"reward/component_{name}"] = float(comps[..., i].mean())
+    return out
+
+
+# ============================================================================================
+# 8. Checkpoint
+# ============================================================================================
+
+
+def checkpoint_state(learner: Learner, cfg: Config, iteration: int, step: int, wall: float):
+    """The checkpoint dict (see checkpoint.py)."""
+    return {
+        "iteration": iteration,
+        "global_step": step,
+        "config": to_dict(cfg),
+        "git": git_revision(),
+        "ppo": learner.ppo.state_dict(),
+        "obs_norm": learner.obs_norm.state_dict(),
+        "disc": learner.disc.state_dict(),
+        "disc_optim": learner.disc.optim_state_dict(),
+        "replay": learner.replay.state_dict(),
+        "rng": {
+            "python": random.getstate(),
+            "numpy_global": np.random.get_state(),
+            "numpy": learner.rng.bit_generator.state,
+            "torch": torch.get_rng_state(),
+            "action_noise": learner.gen.get_state(),
+        },
+        "wall_time_s": wall,
+    }
+
+
+def restore(learner: Learner, state: dict) -> None:
+    """Load a checkpoint dict into `learner` (networks, optimisers, buffers, RNGs)."""
+    learner.ppo.load_state_dict(state["ppo"])
+    learner.obs_norm.load_state_dict(state["obs_norm"])
+    learner.disc.load_state_dict(state["disc"])
+    learner.disc.load_optim_state_dict(state["disc_optim"])
+    learner.replay.load_state_dict(state["replay"])
+    rng = state["rng"]
+    random.setstate(rng["python"])
+    np.random.set_state(rng["numpy_global"])
+    learner.rng.bit_generator.state = rng["numpy"]
+    torch.set_rng_state(rng["torch"])
+    learner.gen.set_state(rng["action_noise"])
+
+
+# ============================================================================================
+# The loop
+# ============================================================================================
+
+
+def train(cfg: Config, client: RolloutClient, run_dir: Path, resume: dict | None) -> dict:
+    """Run iterations until ``cfg.iterations`` (or the time budget); returns the last
+    iteration's scalars (with the last evaluation's under 'eval/...')."""
+    from py_client.evaluate import run_evaluation
+
+    torch.set_num_threads(cfg.torch_threads)
+    start = int(resume["iteration"]) if resume else 0
+    step = int(resume["global_step"]) if resume else 0
+    wall_before = float(resume["wall_time_s"]) if resume else 0.0
+
+    env = RolloutVecEnv(client, session_config(cfg, derived_seed(cfg.seed, start, 0)))
+    learner = build_learner(cfg, env)
+    if resume:
+        restore(learner, resume)
+    component_names = list(env.spec.reward_components.column_names)
+    obs, _ = env.reset()
+    tracker = EpisodeTracker(env.num_envs)
+    logger = Logger(run_dir, start)
+    bar = None
+    if cfg.progress:
+        from tqdm import tqdm
+
+        bar = tqdm(
+            total=cfg.iterations, initial=start, desc=cfg.algo, unit="it", dynamic_ncols=True
+        )
+    t0 = time.monotonic()
+    last: dict = {}
+    last_eval: dict = {}
+    iteration = start
+    try:
+        while iteration < cfg.iterations:
+            if cfg.time_budget_s and wall_before + time.monotonic() - t0 >= cfg.time_budget_s:
+                break
+            # 1. env: a fresh session at every checkpoint boundary (exact resume).
+            if iteration != start and iteration % cfg.checkpoint_every == 0:
+                env.close()
+                env = RolloutVecEnv(
+                    client, session_config(cfg, derived_seed(cfg.seed, iteration, 0))
+                )
+                obs, _ = env.reset()
+                tracker = EpisodeTracker(env.num_envs)
+            lr = lr_factor(cfg.ppo.lr_schedule, iteration, cfg.iterations, cfg.ppo.lr_min_factor)
+            learner.ppo.set_lr_factor(lr)
+
+            # 2. rollout
+            tc = time.monotonic()
+            rollout, obs = collect_rollout(env, learner, obs, tracker, cfg)
+            collect_s = time.monotonic() - tc
+            tl = time.monotonic()
+
+            # 3. reward (discriminator before its update)
+            shape = rollout.reward_task.shape
+            feats = rollout.features
+            total, parts = learner.disc.total_reward(rollout.reward_task.reshape(-1), feats)
+            total = total.reshape(shape)
+            algo_stats = learner.disc.end_iteration()
+
+            # 4. advantages, 5. PPO update
+            batch = estimate_advantages(rollout, total, cfg)
+            ppo_stats = learner.ppo.update(batch, learner.rng)
+
+            # 6. discriminator update
+            disc_stats = disc_update(env, learner, rollout, cfg, iteration)
+            learn_s = time.monotonic() - tl
+
+            iteration += 1
+            n_steps = shape[0] * shape[1]
+            step += n_steps
+
+            # 7. logging
+            scalars = rollout_scalars(rollout, parts, total, component_names)
+            scalars.update({f"ppo/{k}": v for k, v in ppo_stats.items()})
+            scalars.update({f"disc/{k}": v for k, v in disc_stats.items()})
+            prefix = {"amp": "amp", "adaptive": "adaptive", "hier": "hier"}[cfg.algo]
+            scalars.update({f"{prefix}/{k}": v for k, v in algo_stats.items()})
+            scalars.update(
+                {
+                    "perf/steps_per_s": n_steps / (collect_s + learn_s),
+                    "perf/collect_steps_per_s": n_steps / collect_s,
+                    "perf/collect_s": collect_s,
+                    "perf/learn_s": learn_s,
+                    "perf/wall_time_s": wall_before + time.monotonic() - t0,
+                    "ppo/lr_factor": lr,
+                }
+            )
+            logger.write("metrics.jsonl", iteration, step, scalars)
+            last = scalars
+            is_last = iteration >= cfg.iterations or (
+                cfg.time_budget_s and wall_before + time.monotonic() - t0 >= cfg.time_budget_s
+            )
+            if cfg.eval_every and (iteration % cfg.eval_every == 0 or is_last):
+                res = run_evaluation(client, cfg, learner.ppo, learner.obs_norm)
+                last_eval = {f"eval/{k}": v for k, v in res.summary().items()}
+                logger.write("eval.jsonl", iteration, step, last_eval)
+            if bar is not None:
+                bar.update(1)
+                bar.set_postfix(
+                    sps=f"{scalars['perf/steps_per_s']:.0f}",
+                    collect=f"{collect_s:.2f}s",
+                    learn=f"{learn_s:.2f}s",
+                    pose_err=f"{scalars['tracking/pose_error']:.3f}m",
+                    eval_err=f"{last_eval.get('eval/pose_error', float('nan')):.3f}m",
+                )
+
+            # 8. checkpoint
+            if iteration % cfg.checkpoint_every == 0 or is_last:
+                wall = wall_before + time.monotonic() - t0
+                state = checkpoint_state(learner, cfg, iteration, step, wall)
+                ckpt.save(ckpt.checkpoint_path(run_dir, iteration), state, cfg.keep_checkpoints)
+    finally:
+        if bar is not None:
+            bar.close()
+        logger.close()
+        env.close()
+    return {**last, **last_eval, "iteration": iteration, "global_step": step}
+
+
+def main(argv: list[str] | None = None) -> int:
+    cfg, args, resume = parse_args(argv)
+    if resume is not None:
+        run_dir = Path(cfg.run_dir) if cfg.run_dir else ckpt.run_dir_of(args.resume)
+    else:
+        run_dir = make_run_dir(cfg)
+    import yaml
+
+    (run_dir / "config.yaml").write_text(yaml.safe_dump(to_dict(cfg), sort_keys=False))
+    with open(run_dir / "git.txt", "a") as f:
+        f.write(f"{time.strftime('%Y-%m-%dT%H:%M:%S')} {git_revision()}\n")
+    print(f"run directory: {run_dir}", file=sys.stderr)
+    client, proc = connect_server(cfg)
+    try:
+        result = train(cfg, client, run_dir, resume)
+    finally:
+        client.close()
+        if proc is not None:
+            proc.stop()
+    summary = {k: result[k] for k in sorted(result) if k.startswith(("eval/", "tracking/"))}
+    print(json.dumps({"run_dir": str(run_dir), "iteration": result["iteration"], **summary}))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
