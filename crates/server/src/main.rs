@@ -1,9 +1,178 @@
-//! The gRPC rollout service. Not built yet: see the README's status section.
+//! `server`: the gRPC rollout service (`cargo run --release -p server`).
+//!
+//! Serves the embedded default humanoid and the default dataset on 127.0.0.1:50051 unless told
+//! otherwise; prints `listening on ADDR` once bound (and writes ADDR to `--port-file`), and
+//! shuts down gracefully on SIGINT or SIGTERM.
 
-fn main() {
-    eprintln!(
-        "server: the gRPC rollout service is not implemented yet; \
-         `make train` runs the dynamics demo (`sim-demo`) instead"
-    );
-    std::process::exit(2);
+use clap::Parser;
+use server::registry::Limits;
+use server::ServerConfig;
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Duration;
+use tracing::{error, info};
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "server",
+    version,
+    about = "gRPC rollout server for AMP training"
+)]
+struct Cli {
+    /// Address to serve on (port 0 = any free port).
+    #[arg(long, default_value = "127.0.0.1:50051")]
+    addr: SocketAddr,
+    /// Physics threads (default: the number of cores).
+    #[arg(long)]
+    threads: Option<usize>,
+    /// MJCF model file (default: the embedded models/amp_humanoid.xml).
+    #[arg(long)]
+    model: Option<PathBuf>,
+    /// Motion dataset manifest (default: the motion crate's default clip).
+    #[arg(long)]
+    dataset: Option<PathBuf>,
+    /// Most envs in one session.
+    #[arg(long, default_value_t = 4096)]
+    max_envs: u32,
+    /// Most sessions at once.
+    #[arg(long, default_value_t = 16)]
+    max_sessions: u32,
+    /// Most envs of all sessions together.
+    #[arg(long, default_value_t = 16384)]
+    max_total_envs: u32,
+    /// Seconds after which an unused session is closed.
+    #[arg(long, default_value_t = 300.0)]
+    idle_timeout: f64,
+    /// Largest message in or out (MiB); sized for 4096 envs with reference frames.
+    #[arg(long, default_value_t = 128)]
+    max_message_mib: usize,
+    /// Seconds that requests in flight get after SIGINT/SIGTERM.
+    #[arg(long, default_value_t = 10.0)]
+    shutdown_timeout: f64,
+    /// Writes the bound address (HOST:PORT) to this file once listening.
+    #[arg(long)]
+    port_file: Option<PathBuf>,
+    /// Log level: error, warn, info, debug or trace.
+    #[arg(long, default_value = "info")]
+    log_level: tracing::Level,
+    /// Logs as JSON-like key=value lines without colours (default: colours on a terminal).
+    #[arg(long)]
+    no_ansi: bool,
+}
+
+fn seconds(name: &str, v: f64) -> Result<Duration, String> {
+    if v.is_finite() && v > 0.0 {
+        Ok(Duration::from_secs_f64(v))
+    } else {
+        Err(format!(
+            "--{name} must be a positive number of seconds, got {v}"
+        ))
+    }
+}
+
+fn init_logs(cli: &Cli) {
+    use std::io::IsTerminal;
+    use tracing_subscriber::filter::Targets;
+    use tracing_subscriber::prelude::*;
+    let filter = Targets::new()
+        .with_target("server", cli.log_level)
+        .with_default(tracing::Level::WARN);
+    tracing_subscriber::registry()
+        .with(
+            tracing_subscriber::fmt::layer()
+                .with_writer(std::io::stderr)
+                .with_ansi(!cli.no_ansi && std::io::stderr().is_terminal())
+                .with_target(false),
+        )
+        .with(filter)
+        .init();
+}
+
+async fn shutdown_signal() {
+    let ctrl_c = async {
+        let _ = tokio::signal::ctrl_c().await;
+    };
+    #[cfg(unix)]
+    let term = async {
+        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+            Ok(mut s) => {
+                s.recv().await;
+            }
+            Err(_) => std::future::pending::<()>().await,
+        }
+    };
+    #[cfg(not(unix))]
+    let term = std::future::pending::<()>();
+    tokio::select! {
+        _ = ctrl_c => info!(signal = "SIGINT", "signal received"),
+        _ = term => info!(signal = "SIGTERM", "signal received"),
+    }
+}
+
+fn run(cli: Cli) -> Result<(), String> {
+    let limits = Limits {
+        max_envs_per_session: cli.max_envs,
+        max_sessions: cli.max_sessions,
+        max_total_envs: cli.max_total_envs,
+        idle_timeout: seconds("idle-timeout", cli.idle_timeout)?,
+        max_message_bytes: cli.max_message_mib << 20,
+        ..Limits::default()
+    };
+    if cli.max_envs == 0 || cli.max_sessions == 0 || cli.max_message_mib == 0 {
+        return Err("--max-envs, --max-sessions and --max-message-mib must be at least 1".into());
+    }
+    let cfg = ServerConfig {
+        model_path: cli.model.clone(),
+        dataset_manifest: cli.dataset.clone(),
+        threads: cli.threads.unwrap_or(ServerConfig::default().threads),
+        limits,
+        shutdown_timeout: seconds("shutdown-timeout", cli.shutdown_timeout)?,
+        ..ServerConfig::default()
+    };
+    let state = server::build_state(&cfg)?;
+    // Two async workers move bytes; physics has its own pool.
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .map_err(|e| format!("cannot start the async runtime: {e}"))?;
+    runtime.block_on(async move {
+        let listener = tokio::net::TcpListener::bind(cli.addr)
+            .await
+            .map_err(|e| format!("cannot listen on {}: {e}", cli.addr))?;
+        let addr = listener.local_addr().map_err(|e| e.to_string())?;
+        if let Some(path) = &cli.port_file {
+            let tmp = path.with_extension("tmp");
+            std::fs::write(&tmp, format!("{addr}\n"))
+                .and_then(|_| std::fs::rename(&tmp, path))
+                .map_err(|e| format!("cannot write --port-file {}: {e}", path.display()))?;
+        }
+        println!("listening on {addr}");
+        info!(
+            %addr,
+            threads = cfg.threads,
+            model = %state.model_name,
+            dataset = %state.dataset.name,
+            max_envs = cfg.limits.max_envs_per_session,
+            "serving"
+        );
+        server::serve(state, &cfg, listener, shutdown_signal()).await
+    })?;
+    // Blocking physics tasks of abandoned requests must not hold the process.
+    runtime.shutdown_timeout(Duration::from_secs(1));
+    Ok(())
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    init_logs(&cli);
+    match run(cli) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            error!("{e}");
+            eprintln!("server: {e}");
+            ExitCode::FAILURE
+        }
+    }
 }

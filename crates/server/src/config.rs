@@ -1,0 +1,235 @@
+//! Session configuration: defaults, validation and the resolved values the envs use.
+//!
+//! The proto's convention is "0 = default" for sizes and rates; every other out-of-range value
+//! is rejected with INVALID_ARGUMENT and a message naming the field, its value and the range.
+
+use crate::error::ApiError;
+use crate::pb::{RewardWeights, SessionConfig};
+use crate::reward::RewardParams;
+use sim::Model;
+
+/// Defaults (AMP_REFERENCE §3: 30 Hz control over 120 Hz physics, 300-step episodes).
+pub const DEFAULT_CONTROL_HZ: f64 = 30.0;
+pub const DEFAULT_SUBSTEPS: u32 = 4;
+pub const DEFAULT_EPISODE_LENGTH: u32 = 300;
+pub const DEFAULT_GLOBAL_WINDOW: u32 = 10;
+
+/// Ranges accepted.
+pub const MAX_CONTROL_HZ: f64 = 1000.0;
+pub const MAX_SUBSTEPS: u32 = 64;
+/// Physics rates accepted (Hz): control_hz × substeps.
+pub const PHYSICS_HZ_RANGE: [f64; 2] = [30.0, 4000.0];
+pub const MAX_EPISODE_LENGTH: u32 = 1_000_000;
+pub const MAX_REFERENCE_FRAMES: u32 = 16;
+pub const GLOBAL_WINDOW_RANGE: [u32; 2] = [2, 64];
+
+/// The validated configuration of one session.
+#[derive(Clone, Debug)]
+pub struct EnvConfig {
+    pub num_envs: usize,
+    /// Control period (s) and physics steps per control step.
+    pub control_dt: f64,
+    pub substeps: usize,
+    /// Physics time step (s) = control_dt / substeps.
+    pub physics_dt: f64,
+    pub episode_length: u32,
+    pub seed: u64,
+    pub reward: RewardParams,
+    /// Per body: ground contact of this body does not end the episode.
+    pub contact_allowed: Vec<bool>,
+    pub enable_termination: bool,
+    pub rsi_start_at_zero_prob: f64,
+    pub reference_frames_in_obs: usize,
+    pub global_window: usize,
+}
+
+/// Validates `cfg` against `model` and the server's limit on envs; returns the resolved config
+/// and the request's config with the defaults filled in (echoed in the spec).
+pub fn resolve(
+    cfg: &SessionConfig,
+    model: &Model,
+    max_envs: u32,
+) -> Result<(EnvConfig, SessionConfig), ApiError> {
+    if cfg.num_envs == 0 {
+        return Err(ApiError::invalid("num_envs must be at least 1, got 0"));
+    }
+    if cfg.num_envs > max_envs {
+        return Err(ApiError::exhausted(format!(
+            "num_envs = {} is over this server's limit of {max_envs} envs per session",
+            cfg.num_envs
+        )));
+    }
+    let control_hz = if cfg.control_hz == 0.0 {
+        DEFAULT_CONTROL_HZ
+    } else {
+        cfg.control_hz
+    };
+    if !(control_hz.is_finite() && control_hz > 0.0 && control_hz <= MAX_CONTROL_HZ) {
+        return Err(ApiError::invalid(format!(
+            "control_hz must be in (0, {MAX_CONTROL_HZ}] (0 = {DEFAULT_CONTROL_HZ}), got {}",
+            cfg.control_hz
+        )));
+    }
+    let substeps = if cfg.substeps == 0 {
+        DEFAULT_SUBSTEPS
+    } else {
+        cfg.substeps
+    };
+    if substeps > MAX_SUBSTEPS {
+        return Err(ApiError::invalid(format!(
+            "substeps must be in [1, {MAX_SUBSTEPS}] (0 = {DEFAULT_SUBSTEPS}), got {}",
+            cfg.substeps
+        )));
+    }
+    let physics_hz = control_hz * substeps as f64;
+    if !(PHYSICS_HZ_RANGE[0]..=PHYSICS_HZ_RANGE[1]).contains(&physics_hz) {
+        return Err(ApiError::invalid(format!(
+            "control_hz × substeps = {physics_hz} Hz is outside the physics rates accepted, \
+             [{}, {}] Hz",
+            PHYSICS_HZ_RANGE[0], PHYSICS_HZ_RANGE[1]
+        )));
+    }
+    let episode_length = if cfg.episode_length == 0 {
+        DEFAULT_EPISODE_LENGTH
+    } else {
+        cfg.episode_length
+    };
+    if episode_length > MAX_EPISODE_LENGTH {
+        return Err(ApiError::invalid(format!(
+            "episode_length must be at most {MAX_EPISODE_LENGTH} control steps, got {}",
+            cfg.episode_length
+        )));
+    }
+    let p0 = cfg.rsi_start_at_zero_prob;
+    if !(p0.is_finite() && (0.0..=1.0).contains(&p0)) {
+        return Err(ApiError::invalid(format!(
+            "rsi_start_at_zero_prob must be a probability in [0, 1], got {p0}"
+        )));
+    }
+    if cfg.reference_frames_in_obs > MAX_REFERENCE_FRAMES {
+        return Err(ApiError::invalid(format!(
+            "reference_frames_in_obs must be at most {MAX_REFERENCE_FRAMES}, got {}",
+            cfg.reference_frames_in_obs
+        )));
+    }
+    let global_window = if cfg.global_window == 0 {
+        DEFAULT_GLOBAL_WINDOW
+    } else {
+        cfg.global_window
+    };
+    if global_window < GLOBAL_WINDOW_RANGE[0] || global_window > GLOBAL_WINDOW_RANGE[1] {
+        return Err(ApiError::invalid(format!(
+            "global_window must be in [{}, {}] frames (0 = {DEFAULT_GLOBAL_WINDOW}), got {}",
+            GLOBAL_WINDOW_RANGE[0], GLOBAL_WINDOW_RANGE[1], cfg.global_window
+        )));
+    }
+    let reward = match &cfg.reward {
+        None => RewardParams::default(),
+        Some(w) => RewardParams::from_proto(w)?,
+    };
+
+    let mut contact_allowed = vec![false; model.nbody()];
+    let mut allowed_names = cfg.contact_allowed_bodies.clone();
+    if allowed_names.is_empty() {
+        allowed_names = default_contact_bodies(model);
+    }
+    for name in &allowed_names {
+        let b = model.body_id(name).filter(|&b| b > 0).ok_or_else(|| {
+            let names: Vec<&str> = model.bodies[1..].iter().map(|b| b.name.as_str()).collect();
+            ApiError::invalid(format!(
+                "contact_allowed_bodies names \"{name}\", which is not a body of model \"{}\" \
+                 (bodies: {})",
+                model.name,
+                names.join(", ")
+            ))
+        })?;
+        contact_allowed[b] = true;
+    }
+
+    let resolved = EnvConfig {
+        num_envs: cfg.num_envs as usize,
+        control_dt: 1.0 / control_hz,
+        substeps: substeps as usize,
+        physics_dt: 1.0 / physics_hz,
+        episode_length,
+        seed: cfg.seed,
+        reward,
+        contact_allowed,
+        enable_termination: cfg.enable_termination,
+        rsi_start_at_zero_prob: p0,
+        reference_frames_in_obs: cfg.reference_frames_in_obs as usize,
+        global_window: global_window as usize,
+    };
+    let mut filled = cfg.clone();
+    filled.control_hz = control_hz;
+    filled.substeps = substeps;
+    filled.episode_length = episode_length;
+    filled.global_window = global_window;
+    filled.reward = Some(resolved.reward.to_proto());
+    filled.contact_allowed_bodies = allowed_names;
+    Ok((resolved, filled))
+}
+
+/// The bodies allowed to touch the ground by default: the feet (bodies whose name contains
+/// "foot"; AMP_REFERENCE §3: MimicKit's `contact_bodies` = [right_foot, left_foot]).
+pub fn default_contact_bodies(model: &Model) -> Vec<String> {
+    model.bodies[1..]
+        .iter()
+        .filter(|b| b.name.to_ascii_lowercase().contains("foot"))
+        .map(|b| b.name.clone())
+        .collect()
+}
+
+impl RewardParams {
+    /// Weights are taken as given (0 switches a component off); a scale of 0 means its default.
+    pub fn from_proto(w: &RewardWeights) -> Result<Self, ApiError> {
+        let d = RewardParams::default();
+        let weight = |name: &str, v: f64| {
+            if v.is_finite() && v >= 0.0 {
+                Ok(v)
+            } else {
+                Err(ApiError::invalid(format!(
+                    "reward.{name} must be a finite weight >= 0, got {v}"
+                )))
+            }
+        };
+        let scale = |name: &str, v: f64, default: f64| {
+            if v == 0.0 {
+                Ok(default)
+            } else if v.is_finite() && v > 0.0 {
+                Ok(v)
+            } else {
+                Err(ApiError::invalid(format!(
+                    "reward.{name} must be a finite scale > 0 (0 = default {default}), got {v}"
+                )))
+            }
+        };
+        Ok(RewardParams {
+            weights: [
+                weight("pose", w.pose)?,
+                weight("velocity", w.velocity)?,
+                weight("end_effector", w.end_effector)?,
+                weight("root", w.root)?,
+            ],
+            scales: [
+                scale("pose_scale", w.pose_scale, d.scales[0])?,
+                scale("velocity_scale", w.velocity_scale, d.scales[1])?,
+                scale("end_effector_scale", w.end_effector_scale, d.scales[2])?,
+                scale("root_scale", w.root_scale, d.scales[3])?,
+            ],
+        })
+    }
+
+    pub fn to_proto(&self) -> RewardWeights {
+        RewardWeights {
+            pose: self.weights[0],
+            velocity: self.weights[1],
+            end_effector: self.weights[2],
+            root: self.weights[3],
+            pose_scale: self.scales[0],
+            velocity_scale: self.scales[1],
+            end_effector_scale: self.scales[2],
+            root_scale: self.scales[3],
+        }
+    }
+}

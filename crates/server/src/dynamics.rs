@@ -1,0 +1,84 @@
+//! QueryDynamics: smooth dynamics of given states, for tests and tools.
+//!
+//! Per state: M(q) (CRBA, armature included), the bias C(q, q̇) = RNEA(q, q̇, 0) with gravity
+//! (MuJoCo's `qfrc_bias`), qacc = M⁻¹ (τ + passive − C) (ABA, no actuators, no contacts;
+//! MuJoCo's unconstrained `qacc` with `qfrc_applied` = τ) and world body positions.
+
+use crate::error::ApiError;
+use crate::pb::{QueryDynamicsRequest, QueryDynamicsResponse};
+use crate::tensor::{decode_f64, f64_tensor, leading_dim};
+use rayon::prelude::*;
+use sim::{crba, forward, rnea, Data, Model};
+
+/// A validated request: n states of q (n × nq), q̇ and τ (n × nv).
+pub struct States {
+    pub n: usize,
+    pub q: Vec<f64>,
+    pub qd: Vec<f64>,
+    pub tau: Vec<f64>,
+}
+
+/// Validates the request against `model` and `max_n` states.
+pub fn decode(req: &QueryDynamicsRequest, model: &Model, max_n: usize) -> Result<States, ApiError> {
+    let n = leading_dim(req.q.as_ref(), "q", &[model.nq])?;
+    if n == 0 {
+        return Err(ApiError::invalid("q holds no state (shape [0, nq])"));
+    }
+    if n > max_n {
+        return Err(ApiError::exhausted(format!(
+            "q holds {n} states, over the limit of {max_n} per request"
+        )));
+    }
+    let q = decode_f64(req.q.as_ref(), "q", &[n, model.nq])?;
+    let qd = decode_f64(req.qd.as_ref(), "qd", &[n, model.nv])?;
+    let tau = match &req.tau {
+        None => vec![0.0; n * model.nv],
+        Some(t) => decode_f64(Some(t), "tau", &[n, model.nv])?,
+    };
+    Ok(States { n, q, qd, tau })
+}
+
+/// Computes the response on the current rayon pool.
+pub fn compute(
+    model: &Model,
+    n: usize,
+    q: &[f64],
+    qd: &[f64],
+    tau: &[f64],
+) -> QueryDynamicsResponse {
+    let (nq, nv, nb) = (model.nq, model.nv, model.nbody() - 1);
+    let mut mm = vec![0.0; n * nv * nv];
+    let mut bias = vec![0.0; n * nv];
+    let mut qacc = vec![0.0; n * nv];
+    let mut pos = vec![0.0; n * nb * 3];
+    mm.par_chunks_mut(nv * nv)
+        .zip(bias.par_chunks_mut(nv))
+        .zip(qacc.par_chunks_mut(nv))
+        .zip(pos.par_chunks_mut(nb * 3))
+        .enumerate()
+        .for_each_init(
+            || Data::new(model),
+            |data, (i, (((mm, bias), qacc), pos))| {
+                data.q.copy_from_slice(&q[i * nq..(i + 1) * nq]);
+                data.qd.copy_from_slice(&qd[i * nv..(i + 1) * nv]);
+                data.qfrc_applied
+                    .copy_from_slice(&tau[i * nv..(i + 1) * nv]);
+                data.qfrc_actuator.fill(0.0);
+                forward::forward_dynamics_aba(model, data);
+                crba::mass_matrix(model, data);
+                rnea::compute_bias(model, data);
+                mm.copy_from_slice(&data.qm);
+                bias.copy_from_slice(&data.qfrc_bias);
+                qacc.copy_from_slice(&data.qacc);
+                for (b, p) in data.xpos[1..].iter().enumerate() {
+                    pos[3 * b..3 * b + 3].copy_from_slice(&p.to_array());
+                }
+            },
+        );
+    QueryDynamicsResponse {
+        mass_matrix: Some(f64_tensor(&[n, nv, nv], &mm)),
+        bias: Some(f64_tensor(&[n, nv], &bias)),
+        qacc: Some(f64_tensor(&[n, nv], &qacc)),
+        body_pos: Some(f64_tensor(&[n, nb, 3], &pos)),
+    }
+}

@@ -1,0 +1,236 @@
+//! The rollout service for AMP training: batched humanoid imitation envs behind gRPC.
+//!
+//! Modules, from the wire inwards:
+//! - [`pb`]: the generated messages, client and server of `proto/rollout/v1/rollout.proto`;
+//! - [`service`]: the gRPC handlers (validation, the hand-off to the physics pool, streaming);
+//! - [`registry`]: sessions by id, limits, idle expiry;
+//! - [`session`]: a session's batched Reset / Step / sampling / queries and its spec;
+//! - [`env`]: the imitation env (task logic: step, RSI, termination, auto-reset);
+//! - [`observation`], [`reward`], [`actions`]: the observation layout, the tracking reward and
+//!   the action map of the env;
+//! - [`reference`]: the dataset, discriminator features and pose-error metrics (motion crate);
+//! - [`config`]: session config defaults and validation; [`tensor`]: wire tensors;
+//! - [`dynamics`]: QueryDynamics; [`error`]: status codes.
+//!
+//! [`serve`] runs the whole service on a bound listener until a shutdown future completes.
+
+pub mod actions;
+pub mod config;
+pub mod dynamics;
+pub mod env;
+pub mod error;
+pub mod observation;
+pub mod reference;
+pub mod registry;
+pub mod reward;
+pub mod service;
+pub mod session;
+pub mod tensor;
+
+/// The generated code of `rollout.v1` and its file descriptor set (for reflection).
+pub mod pb {
+    tonic::include_proto!("rollout.v1");
+    pub const FILE_DESCRIPTOR_SET: &[u8] =
+        tonic::include_file_descriptor_set!("rollout_v1_descriptor");
+}
+
+use crate::pb::rollout_server::RolloutServer;
+use crate::reference::Dataset;
+use crate::registry::{Limits, Registry};
+use crate::service::{RolloutService, ServerState};
+use std::future::Future;
+use std::path::Path;
+use std::sync::Arc;
+use std::time::Duration;
+use tokio::net::TcpListener;
+use tokio_stream::wrappers::TcpListenerStream;
+use tracing::{info, warn};
+
+/// The project's default humanoid (embedded, so the binary runs from any directory).
+pub const DEFAULT_MODEL_XML: &str = include_str!("../../../models/amp_humanoid.xml");
+pub const DEFAULT_MODEL_NAME: &str = "amp_humanoid";
+
+/// Where the server's model and dataset come from, and how it runs.
+#[derive(Clone, Debug)]
+pub struct ServerConfig {
+    /// MJCF file; None = the embedded default humanoid.
+    pub model_path: Option<std::path::PathBuf>,
+    /// Dataset manifest; None = the motion crate's default clip.
+    pub dataset_manifest: Option<std::path::PathBuf>,
+    /// Physics threads (rayon pool).
+    pub threads: usize,
+    pub limits: Limits,
+    /// After the shutdown signal: health reports NOT_SERVING for `drain_delay`, then the server
+    /// stops accepting and waits at most `shutdown_timeout` for requests in flight.
+    pub drain_delay: Duration,
+    pub shutdown_timeout: Duration,
+}
+
+impl Default for ServerConfig {
+    fn default() -> Self {
+        ServerConfig {
+            model_path: None,
+            dataset_manifest: None,
+            threads: std::thread::available_parallelism()
+                .map(|n| n.get())
+                .unwrap_or(1),
+            limits: Limits::default(),
+            drain_delay: Duration::from_millis(200),
+            shutdown_timeout: Duration::from_secs(10),
+        }
+    }
+}
+
+/// Loads the model and dataset and builds the physics pool.
+pub fn build_state(cfg: &ServerConfig) -> Result<Arc<ServerState>, String> {
+    let (model, model_name) = match &cfg.model_path {
+        None => (
+            sim::mjcf::load_str(DEFAULT_MODEL_XML, "amp_humanoid.xml", None)
+                .map_err(|e| format!("the embedded default model does not load: {e}"))?,
+            DEFAULT_MODEL_NAME.to_string(),
+        ),
+        Some(p) => (
+            sim::mjcf::load_file(p).map_err(|e| e.to_string())?,
+            p.file_stem()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_default(),
+        ),
+    };
+    check_model(&model)?;
+    let model = Arc::new(model);
+    let dataset = match &cfg.dataset_manifest {
+        None => Dataset::default_walk(model.clone())?,
+        Some(p) => Dataset::from_manifest(Path::new(p), model.clone())?,
+    };
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(cfg.threads.max(1))
+        .thread_name(|i| format!("physics-{i}"))
+        .build()
+        .map_err(|e| format!("cannot start the physics pool: {e}"))?;
+    Ok(Arc::new(ServerState {
+        model_name,
+        model,
+        dataset: Arc::new(dataset),
+        registry: Registry::new(cfg.limits.clone()),
+        pool: Arc::new(pool),
+    }))
+}
+
+/// The env needs a free-joint root (body 1) and `position` actuators.
+fn check_model(model: &sim::Model) -> Result<(), String> {
+    use sim::model::{ActuatorKind, JointKind};
+    let root_free = model
+        .joints
+        .first()
+        .map(|j| j.kind == JointKind::Free && j.body == 1);
+    if root_free != Some(true) {
+        return Err(format!(
+            "model \"{}\": the env needs a free joint on the first body (the root)",
+            model.name
+        ));
+    }
+    if model.actuators.is_empty()
+        || !model
+            .actuators
+            .iter()
+            .all(|a| matches!(a.kind, ActuatorKind::Position { .. }))
+    {
+        return Err(format!(
+            "model \"{}\": the env needs <position> actuators (PD targets) on its joints",
+            model.name
+        ));
+    }
+    Ok(())
+}
+
+/// Serves on `listener` until `shutdown` completes, then shuts down gracefully: health goes
+/// NOT_SERVING, and requests in flight get `cfg.shutdown_timeout` to finish.
+pub async fn serve(
+    state: Arc<ServerState>,
+    cfg: &ServerConfig,
+    listener: TcpListener,
+    shutdown: impl Future<Output = ()> + Send + 'static,
+) -> Result<(), String> {
+    let limits = state.registry.limits.clone();
+    let (reporter, health) = tonic_health::server::health_reporter();
+    reporter
+        .set_serving::<RolloutServer<RolloutService>>()
+        .await;
+    reporter
+        .set_service_status("", tonic_health::ServingStatus::Serving)
+        .await;
+    let reflection = tonic_reflection::server::Builder::configure()
+        .register_encoded_file_descriptor_set(pb::FILE_DESCRIPTOR_SET)
+        .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
+        .build_v1()
+        .map_err(|e| format!("reflection service: {e}"))?;
+
+    let rollout = RolloutServer::new(RolloutService::new(state.clone()))
+        .max_decoding_message_size(limits.max_message_bytes)
+        .max_encoding_message_size(limits.max_message_bytes);
+
+    // Idle expiry.
+    let reaper_state = state.clone();
+    let period = (limits.idle_timeout / 4).clamp(Duration::from_millis(50), Duration::from_secs(5));
+    let reaper = tokio::spawn(async move {
+        let mut tick = tokio::time::interval(period);
+        loop {
+            tick.tick().await;
+            for id in reaper_state.registry.expire_idle() {
+                info!(session = %id, "session expired (idle)");
+            }
+        }
+    });
+
+    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+    let incoming = TcpListenerStream::new(listener);
+    let server = tonic::transport::Server::builder()
+        .tcp_nodelay(true)
+        .initial_stream_window_size(Some(8 << 20))
+        .initial_connection_window_size(Some(16 << 20))
+        .http2_keepalive_interval(Some(Duration::from_secs(30)))
+        .add_service(health)
+        .add_service(reflection)
+        .add_service(rollout)
+        .serve_with_incoming_shutdown(incoming, async {
+            let _ = stop_rx.await;
+        });
+    let mut server = tokio::spawn(server);
+
+    tokio::select! {
+        _ = shutdown => {}
+        r = &mut server => {
+            reaper.abort();
+            return match r {
+                Ok(Ok(())) => Ok(()),
+                Ok(Err(e)) => Err(format!("server failed: {e}")),
+                Err(e) => Err(format!("server task failed: {e}")),
+            };
+        }
+    }
+    info!("shutdown requested: health NOT_SERVING");
+    reporter
+        .set_not_serving::<RolloutServer<RolloutService>>()
+        .await;
+    reporter
+        .set_service_status("", tonic_health::ServingStatus::NotServing)
+        .await;
+    tokio::time::sleep(cfg.drain_delay).await;
+    let _ = stop_tx.send(());
+    reaper.abort();
+    match tokio::time::timeout(cfg.shutdown_timeout, server).await {
+        Ok(Ok(Ok(()))) => {
+            info!("server stopped");
+            Ok(())
+        }
+        Ok(Ok(Err(e))) => Err(format!("server failed during shutdown: {e}")),
+        Ok(Err(e)) => Err(format!("server task failed: {e}")),
+        Err(_) => {
+            warn!(
+                timeout_s = cfg.shutdown_timeout.as_secs_f64(),
+                "requests still in flight at the shutdown timeout; stopping anyway"
+            );
+            Ok(())
+        }
+    }
+}

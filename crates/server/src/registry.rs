@@ -1,0 +1,231 @@
+//! The session registry: ids → sessions, limits on sessions and envs, idle expiry.
+//!
+//! Each session sits behind its own mutex, so sessions never wait for each other; a request on
+//! one session waits only for requests on the same session. A session whose mutex is held
+//! (a step in flight) is never expired.
+
+use crate::error::ApiError;
+use crate::session::Session;
+use std::collections::HashMap;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex, MutexGuard, TryLockError};
+use std::time::{Duration, Instant};
+
+/// Server-wide limits.
+#[derive(Clone, Debug)]
+pub struct Limits {
+    pub max_envs_per_session: u32,
+    pub max_sessions: u32,
+    pub max_total_envs: u32,
+    /// Sessions unused for this long are closed.
+    pub idle_timeout: Duration,
+    /// Largest request or response message (bytes).
+    pub max_message_bytes: usize,
+    /// Largest batch of SampleReference, QueryDynamics and QueryReference.
+    pub max_samples_per_request: u32,
+}
+
+impl Default for Limits {
+    fn default() -> Self {
+        Limits {
+            max_envs_per_session: 4096,
+            max_sessions: 16,
+            max_total_envs: 16384,
+            idle_timeout: Duration::from_secs(300),
+            max_message_bytes: 128 << 20,
+            max_samples_per_request: 65536,
+        }
+    }
+}
+
+/// One registered session.
+pub struct Slot {
+    pub id: String,
+    pub num_envs: usize,
+    session: Mutex<Session>,
+    /// Milliseconds since the registry's start at the last use.
+    last_used_ms: AtomicU64,
+}
+
+impl Slot {
+    /// Locks the session; a session whose previous operation panicked is reported, not used.
+    pub fn lock(&self) -> Result<MutexGuard<'_, Session>, ApiError> {
+        self.session.lock().map_err(|_| {
+            ApiError::internal(format!(
+                "session {} failed in an earlier request and cannot be used; close it",
+                self.id
+            ))
+        })
+    }
+}
+
+struct Inner {
+    sessions: HashMap<String, Arc<Slot>>,
+    /// Sessions and envs reserved by creations in progress.
+    reserved_sessions: usize,
+    reserved_envs: usize,
+}
+
+impl Inner {
+    fn total_envs(&self) -> usize {
+        self.sessions.values().map(|s| s.num_envs).sum::<usize>() + self.reserved_envs
+    }
+}
+
+pub struct Registry {
+    inner: Mutex<Inner>,
+    start: Instant,
+    counter: AtomicU64,
+    pub limits: Limits,
+}
+
+/// A reservation of room for one session; released on drop unless it was used.
+pub struct Reservation<'a> {
+    registry: &'a Registry,
+    num_envs: usize,
+    used: bool,
+}
+
+impl Drop for Reservation<'_> {
+    fn drop(&mut self) {
+        if !self.used {
+            let mut inner = self.registry.inner();
+            inner.reserved_sessions -= 1;
+            inner.reserved_envs -= self.num_envs;
+        }
+    }
+}
+
+impl Registry {
+    pub fn new(limits: Limits) -> Self {
+        Registry {
+            inner: Mutex::new(Inner {
+                sessions: HashMap::new(),
+                reserved_sessions: 0,
+                reserved_envs: 0,
+            }),
+            start: Instant::now(),
+            counter: AtomicU64::new(0),
+            limits,
+        }
+    }
+
+    fn inner(&self) -> MutexGuard<'_, Inner> {
+        // The registry's critical sections cannot panic; recover the map if one ever did.
+        self.inner.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    fn now_ms(&self) -> u64 {
+        self.start.elapsed().as_millis() as u64
+    }
+
+    /// A new session id: unique in this process and unpredictable enough for a client not to
+    /// guess another's by accident.
+    pub fn new_id(&self) -> String {
+        let n = self.counter.fetch_add(1, Ordering::Relaxed) + 1;
+        let salt = crate::env::mix(
+            std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map(|d| d.as_nanos() as u64)
+                .unwrap_or(0)
+                ^ n.rotate_left(32),
+        );
+        format!("s{n}-{salt:016x}")
+    }
+
+    /// Reserves room for a session of `num_envs` envs, or says which limit is in the way.
+    pub fn reserve(&self, num_envs: usize) -> Result<Reservation<'_>, ApiError> {
+        let mut inner = self.inner();
+        let sessions = inner.sessions.len() + inner.reserved_sessions;
+        if sessions >= self.limits.max_sessions as usize {
+            return Err(ApiError::exhausted(format!(
+                "this server already holds {sessions} sessions, its limit; close one first"
+            )));
+        }
+        let total = inner.total_envs();
+        if total + num_envs > self.limits.max_total_envs as usize {
+            return Err(ApiError::exhausted(format!(
+                "a session of {num_envs} envs would bring this server to {} envs, over its \
+                 limit of {} (now {total})",
+                total + num_envs,
+                self.limits.max_total_envs
+            )));
+        }
+        inner.reserved_sessions += 1;
+        inner.reserved_envs += num_envs;
+        Ok(Reservation {
+            registry: self,
+            num_envs,
+            used: false,
+        })
+    }
+
+    /// Registers a session built under `reservation`.
+    pub fn insert(&self, mut reservation: Reservation<'_>, session: Session) -> Arc<Slot> {
+        let slot = Arc::new(Slot {
+            id: session.id.clone(),
+            num_envs: session.envs.len(),
+            session: Mutex::new(session),
+            last_used_ms: AtomicU64::new(self.now_ms()),
+        });
+        let mut inner = self.inner();
+        inner.reserved_sessions -= 1;
+        inner.reserved_envs -= reservation.num_envs;
+        reservation.used = true;
+        inner.sessions.insert(slot.id.clone(), slot.clone());
+        slot
+    }
+
+    /// The session `id`, marked as used now.
+    pub fn get(&self, id: &str) -> Result<Arc<Slot>, ApiError> {
+        if id.is_empty() {
+            return Err(ApiError::invalid("session_id is empty"));
+        }
+        let slot = self.inner().sessions.get(id).cloned().ok_or_else(|| {
+            ApiError::not_found(format!(
+                "no session \"{id}\" (never created, closed, expired after {} s idle, or its \
+                 stream disconnected)",
+                self.limits.idle_timeout.as_secs_f64()
+            ))
+        })?;
+        self.touch(&slot);
+        Ok(slot)
+    }
+
+    pub fn touch(&self, slot: &Slot) {
+        slot.last_used_ms.store(self.now_ms(), Ordering::Relaxed);
+    }
+
+    /// Removes session `id`; false if there was none.
+    pub fn remove(&self, id: &str) -> bool {
+        self.inner().sessions.remove(id).is_some()
+    }
+
+    pub fn len(&self) -> usize {
+        self.inner().sessions.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Closes the sessions idle for longer than the timeout and not in use; returns their ids.
+    pub fn expire_idle(&self) -> Vec<String> {
+        let now = self.now_ms();
+        let limit = self.limits.idle_timeout.as_millis() as u64;
+        let mut inner = self.inner();
+        let expired: Vec<String> = inner
+            .sessions
+            .values()
+            .filter(|s| {
+                now.saturating_sub(s.last_used_ms.load(Ordering::Relaxed)) > limit
+                    && !matches!(s.session.try_lock(), Err(TryLockError::WouldBlock))
+            })
+            .map(|s| s.id.clone())
+            .collect();
+        for id in &expired {
+            inner.sessions.remove(id);
+        }
+        expired
+    }
+}

@@ -1,0 +1,367 @@
+//! The gRPC front end: request validation, the physics pool hand-off, streaming.
+//!
+//! Every handler validates its request and answers with a status whose message says what was
+//! wrong ([`ApiError`]). CPU work (session creation, Reset, Step, sampling, queries) runs on
+//! the server's rayon pool, entered from `spawn_blocking`, so the async runtime's workers only
+//! move bytes.
+
+use crate::config;
+use crate::env::EnvShared;
+use crate::error::ApiError;
+use crate::pb::rollout_server::Rollout;
+use crate::pb::*;
+use crate::reference::Dataset;
+use crate::registry::Registry;
+use crate::session::{build_spec, response_bytes, Session};
+use crate::tensor::decode_f64;
+use sim::Model;
+use std::collections::HashSet;
+use std::pin::Pin;
+use std::sync::Arc;
+use tokio::sync::mpsc;
+use tokio_stream::wrappers::ReceiverStream;
+use tokio_stream::Stream;
+use tonic::{Request, Response, Status, Streaming};
+use tracing::{info, warn};
+
+/// Version string of GetServerInfo.
+pub const VERSION: &str = concat!(
+    "rollout-server ",
+    env!("CARGO_PKG_VERSION"),
+    " (rollout.v1)"
+);
+
+/// What every request can see.
+pub struct ServerState {
+    pub model_name: String,
+    pub model: Arc<Model>,
+    pub dataset: Arc<Dataset>,
+    pub registry: Registry,
+    pub pool: Arc<rayon::ThreadPool>,
+}
+
+impl ServerState {
+    /// Runs `f` on the physics pool (from a blocking thread, never on a runtime worker).
+    pub async fn physics<T, F>(&self, f: F) -> Result<T, ApiError>
+    where
+        T: Send + 'static,
+        F: FnOnce() -> Result<T, ApiError> + Send + 'static,
+    {
+        let pool = self.pool.clone();
+        tokio::task::spawn_blocking(move || pool.install(f))
+            .await
+            .map_err(|e| ApiError::internal(format!("the physics task failed: {e}")))?
+    }
+}
+
+#[derive(Clone)]
+pub struct RolloutService {
+    pub state: Arc<ServerState>,
+}
+
+impl RolloutService {
+    pub fn new(state: Arc<ServerState>) -> Self {
+        RolloutService { state }
+    }
+
+    fn info(&self) -> ServerInfo {
+        let s = &self.state;
+        let l = &s.registry.limits;
+        ServerInfo {
+            version: VERSION.into(),
+            models: vec![s.model_name.clone()],
+            datasets: vec![s.dataset.name.clone()],
+            max_envs_per_session: l.max_envs_per_session,
+            max_sessions: l.max_sessions,
+            max_message_bytes: l.max_message_bytes as u64,
+            threads: s.pool.current_num_threads() as u32,
+            idle_timeout_s: l.idle_timeout.as_secs_f64(),
+            max_total_envs: l.max_total_envs,
+            max_samples_per_request: l.max_samples_per_request,
+            active_sessions: s.registry.len() as u32,
+        }
+    }
+
+    async fn create(&self, req: CreateSessionRequest) -> Result<CreateSessionResponse, ApiError> {
+        let st = &self.state;
+        let cfg = req.config.unwrap_or_default();
+        if !cfg.model.is_empty() && cfg.model != st.model_name {
+            return Err(ApiError::invalid(format!(
+                "model \"{}\" is not served here; models: [\"{}\"] (empty = the default)",
+                cfg.model, st.model_name
+            )));
+        }
+        if !cfg.dataset.is_empty() && cfg.dataset != st.dataset.name {
+            return Err(ApiError::invalid(format!(
+                "dataset \"{}\" is not served here; datasets: [\"{}\"] (empty = the default)",
+                cfg.dataset, st.dataset.name
+            )));
+        }
+        let limits = &st.registry.limits;
+        let (env_cfg, mut filled) = config::resolve(&cfg, &st.model, limits.max_envs_per_session)?;
+        filled.model = st.model_name.clone();
+        filled.dataset = st.dataset.name.clone();
+        let reservation = st.registry.reserve(env_cfg.num_envs)?;
+
+        let model = if (st.model.opt.timestep - env_cfg.physics_dt).abs() > 1e-12 {
+            let mut m = (*st.model).clone();
+            m.opt.timestep = env_cfg.physics_dt;
+            Arc::new(m)
+        } else {
+            st.model.clone()
+        };
+        let shared = Arc::new(EnvShared::new(model, st.dataset.clone(), env_cfg));
+        let bytes = response_bytes(&shared, shared.cfg.num_envs);
+        if bytes > limits.max_message_bytes as u64 {
+            return Err(ApiError::exhausted(format!(
+                "a step response of this session would take about {bytes} bytes, over the \
+                 server's message limit of {} bytes; use fewer envs or reference frames",
+                limits.max_message_bytes
+            )));
+        }
+        let id = st.registry.new_id();
+        let spec = build_spec(&id, &shared, filled, bytes);
+        let spec_out = spec.clone();
+        let sid = id.clone();
+        let session = st
+            .physics(move || Ok(Session::new(sid, shared, spec)))
+            .await?;
+        let n = session.envs.len();
+        st.registry.insert(reservation, session);
+        info!(session = %id, num_envs = n, obs_dim = spec_out.observation.as_ref().map(|o| o.shape[0]).unwrap_or(0), "session created");
+        Ok(CreateSessionResponse {
+            spec: Some(spec_out),
+        })
+    }
+
+    async fn reset_impl(&self, req: ResetRequest) -> Result<StepResponse, ApiError> {
+        let slot = self.state.registry.get(&req.session_id)?;
+        let resp = self
+            .state
+            .physics(move || slot.lock()?.reset(&req.env_ids, req.return_state))
+            .await;
+        resp
+    }
+
+    /// One Step, shared by the unary and the streaming call.
+    pub async fn step_impl(&self, req: StepRequest) -> Result<StepResponse, ApiError> {
+        let slot = self.state.registry.get(&req.session_id)?;
+        let st = self.state.clone();
+        let out = st
+            .physics(move || {
+                let mut session = slot.lock()?;
+                let n = session.envs.len();
+                let nu = session.shared.actions.dim();
+                let actions = decode_f64(req.actions.as_ref(), "actions", &[n, nu])?;
+                let r = session.step(&actions, req.return_state);
+                drop(session);
+                r
+            })
+            .await?;
+        Ok(out)
+    }
+
+    async fn sample_impl(
+        &self,
+        req: SampleReferenceRequest,
+    ) -> Result<SampleReferenceResponse, ApiError> {
+        let max = self.state.registry.limits.max_samples_per_request;
+        if req.num_samples == 0 {
+            return Err(ApiError::invalid("num_samples must be at least 1, got 0"));
+        }
+        if req.num_samples > max {
+            return Err(ApiError::exhausted(format!(
+                "num_samples = {} is over the limit of {max} per request",
+                req.num_samples
+            )));
+        }
+        let slot = self.state.registry.get(&req.session_id)?;
+        self.state
+            .physics(move || {
+                Ok(slot
+                    .lock()?
+                    .sample_reference(req.num_samples as usize, req.seed))
+            })
+            .await
+    }
+
+    async fn query_reference_impl(
+        &self,
+        req: QueryReferenceRequest,
+    ) -> Result<QueryReferenceResponse, ApiError> {
+        let max = self.state.registry.limits.max_samples_per_request as usize;
+        if req.times.len() > max {
+            return Err(ApiError::exhausted(format!(
+                "times holds {} values, over the limit of {max} per request",
+                req.times.len()
+            )));
+        }
+        if let Some(i) = req.times.iter().position(|t| !t.is_finite()) {
+            return Err(ApiError::invalid(format!(
+                "times[{i}] = {} is not finite",
+                req.times[i]
+            )));
+        }
+        let slot = self.state.registry.get(&req.session_id)?;
+        self.state
+            .physics(move || {
+                let session = slot.lock()?;
+                let nc = session.shared.dataset.num_clips();
+                if req.clip as usize >= nc {
+                    return Err(ApiError::invalid(format!(
+                        "clip {} does not exist; the session's dataset has {nc} clips",
+                        req.clip
+                    )));
+                }
+                Ok(session.query_reference(req.clip as usize, &req.times))
+            })
+            .await
+    }
+
+    async fn query_dynamics_impl(
+        &self,
+        req: QueryDynamicsRequest,
+    ) -> Result<QueryDynamicsResponse, ApiError> {
+        let st = &self.state;
+        if !req.model.is_empty() && req.model != st.model_name {
+            return Err(ApiError::invalid(format!(
+                "model \"{}\" is not served here; models: [\"{}\"] (empty = the default)",
+                req.model, st.model_name
+            )));
+        }
+        let model = st.model.clone();
+        let max = st.registry.limits.max_samples_per_request as usize;
+        st.physics(move || {
+            let s = crate::dynamics::decode(&req, &model, max)?;
+            Ok(crate::dynamics::compute(&model, s.n, &s.q, &s.qd, &s.tau))
+        })
+        .await
+    }
+}
+
+fn status<T>(r: Result<T, ApiError>) -> Result<Response<T>, Status> {
+    r.map(Response::new).map_err(ApiError::into_status)
+}
+
+type StepStream = Pin<Box<dyn Stream<Item = Result<StepResponse, Status>> + Send + 'static>>;
+
+#[tonic::async_trait]
+impl Rollout for RolloutService {
+    async fn get_server_info(
+        &self,
+        _req: Request<GetServerInfoRequest>,
+    ) -> Result<Response<ServerInfo>, Status> {
+        Ok(Response::new(self.info()))
+    }
+
+    async fn create_session(
+        &self,
+        req: Request<CreateSessionRequest>,
+    ) -> Result<Response<CreateSessionResponse>, Status> {
+        let r = self.create(req.into_inner()).await;
+        if let Err(e) = &r {
+            info!(code = ?e.code, error = %e.message, "create_session rejected");
+        }
+        status(r)
+    }
+
+    async fn close_session(
+        &self,
+        req: Request<CloseSessionRequest>,
+    ) -> Result<Response<CloseSessionResponse>, Status> {
+        let id = req.into_inner().session_id;
+        if id.is_empty() {
+            return Err(ApiError::invalid("session_id is empty").into_status());
+        }
+        if self.state.registry.remove(&id) {
+            info!(session = %id, "session closed");
+            Ok(Response::new(CloseSessionResponse {}))
+        } else {
+            Err(ApiError::not_found(format!("no session \"{id}\" to close")).into_status())
+        }
+    }
+
+    async fn reset(&self, req: Request<ResetRequest>) -> Result<Response<StepResponse>, Status> {
+        status(self.reset_impl(req.into_inner()).await)
+    }
+
+    async fn step(&self, req: Request<StepRequest>) -> Result<Response<StepResponse>, Status> {
+        status(self.step_impl(req.into_inner()).await)
+    }
+
+    type StepStreamStream = StepStream;
+
+    /// One response per request, in order. A request that fails ends the stream with its
+    /// status (the session stays). A client that goes away (cancel, reset, broken connection)
+    /// frees every session this stream stepped.
+    async fn step_stream(
+        &self,
+        req: Request<Streaming<StepRequest>>,
+    ) -> Result<Response<Self::StepStreamStream>, Status> {
+        let mut inbound = req.into_inner();
+        let (tx, rx) = mpsc::channel::<Result<StepResponse, Status>>(2);
+        let svc = self.clone();
+        tokio::spawn(async move {
+            let mut used: HashSet<String> = HashSet::new();
+            let mut disconnected = false;
+            loop {
+                let next = tokio::select! {
+                    m = inbound.message() => m,
+                    // The response stream was dropped: the client went away.
+                    _ = tx.closed() => {
+                        disconnected = true;
+                        break;
+                    }
+                };
+                match next {
+                    Ok(Some(request)) => {
+                        used.insert(request.session_id.clone());
+                        let result = svc.step_impl(request).await.map_err(ApiError::into_status);
+                        let failed = result.is_err();
+                        if tx.send(result).await.is_err() {
+                            disconnected = true;
+                            break;
+                        }
+                        if failed {
+                            break;
+                        }
+                    }
+                    Ok(None) => break,
+                    Err(_) => {
+                        disconnected = true;
+                        break;
+                    }
+                }
+            }
+            if disconnected {
+                for id in used {
+                    if svc.state.registry.remove(&id) {
+                        warn!(session = %id, "client disconnected mid-stream; session freed");
+                    }
+                }
+            }
+        });
+        Ok(Response::new(Box::pin(ReceiverStream::new(rx))))
+    }
+
+    async fn sample_reference(
+        &self,
+        req: Request<SampleReferenceRequest>,
+    ) -> Result<Response<SampleReferenceResponse>, Status> {
+        status(self.sample_impl(req.into_inner()).await)
+    }
+
+    async fn query_dynamics(
+        &self,
+        req: Request<QueryDynamicsRequest>,
+    ) -> Result<Response<QueryDynamicsResponse>, Status> {
+        status(self.query_dynamics_impl(req.into_inner()).await)
+    }
+
+    async fn query_reference(
+        &self,
+        req: Request<QueryReferenceRequest>,
+    ) -> Result<Response<QueryReferenceResponse>, Status> {
+        status(self.query_reference_impl(req.into_inner()).await)
+    }
+}

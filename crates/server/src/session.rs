@@ -1,0 +1,447 @@
+//! A session: the batch of envs of one client, its spec, and its batched operations.
+//!
+//! Every operation here is synchronous CPU work that the service runs on the physics pool
+//! (`rayon::ThreadPool::install`), never on the async runtime's workers.
+
+use crate::env::{stream, EnvShared, EnvState, RowOut, Scratch, StateOut};
+use crate::error::ApiError;
+use crate::pb::Tensor;
+use crate::pb::{
+    QueryReferenceResponse, SampleReferenceResponse, SessionConfig, SessionSpec, StepResponse,
+    TensorSpec,
+};
+use crate::reward::COMPONENTS;
+use crate::tensor::i32_tensor;
+use crate::tensor::{f64_tensor, u8_tensor, write_f32, F32Tensor};
+use bytes::Bytes;
+use rand::Rng;
+use rayon::prelude::*;
+use std::sync::Arc;
+
+pub struct Session {
+    pub id: String,
+    pub shared: Arc<EnvShared>,
+    pub envs: Vec<EnvState>,
+    pub step_count: u64,
+    /// SampleReference calls served from the session's own stream.
+    pub sample_calls: u64,
+    pub spec: SessionSpec,
+}
+
+/// The response tensors of a Reset or Step, filled row by row.
+struct Outputs {
+    n: usize,
+    obs: F32Tensor,
+    reward: F32Tensor,
+    components: F32Tensor,
+    pose_error: F32Tensor,
+    global_error: F32Tensor,
+    local: F32Tensor,
+    global: F32Tensor,
+    final_obs: F32Tensor,
+    final_local: F32Tensor,
+    final_global: F32Tensor,
+    terminated: Vec<u8>,
+    truncated: Vec<u8>,
+    physics_reset: Vec<u8>,
+    ref_clip: Vec<u8>,
+    ref_time: Vec<u8>,
+    /// q, qd, body_pos, ref_body_pos as float64 bytes.
+    state: Option<[Vec<u8>; 4]>,
+}
+
+impl Outputs {
+    fn new(sh: &EnvShared, n: usize, with_state: bool) -> Self {
+        let (od, l, g) = (sh.obs.dim(), sh.local_dim(), sh.global_dim());
+        let m = &sh.model;
+        let nb = m.nbody() - 1;
+        Outputs {
+            n,
+            obs: F32Tensor::zeros(&[n, od]),
+            reward: F32Tensor::zeros(&[n]),
+            components: F32Tensor::zeros(&[n, COMPONENTS.len()]),
+            pose_error: F32Tensor::zeros(&[n]),
+            global_error: F32Tensor::zeros(&[n]),
+            local: F32Tensor::zeros(&[n, 2, l]),
+            global: F32Tensor::zeros(&[n, g]),
+            final_obs: F32Tensor::zeros(&[n, od]),
+            final_local: F32Tensor::zeros(&[n, 2, l]),
+            final_global: F32Tensor::zeros(&[n, g]),
+            terminated: vec![0; n],
+            truncated: vec![0; n],
+            physics_reset: vec![0; n],
+            ref_clip: vec![0; 4 * n],
+            ref_time: vec![0; 8 * n],
+            state: with_state.then(|| {
+                [
+                    vec![0; 8 * n * m.nq],
+                    vec![0; 8 * n * m.nv],
+                    vec![0; 8 * n * nb * 3],
+                    vec![0; 8 * n * nb * 3],
+                ]
+            }),
+        }
+    }
+
+    /// One `RowOut` per env, borrowing the tensors' rows.
+    fn rows(&mut self) -> Vec<RowOut<'_>> {
+        let n = self.n;
+        fn chunks(t: &mut F32Tensor) -> std::slice::ChunksExactMut<'_, u8> {
+            let r = t.row_bytes().max(4);
+            t.bytes.chunks_exact_mut(r)
+        }
+        let mut obs = chunks(&mut self.obs);
+        let mut reward = self.reward.bytes.chunks_exact_mut(4);
+        let mut components = chunks(&mut self.components);
+        let mut pose_error = self.pose_error.bytes.chunks_exact_mut(4);
+        let mut global_error = self.global_error.bytes.chunks_exact_mut(4);
+        let mut local = chunks(&mut self.local);
+        let mut global = chunks(&mut self.global);
+        let mut final_obs = chunks(&mut self.final_obs);
+        let mut final_local = chunks(&mut self.final_local);
+        let mut final_global = chunks(&mut self.final_global);
+        let mut terminated = self.terminated.iter_mut();
+        let mut truncated = self.truncated.iter_mut();
+        let mut physics_reset = self.physics_reset.iter_mut();
+        let mut ref_clip = self.ref_clip.chunks_exact_mut(4);
+        let mut ref_time = self.ref_time.chunks_exact_mut(8);
+        let mut state = self.state.as_mut().map(|[q, qd, bp, rbp]| {
+            let (q_len, qd_len, bp_len) = (q.len() / n, qd.len() / n, bp.len() / n);
+            (
+                q.chunks_exact_mut(q_len),
+                qd.chunks_exact_mut(qd_len),
+                bp.chunks_exact_mut(bp_len),
+                rbp.chunks_exact_mut(bp_len),
+            )
+        });
+        let mut rows = Vec::with_capacity(n);
+        for _ in 0..n {
+            rows.push(RowOut {
+                obs: obs.next().expect("row"),
+                reward: reward.next().expect("row"),
+                components: components.next().expect("row"),
+                pose_error: pose_error.next().expect("row"),
+                global_error: global_error.next().expect("row"),
+                local: local.next().expect("row"),
+                global: global.next().expect("row"),
+                final_obs: final_obs.next().expect("row"),
+                final_local: final_local.next().expect("row"),
+                final_global: final_global.next().expect("row"),
+                terminated: terminated.next().expect("row"),
+                truncated: truncated.next().expect("row"),
+                physics_reset: physics_reset.next().expect("row"),
+                ref_clip: ref_clip.next().expect("row"),
+                ref_time: ref_time.next().expect("row"),
+                state: state.as_mut().map(|(q, qd, bp, rbp)| StateOut {
+                    q: q.next().expect("row"),
+                    qd: qd.next().expect("row"),
+                    body_pos: bp.next().expect("row"),
+                    ref_body_pos: rbp.next().expect("row"),
+                }),
+            });
+        }
+        rows
+    }
+
+    fn into_response(self, sh: &EnvShared, step_count: u64, episode_step: &[i32]) -> StepResponse {
+        let n = self.n;
+        let m = &sh.model;
+        let nb = (m.nbody() - 1) as i64;
+        let raw = |dtype: crate::pb::DType, shape: Vec<i64>, data: Vec<u8>| Tensor {
+            dtype: dtype as i32,
+            shape,
+            data: Bytes::from(data),
+        };
+        let mut resp = StepResponse {
+            observation: Some(self.obs.into_proto()),
+            reward: Some(self.reward.into_proto()),
+            reward_components: Some(self.components.into_proto()),
+            terminated: Some(u8_tensor(&[n], self.terminated)),
+            truncated: Some(u8_tensor(&[n], self.truncated)),
+            pose_error: Some(self.pose_error.into_proto()),
+            global_error: Some(self.global_error.into_proto()),
+            local_features: Some(self.local.into_proto()),
+            global_features: Some(self.global.into_proto()),
+            final_observation: Some(self.final_obs.into_proto()),
+            final_local_features: Some(self.final_local.into_proto()),
+            final_global_features: Some(self.final_global.into_proto()),
+            physics_reset: Some(u8_tensor(&[n], self.physics_reset)),
+            step_count,
+            ref_clip: Some(raw(
+                crate::pb::DType::DtypeInt32,
+                vec![n as i64],
+                self.ref_clip,
+            )),
+            ref_time: Some(raw(
+                crate::pb::DType::DtypeFloat64,
+                vec![n as i64],
+                self.ref_time,
+            )),
+            episode_step: Some(i32_tensor(&[n], episode_step)),
+            ..Default::default()
+        };
+        if let Some([q, qd, bp, rbp]) = self.state {
+            let f64t = crate::pb::DType::DtypeFloat64;
+            resp.q = Some(raw(f64t, vec![n as i64, m.nq as i64], q));
+            resp.qd = Some(raw(f64t, vec![n as i64, m.nv as i64], qd));
+            resp.body_pos = Some(raw(f64t, vec![n as i64, nb, 3], bp));
+            resp.ref_body_pos = Some(raw(f64t, vec![n as i64, nb, 3], rbp));
+        }
+        resp
+    }
+}
+
+/// Builds the spec announced at creation.
+pub fn build_spec(id: &str, sh: &EnvShared, filled: SessionConfig, max_bytes: u64) -> SessionSpec {
+    let m = &sh.model;
+    let ds = &sh.dataset;
+    let tensor_spec = |name: &str, shape: Vec<i64>, cols: Vec<String>| TensorSpec {
+        name: name.into(),
+        shape,
+        column_names: cols,
+    };
+    SessionSpec {
+        session_id: id.into(),
+        num_envs: sh.cfg.num_envs as u32,
+        control_dt: sh.cfg.control_dt,
+        observation: Some(tensor_spec(
+            "observation",
+            vec![sh.obs.dim() as i64],
+            sh.obs.names.clone(),
+        )),
+        action: Some(tensor_spec(
+            "action",
+            vec![sh.actions.dim() as i64],
+            sh.actions.names.clone(),
+        )),
+        action_low: vec![-1.0; sh.actions.dim()],
+        action_high: vec![1.0; sh.actions.dim()],
+        reward_components: Some(tensor_spec(
+            "reward_components",
+            vec![COMPONENTS.len() as i64],
+            COMPONENTS.iter().map(|s| s.to_string()).collect(),
+        )),
+        local_features: Some(tensor_spec(
+            "local_features",
+            vec![sh.local_dim() as i64],
+            sh.features.local_names.clone(),
+        )),
+        global_features: Some(tensor_spec(
+            "global_features",
+            vec![sh.global_dim() as i64],
+            sh.features.global_names.clone(),
+        )),
+        global_window: sh.cfg.global_window as u32,
+        config: Some(filled),
+        physics_dt: sh.cfg.physics_dt,
+        action_target_mid: sh.actions.mid.clone(),
+        action_target_half: sh.actions.half.clone(),
+        clip_names: (0..ds.num_clips())
+            .map(|c| ds.clip_name(c).to_string())
+            .collect(),
+        clip_durations: (0..ds.num_clips()).map(|c| ds.clip_duration(c)).collect(),
+        body_names: m.bodies[1..].iter().map(|b| b.name.clone()).collect(),
+        key_bodies: sh
+            .obs
+            .key_bodies
+            .iter()
+            .map(|&b| m.bodies[b].name.clone())
+            .collect(),
+        max_message_bytes: max_bytes,
+    }
+}
+
+/// Upper bound of the encoded size of a StepResponse with states (bytes).
+pub fn response_bytes(sh: &EnvShared, n: usize) -> u64 {
+    let m = &sh.model;
+    let per_env_f32 =
+        2 * sh.obs.dim() + 4 * sh.local_dim() + 2 * sh.global_dim() + 3 + COMPONENTS.len();
+    let per_env_f64 = 1 + m.nq + m.nv + 6 * (m.nbody() - 1);
+    let per_env = 4 * per_env_f32 + 8 * per_env_f64 + 3 + 4 + 4;
+    (per_env * n) as u64 + 4096
+}
+
+impl Session {
+    /// A session of `sh.cfg.num_envs` envs, not reset yet.
+    pub fn new(id: String, shared: Arc<EnvShared>, spec: SessionSpec) -> Self {
+        let n = shared.cfg.num_envs;
+        let envs = (0..n as u32)
+            .into_par_iter()
+            .map(|i| EnvState::new(&shared, i))
+            .collect();
+        Session {
+            id,
+            shared,
+            envs,
+            step_count: 0,
+            sample_calls: 0,
+            spec,
+        }
+    }
+
+    fn episode_steps(&self) -> Vec<i32> {
+        self.envs.iter().map(|e| e.episode_step as i32).collect()
+    }
+
+    /// Resets the listed envs (all when empty) and reports every env's current state.
+    pub fn reset(&mut self, env_ids: &[u32], with_state: bool) -> Result<StepResponse, ApiError> {
+        let n = self.envs.len();
+        let mut selected = vec![env_ids.is_empty(); n];
+        for &i in env_ids {
+            if i as usize >= n {
+                return Err(ApiError::invalid(format!(
+                    "env_ids holds {i}, but the session has {n} envs (ids 0..{})",
+                    n - 1
+                )));
+            }
+            selected[i as usize] = true;
+        }
+        if let Some(i) = (0..n).find(|&i| !selected[i] && !self.envs[i].started) {
+            return Err(ApiError::precondition(format!(
+                "env {i} was never reset; reset all envs (empty env_ids) before a partial reset"
+            )));
+        }
+        let sh = &*self.shared;
+        let mut out = Outputs::new(sh, n, with_state);
+        let rows = out.rows();
+        self.envs
+            .par_iter_mut()
+            .zip(rows)
+            .zip(selected)
+            .for_each_init(
+                || Scratch::new(sh),
+                |s, ((env, mut row), sel)| {
+                    if sel {
+                        env.begin_episode(sh, s);
+                    }
+                    env.report(sh, s, &mut row);
+                },
+            );
+        let steps = self.episode_steps();
+        Ok(out.into_response(sh, self.step_count, &steps))
+    }
+
+    /// One control step of every env with `actions` ([num_envs × nu], finite).
+    pub fn step(&mut self, actions: &[f64], with_state: bool) -> Result<StepResponse, ApiError> {
+        if let Some(i) = self.envs.iter().position(|e| !e.started) {
+            return Err(ApiError::precondition(format!(
+                "session {} must be reset before it is stepped (env {i} has not been reset)",
+                self.id
+            )));
+        }
+        let sh = &*self.shared;
+        let nu = sh.actions.dim();
+        let n = self.envs.len();
+        debug_assert_eq!(actions.len(), n * nu);
+        let mut out = Outputs::new(sh, n, with_state);
+        let rows = out.rows();
+        self.envs
+            .par_iter_mut()
+            .zip(rows)
+            .zip(actions.par_chunks(nu.max(1)))
+            .for_each_init(
+                || Scratch::new(sh),
+                |s, ((env, mut row), a)| env.step(sh, a, s, &mut row),
+            );
+        self.step_count += 1;
+        let steps = self.episode_steps();
+        Ok(out.into_response(sh, self.step_count, &steps))
+    }
+
+    /// `n` reference samples: (Φ_L(s_t), Φ_L(s_{t+1})) pairs at the control dt and Φ_H windows of
+    /// k frames, each drawn as RSI draws (clip by weight, uniform time). `seed` = 0 uses and
+    /// advances the session's own stream; sample i of a call depends only on (stream, i).
+    pub fn sample_reference(&mut self, n: usize, seed: u64) -> SampleReferenceResponse {
+        let stream_seed = if seed == 0 {
+            self.sample_calls += 1;
+            crate::env::mix(self.shared.cfg.seed ^ 0x5EED_5A3F_0000_0000)
+                ^ crate::env::mix(self.sample_calls)
+        } else {
+            seed
+        };
+        let sh = &*self.shared;
+        let (l, g) = (sh.local_dim(), sh.global_dim());
+        let mut pairs = F32Tensor::zeros(&[n, 2, l]);
+        let mut windows = F32Tensor::zeros(&[n, g]);
+        let k = sh.cfg.global_window;
+        let dt = sh.cfg.control_dt;
+        let ds = &sh.dataset;
+        let model = &*sh.model;
+        pairs
+            .bytes
+            .par_chunks_mut((8 * l).max(1))
+            .zip(windows.bytes.par_chunks_mut((4 * g).max(1)))
+            .enumerate()
+            .for_each_init(
+                || (Scratch::new(sh), Vec::with_capacity(k)),
+                |(s, window), (i, (pair, win))| {
+                    let mut rng = stream(stream_seed, 1, i as u64);
+                    let u: [f64; 4] = [rng.random(), rng.random(), rng.random(), rng.random()];
+                    // Pair: t uniform over the times where t + dt is in the clip.
+                    let clip = ds.sample_clip(u[0]);
+                    let span =
+                        ds.clip_duration(clip) - if ds.clip_looping(clip) { 0.0 } else { dt };
+                    let t = u[1] * span.max(0.0);
+                    s.reference(sh, clip, t);
+                    sh.features.local(model, &s.refd, &mut s.phi);
+                    write_f32(&mut pair[..4 * l], &s.phi);
+                    s.reference(sh, clip, t + dt);
+                    sh.features.local(model, &s.refd, &mut s.phi);
+                    write_f32(&mut pair[4 * l..], &s.phi);
+                    // Window: k frames ending at t_end, all inside the clip.
+                    let clip = ds.sample_clip(u[2]);
+                    let lead = (k - 1) as f64 * dt;
+                    let t_end = if ds.clip_looping(clip) {
+                        u[3] * ds.clip_duration(clip)
+                    } else {
+                        let span = (ds.clip_duration(clip) - lead).max(0.0);
+                        lead + u[3] * span
+                    };
+                    window.clear();
+                    for j in 0..k {
+                        s.reference(sh, clip, t_end - (k - 1 - j) as f64 * dt);
+                        window.push(sh.features.summary(model, &s.refd));
+                    }
+                    sh.features.global(window, dt, &mut s.glob);
+                    write_f32(win, &s.glob);
+                },
+            );
+        SampleReferenceResponse {
+            local_pairs: Some(pairs.into_proto()),
+            global_windows: Some(windows.into_proto()),
+        }
+    }
+
+    /// Reference states, body positions and Φ_L of `clip` at `times` (s).
+    pub fn query_reference(&self, clip: usize, times: &[f64]) -> QueryReferenceResponse {
+        let sh = &*self.shared;
+        let m = &*sh.model;
+        let n = times.len();
+        let nb = m.nbody() - 1;
+        let mut q = vec![0.0; n * m.nq];
+        let mut qd = vec![0.0; n * m.nv];
+        let mut bp = vec![0.0; n * nb * 3];
+        let mut phi = vec![0.0; n * sh.local_dim()];
+        let mut s = Scratch::new(sh);
+        for (i, &t) in times.iter().enumerate() {
+            s.reference(sh, clip, t);
+            q[i * m.nq..(i + 1) * m.nq].copy_from_slice(&s.refd.q);
+            qd[i * m.nv..(i + 1) * m.nv].copy_from_slice(&s.refd.qd);
+            for (b, p) in s.refd.xpos[1..].iter().enumerate() {
+                bp[(i * nb + b) * 3..(i * nb + b) * 3 + 3].copy_from_slice(&p.to_array());
+            }
+            let l = sh.local_dim();
+            sh.features.local(m, &s.refd, &mut phi[i * l..(i + 1) * l]);
+        }
+        let ds = &sh.dataset;
+        QueryReferenceResponse {
+            q: Some(f64_tensor(&[n, m.nq], &q)),
+            qd: Some(f64_tensor(&[n, m.nv], &qd)),
+            body_pos: Some(f64_tensor(&[n, nb, 3], &bp)),
+            local_features: Some(crate::tensor::f32_tensor(&[n, sh.local_dim()], &phi)),
+            clip_names: (0..ds.num_clips())
+                .map(|c| ds.clip_name(c).to_string())
+                .collect(),
+        }
+    }
+}

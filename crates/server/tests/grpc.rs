@@ -1,0 +1,575 @@
+//! End-to-end tests of the gRPC service in-process: a server on port 0 of the loopback
+//! interface, stopped through a oneshot channel, and the generated tonic client.
+
+use server::pb::rollout_client::RolloutClient;
+use server::pb::*;
+use server::registry::Limits;
+use server::ServerConfig;
+use std::net::SocketAddr;
+use std::time::Duration;
+use tokio::sync::oneshot;
+use tokio::task::JoinHandle;
+use tonic::transport::Channel;
+use tonic::Code;
+
+struct TestServer {
+    addr: SocketAddr,
+    stop: Option<oneshot::Sender<()>>,
+    handle: Option<JoinHandle<Result<(), String>>>,
+}
+
+impl TestServer {
+    async fn start(cfg: ServerConfig) -> Self {
+        let state = server::build_state(&cfg).expect("server state");
+        let listener = tokio::net::TcpListener::bind("127.0.0.1:0")
+            .await
+            .expect("bind");
+        let addr = listener.local_addr().expect("addr");
+        let (tx, rx) = oneshot::channel::<()>();
+        let handle = tokio::spawn(async move {
+            server::serve(state, &cfg, listener, async {
+                let _ = rx.await;
+            })
+            .await
+        });
+        TestServer {
+            addr,
+            stop: Some(tx),
+            handle: Some(handle),
+        }
+    }
+
+    async fn client(&self) -> RolloutClient<Channel> {
+        let url = format!("http://{}", self.addr);
+        let mut last = None;
+        for _ in 0..50 {
+            match RolloutClient::connect(url.clone()).await {
+                Ok(c) => return c.max_decoding_message_size(256 << 20),
+                Err(e) => last = Some(e),
+            }
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+        panic!("cannot connect: {last:?}");
+    }
+
+    async fn stop(mut self) {
+        let _ = self.stop.take().expect("running").send(());
+        let r = tokio::time::timeout(Duration::from_secs(20), self.handle.take().expect("task"))
+            .await
+            .expect("server stops in time")
+            .expect("server task");
+        r.expect("server result");
+    }
+}
+
+fn small_config() -> ServerConfig {
+    ServerConfig {
+        threads: 2,
+        limits: Limits {
+            max_envs_per_session: 64,
+            max_sessions: 3,
+            max_total_envs: 128,
+            ..Limits::default()
+        },
+        drain_delay: Duration::from_millis(10),
+        shutdown_timeout: Duration::from_secs(5),
+        ..ServerConfig::default()
+    }
+}
+
+fn session_config(num_envs: u32, seed: u64) -> SessionConfig {
+    SessionConfig {
+        num_envs,
+        seed,
+        episode_length: 5,
+        enable_termination: true,
+        reference_frames_in_obs: 2,
+        global_window: 4,
+        ..Default::default()
+    }
+}
+
+fn actions(n: usize, nu: usize, value: impl Fn(usize, usize) -> f32) -> Tensor {
+    let mut data = Vec::with_capacity(n * nu * 4);
+    for i in 0..n {
+        for j in 0..nu {
+            data.extend_from_slice(&value(i, j).to_le_bytes());
+        }
+    }
+    Tensor {
+        dtype: DType::DtypeFloat32 as i32,
+        shape: vec![n as i64, nu as i64],
+        data: data.into(),
+    }
+}
+
+fn f32s(t: &Option<Tensor>) -> Vec<f32> {
+    let t = t.as_ref().expect("tensor");
+    assert_eq!(t.dtype, DType::DtypeFloat32 as i32);
+    t.data
+        .chunks_exact(4)
+        .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+        .collect()
+}
+
+fn shape(t: &Option<Tensor>) -> Vec<i64> {
+    t.as_ref().expect("tensor").shape.clone()
+}
+
+async fn create(c: &mut RolloutClient<Channel>, cfg: SessionConfig) -> SessionSpec {
+    c.create_session(CreateSessionRequest { config: Some(cfg) })
+        .await
+        .expect("create")
+        .into_inner()
+        .spec
+        .expect("spec")
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn spec_reset_and_step_shapes() {
+    let srv = TestServer::start(small_config()).await;
+    let mut c = srv.client().await;
+    let info = c
+        .get_server_info(GetServerInfoRequest {})
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!(info.models, vec!["amp_humanoid".to_string()]);
+    assert_eq!(info.max_envs_per_session, 64);
+
+    let spec = create(&mut c, session_config(3, 7)).await;
+    let obs = spec.observation.clone().unwrap();
+    let act = spec.action.clone().unwrap();
+    assert_eq!(obs.column_names.len() as i64, obs.shape[0]);
+    assert_eq!(act.shape, vec![28]);
+    assert_eq!(spec.action_low, vec![-1.0; 28]);
+    assert_eq!(spec.action_high, vec![1.0; 28]);
+    assert_eq!(
+        spec.reward_components.as_ref().unwrap().column_names.len(),
+        4
+    );
+    assert!((spec.control_dt - 1.0 / 30.0).abs() < 1e-12);
+    assert!((spec.physics_dt - 1.0 / 120.0).abs() < 1e-12);
+    let cfg = spec.config.clone().unwrap();
+    assert_eq!(cfg.substeps, 4);
+    assert_eq!(cfg.contact_allowed_bodies, vec!["right_foot", "left_foot"]);
+    let od = obs.shape[0];
+    let ld = spec.local_features.as_ref().unwrap().shape[0];
+    let gd = spec.global_features.as_ref().unwrap().shape[0];
+
+    let r = c
+        .reset(ResetRequest {
+            session_id: spec.session_id.clone(),
+            env_ids: vec![],
+            return_state: true,
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!(shape(&r.observation), vec![3, od]);
+    assert_eq!(shape(&r.local_features), vec![3, 2, ld]);
+    assert_eq!(shape(&r.global_features), vec![3, gd]);
+    assert_eq!(shape(&r.q), vec![3, 35]);
+    assert_eq!(shape(&r.body_pos), vec![3, 15, 3]);
+    // At a reset the character is on its reference.
+    for e in f32s(&r.pose_error) {
+        assert!(e.abs() < 1e-6, "pose error at reset {e}");
+    }
+
+    let mut truncated_seen = false;
+    for k in 0..6 {
+        let s = c
+            .step(StepRequest {
+                session_id: spec.session_id.clone(),
+                actions: Some(actions(3, 28, |i, j| ((i + j) as f32 * 0.1).sin() * 0.5)),
+                return_state: false,
+            })
+            .await
+            .unwrap()
+            .into_inner();
+        assert_eq!(s.step_count, k + 1);
+        assert_eq!(shape(&s.observation), vec![3, od]);
+        assert_eq!(shape(&s.reward), vec![3]);
+        assert_eq!(shape(&s.reward_components), vec![3, 4]);
+        assert_eq!(shape(&s.final_observation), vec![3, od]);
+        assert!(f32s(&s.observation).iter().all(|v| v.is_finite()));
+        let trunc = &s.truncated.as_ref().unwrap().data;
+        if k == 4 {
+            // Episode length 5: every env that did not fall truncates at its 5th step.
+            let term = &s.terminated.as_ref().unwrap().data;
+            assert!((0..3).all(|i| trunc[i] == 1 || term[i] == 1));
+            truncated_seen = true;
+        }
+        for r in f32s(&s.reward) {
+            assert!((0.0..=1.0 + 1e-6).contains(&r), "reward {r}");
+        }
+    }
+    assert!(truncated_seen);
+    c.close_session(CloseSessionRequest {
+        session_id: spec.session_id.clone(),
+    })
+    .await
+    .unwrap();
+    srv.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn bad_input_gets_the_matching_status() {
+    let srv = TestServer::start(small_config()).await;
+    let mut c = srv.client().await;
+    let code = |r: Result<tonic::Response<StepResponse>, tonic::Status>| r.unwrap_err().code();
+
+    // Unknown session.
+    let r = c
+        .step(StepRequest {
+            session_id: "nope".into(),
+            actions: None,
+            return_state: false,
+        })
+        .await;
+    let st = r.unwrap_err();
+    assert_eq!(st.code(), Code::NotFound);
+    assert!(st.message().contains("nope"));
+
+    // Out-of-range config values.
+    for cfg in [
+        SessionConfig {
+            num_envs: 0,
+            ..Default::default()
+        },
+        SessionConfig {
+            num_envs: 2,
+            control_hz: -1.0,
+            ..Default::default()
+        },
+        SessionConfig {
+            num_envs: 2,
+            rsi_start_at_zero_prob: 1.5,
+            ..Default::default()
+        },
+        SessionConfig {
+            num_envs: 2,
+            global_window: 1,
+            ..Default::default()
+        },
+        SessionConfig {
+            num_envs: 2,
+            model: "other".into(),
+            ..Default::default()
+        },
+        SessionConfig {
+            num_envs: 2,
+            contact_allowed_bodies: vec!["tail".into()],
+            ..Default::default()
+        },
+    ] {
+        let st = c
+            .create_session(CreateSessionRequest { config: Some(cfg) })
+            .await
+            .unwrap_err();
+        assert_eq!(st.code(), Code::InvalidArgument, "{}", st.message());
+    }
+    // Too many envs.
+    let st = c
+        .create_session(CreateSessionRequest {
+            config: Some(session_config(65, 0)),
+        })
+        .await
+        .unwrap_err();
+    assert_eq!(st.code(), Code::ResourceExhausted);
+    assert!(st.message().contains("64"), "{}", st.message());
+
+    let spec = create(&mut c, session_config(2, 1)).await;
+    let id = spec.session_id.clone();
+    // Step before reset.
+    let r = c
+        .step(StepRequest {
+            session_id: id.clone(),
+            actions: Some(actions(2, 28, |_, _| 0.0)),
+            return_state: false,
+        })
+        .await;
+    assert_eq!(code(r), Code::FailedPrecondition);
+    c.reset(ResetRequest {
+        session_id: id.clone(),
+        env_ids: vec![],
+        return_state: false,
+    })
+    .await
+    .unwrap();
+    // Wrong shape, wrong dtype, NaN, Inf.
+    let r = c
+        .step(StepRequest {
+            session_id: id.clone(),
+            actions: Some(actions(2, 27, |_, _| 0.0)),
+            return_state: false,
+        })
+        .await;
+    let st = r.unwrap_err();
+    assert_eq!(st.code(), Code::InvalidArgument);
+    assert!(st.message().contains("[2, 27]") && st.message().contains("[2, 28]"));
+    let mut t = actions(2, 28, |_, _| 0.0);
+    t.dtype = DType::DtypeInt32 as i32;
+    let r = c
+        .step(StepRequest {
+            session_id: id.clone(),
+            actions: Some(t),
+            return_state: false,
+        })
+        .await;
+    assert_eq!(code(r), Code::InvalidArgument);
+    for bad in [f32::NAN, f32::INFINITY] {
+        let t = actions(2, 28, |i, j| if i == 1 && j == 3 { bad } else { 0.0 });
+        let r = c
+            .step(StepRequest {
+                session_id: id.clone(),
+                actions: Some(t),
+                return_state: false,
+            })
+            .await;
+        let st = r.unwrap_err();
+        assert_eq!(st.code(), Code::InvalidArgument);
+        assert!(st.message().contains("row 1, column 3"), "{}", st.message());
+    }
+    // Bad env id in a reset.
+    let st = c
+        .reset(ResetRequest {
+            session_id: id.clone(),
+            env_ids: vec![9],
+            return_state: false,
+        })
+        .await
+        .unwrap_err();
+    assert_eq!(st.code(), Code::InvalidArgument);
+    // The session still works after all that.
+    c.step(StepRequest {
+        session_id: id.clone(),
+        actions: Some(actions(2, 28, |_, _| 0.0)),
+        return_state: false,
+    })
+    .await
+    .unwrap();
+    // Too many sessions (limit 3).
+    let _a = create(&mut c, session_config(1, 0)).await;
+    let _b = create(&mut c, session_config(1, 0)).await;
+    let st = c
+        .create_session(CreateSessionRequest {
+            config: Some(session_config(1, 0)),
+        })
+        .await
+        .unwrap_err();
+    assert_eq!(st.code(), Code::ResourceExhausted);
+    // Closing twice.
+    c.close_session(CloseSessionRequest {
+        session_id: id.clone(),
+    })
+    .await
+    .unwrap();
+    let st = c
+        .close_session(CloseSessionRequest {
+            session_id: id.clone(),
+        })
+        .await
+        .unwrap_err();
+    assert_eq!(st.code(), Code::NotFound);
+    srv.stop().await;
+}
+
+async fn rollout_bytes(threads: usize) -> Vec<Vec<u8>> {
+    let cfg = ServerConfig {
+        threads,
+        ..small_config()
+    };
+    let srv = TestServer::start(cfg).await;
+    let mut c = srv.client().await;
+    let spec = create(&mut c, session_config(5, 42)).await;
+    let id = spec.session_id.clone();
+    let mut out = Vec::new();
+    let r = c
+        .reset(ResetRequest {
+            session_id: id.clone(),
+            env_ids: vec![],
+            return_state: true,
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    out.push(prost::Message::encode_to_vec(&r));
+    for k in 0..7 {
+        let s = c
+            .step(StepRequest {
+                session_id: id.clone(),
+                actions: Some(actions(5, 28, |i, j| ((i * 31 + j * 7 + k) as f32).cos())),
+                return_state: true,
+            })
+            .await
+            .unwrap()
+            .into_inner();
+        out.push(prost::Message::encode_to_vec(&s));
+    }
+    let s = c
+        .sample_reference(SampleReferenceRequest {
+            session_id: id.clone(),
+            num_samples: 16,
+            seed: 0,
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    out.push(prost::Message::encode_to_vec(&s));
+    srv.stop().await;
+    out
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn same_seed_gives_the_same_bytes_for_any_thread_count() {
+    let one = rollout_bytes(1).await;
+    let three = rollout_bytes(3).await;
+    assert_eq!(one.len(), three.len());
+    for (k, (a, b)) in one.iter().zip(&three).enumerate() {
+        assert!(a == b, "message {k} differs between 1 and 3 threads");
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn stream_answers_in_order_and_a_disconnect_frees_the_session() {
+    let srv = TestServer::start(small_config()).await;
+    let mut c = srv.client().await;
+    let spec = create(&mut c, session_config(2, 3)).await;
+    let id = spec.session_id.clone();
+    c.reset(ResetRequest {
+        session_id: id.clone(),
+        env_ids: vec![],
+        return_state: false,
+    })
+    .await
+    .unwrap();
+
+    let (tx, rx) = tokio::sync::mpsc::channel::<StepRequest>(4);
+    let mut responses = c
+        .step_stream(tokio_stream::wrappers::ReceiverStream::new(rx))
+        .await
+        .unwrap()
+        .into_inner();
+    for k in 1..=4u64 {
+        tx.send(StepRequest {
+            session_id: id.clone(),
+            actions: Some(actions(2, 28, |_, _| 0.1)),
+            return_state: false,
+        })
+        .await
+        .unwrap();
+        let r = responses
+            .message()
+            .await
+            .unwrap()
+            .expect("one response per request");
+        assert_eq!(r.step_count, k);
+    }
+    // Half-closing the stream keeps the session.
+    drop(tx);
+    assert!(responses.message().await.unwrap().is_none());
+    c.step(StepRequest {
+        session_id: id.clone(),
+        actions: Some(actions(2, 28, |_, _| 0.0)),
+        return_state: false,
+    })
+    .await
+    .unwrap();
+
+    // A client that goes away mid-stream (its connection closes without ending the stream)
+    // frees the session: run it on a runtime of its own and shut that down under it.
+    let addr = srv.addr;
+    let sid = id.clone();
+    std::thread::spawn(move || {
+        let rt = tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()
+            .unwrap();
+        let (tx, responses) = rt.block_on(async move {
+            let mut c2 = RolloutClient::connect(format!("http://{addr}"))
+                .await
+                .unwrap();
+            let (tx, rx) = tokio::sync::mpsc::channel::<StepRequest>(4);
+            let mut responses = c2
+                .step_stream(tokio_stream::wrappers::ReceiverStream::new(rx))
+                .await
+                .unwrap()
+                .into_inner();
+            tx.send(StepRequest {
+                session_id: sid,
+                actions: Some(actions(2, 28, |_, _| 0.0)),
+                return_state: false,
+            })
+            .await
+            .unwrap();
+            responses.message().await.unwrap().unwrap();
+            (tx, responses)
+        });
+        rt.shutdown_background();
+        drop((tx, responses));
+    })
+    .join()
+    .unwrap();
+    let mut gone = false;
+    for _ in 0..100 {
+        tokio::time::sleep(Duration::from_millis(20)).await;
+        let r = c
+            .step(StepRequest {
+                session_id: id.clone(),
+                actions: Some(actions(2, 28, |_, _| 0.0)),
+                return_state: false,
+            })
+            .await;
+        if let Err(st) = r {
+            assert_eq!(st.code(), Code::NotFound);
+            gone = true;
+            break;
+        }
+    }
+    assert!(gone, "the session survived its stream's disconnect");
+    srv.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn idle_sessions_expire() {
+    let mut cfg = small_config();
+    cfg.limits.idle_timeout = Duration::from_millis(300);
+    let srv = TestServer::start(cfg).await;
+    let mut c = srv.client().await;
+    let spec = create(&mut c, session_config(1, 0)).await;
+    tokio::time::sleep(Duration::from_millis(900)).await;
+    let st = c
+        .reset(ResetRequest {
+            session_id: spec.session_id,
+            env_ids: vec![],
+            return_state: false,
+        })
+        .await
+        .unwrap_err();
+    assert_eq!(st.code(), Code::NotFound);
+    srv.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn health_serving_then_shutdown() {
+    let srv = TestServer::start(small_config()).await;
+    let channel = Channel::from_shared(format!("http://{}", srv.addr))
+        .unwrap()
+        .connect()
+        .await
+        .unwrap();
+    let mut health = tonic_health::pb::health_client::HealthClient::new(channel);
+    let r = health
+        .check(tonic_health::pb::HealthCheckRequest {
+            service: "rollout.v1.Rollout".into(),
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!(
+        r.status,
+        tonic_health::pb::health_check_response::ServingStatus::Serving as i32
+    );
+    srv.stop().await;
+}
