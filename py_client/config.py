@@ -361,13 +361,10 @@ def load_yaml(path: Path) -> dict:
     return data or {}
 
 
-#: Short command-line aliases of frequently set fields.
+#: Short command-line aliases of nested or long fields (top-level fields such as --algo,
+#: --seed, --iterations and --server are flags under their own names).
 ALIASES = {
-    "algo": "algo",
     "dataset": "env.dataset",
-    "seed": "seed",
-    "iterations": "iterations",
-    "server": "server",
     "num-envs": "env.num_envs",
     "run-dir": "run_dir",
     "time-budget": "time_budget_s",

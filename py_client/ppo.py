@@ -258,7 +258,7 @@ class PPO:
                     ("approx_kl", kl),
                     ("clip_fraction", cf),
                 ):
-                    stats[key] += float(val)
+                    stats[key] += float(val.detach())
                 if cfg.target_kl > 0 and float(kl) > 1.5 * cfg.target_kl:
                     stop = True
                     break

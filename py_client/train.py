@@ -277,7 +277,9 @@ def collect_rollout(
     T, N = cfg.ppo.steps_per_iter, env.num_envs
     ppo, norm = learner.ppo, learner.obs_norm
     keys = learner.disc.feature_keys
-    buf: dict[str, list] = {k: [] for k in Rollout.__dataclass_fields__ if k != "episodes"}
+    buf: dict[str, list] = {
+        k: [] for k in Rollout.__dataclass_fields__ if k not in ("episodes", "features")
+    }
     feats: dict[str, list] = {k: [] for k in keys}
     episodes: dict[str, list] = {"length": [], "success": [], "terminated": []}
     for _ in range(T):

@@ -28,7 +28,7 @@ class AMPDiscriminator(Discriminator):
 
     def loss(self, policy: dict, reference: dict) -> tuple[torch.Tensor, dict[str, float]]:
         total, terms = disc_loss_terms(self.local, reference["local"], policy["local"], self.dcfg)
-        return total, {k: float(v) for k, v in terms.items()}
+        return total, {k: float(v.detach()) for k, v in terms.items()}
 
     @torch.no_grad()
     def style_reward(self, feats: dict) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:

@@ -64,8 +64,8 @@ class HierarchicalDiscriminator(Discriminator):
     def loss(self, policy: dict, reference: dict) -> tuple[torch.Tensor, dict[str, float]]:
         loss_l, tl = disc_loss_terms(self.local, reference["local"], policy["local"], self.dcfg)
         loss_h, th = disc_loss_terms(self.glob, reference["global"], policy["global"], self.dcfg)
-        stats = {f"local_{k}": float(v) for k, v in tl.items()}
-        stats.update({f"global_{k}": float(v) for k, v in th.items()})
+        stats = {f"local_{k}": float(v.detach()) for k, v in tl.items()}
+        stats.update({f"global_{k}": float(v.detach()) for k, v in th.items()})
         stats["loss"] = stats["local_loss"] + stats["global_loss"]
         stats["accuracy"] = 0.5 * (stats["local_accuracy"] + stats["global_accuracy"])
         stats["grad_penalty"] = stats["local_grad_penalty"] + stats["global_grad_penalty"]

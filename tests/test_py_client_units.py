@@ -1,0 +1,583 @@
+"""Unit tests of py_client that need no server: GAE, PPO pieces, discriminator losses, the
+gradient penalty, Algorithm 1's alpha update, Algorithm 2's weight learning, replay buffer,
+normaliser, checkpoints, config parsing, tensor conversion, glTF export and plotting."""
+
+from __future__ import annotations
+
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from py_client import checkpoint as ckpt  # noqa: E402
+from py_client.config import (  # noqa: E402
+    Config,
+    add_config_arguments,
+    config_from_args,
+    from_dict,
+    iter_fields,
+    markdown_table,
+    to_dict,
+)
+from py_client.discriminators import make_discriminator  # noqa: E402
+from py_client.discriminators.adaptive import adaptive_alpha_step  # noqa: E402
+from py_client.discriminators.base import (  # noqa: E402
+    DiscNet,
+    bce_loss,
+    bce_reward,
+    disc_loss_terms,
+    gradient_penalty,
+    lsgan_loss,
+    lsgan_reward,
+)
+from py_client.discriminators.hierarchical import weight_objective  # noqa: E402
+from py_client.normalizer import RunningNormalizer  # noqa: E402
+from py_client.ppo import (  # noqa: E402
+    PPO,
+    Batch,
+    bound_loss,
+    compute_gae,
+    explained_variance,
+    lr_factor,
+    policy_loss,
+    value_loss,
+)
+from py_client.replay import ReplayBuffer  # noqa: E402
+
+torch.set_num_threads(1)
+
+
+# --------------------------------------------------------------------------------------------
+# GAE
+# --------------------------------------------------------------------------------------------
+
+
+def test_gae_hand_computed_with_termination_and_truncation():
+    """gamma 0.9, lambda 0.5. Env 0 never ends. Env 1 is truncated at t=0 (bootstrap from the
+    final observation's value 4.0), terminated at t=1 (no bootstrap), then continues."""
+    g, lam = 0.9, 0.5
+    rewards = torch.tensor([[1.0, 1.0], [2.0, 1.0], [3.0, 1.0]])
+    values = torch.tensor([[0.5, 2.0], [1.0, 3.0], [1.5, 1.0]])
+    next_values = torch.tensor([[1.0, 4.0], [1.5, 7.0], [2.0, 2.0]])
+    term = torch.tensor([[False, False], [False, True], [False, False]])
+    trunc = torch.tensor([[False, True], [False, False], [False, False]])
+    adv, ret = compute_gae(rewards, values, next_values, term, trunc, g, lam)
+    # env 0: deltas 1 + .9 - .5 = 1.4, 2 + 1.35 - 1 = 2.35, 3 + 1.8 - 1.5 = 3.3
+    #        A2 = 3.3, A1 = 2.35 + .45 * 3.3 = 3.835, A0 = 1.4 + .45 * 3.835 = 3.12575
+    # env 1: A0 = 1 + .9 * 4 - 2 = 2.6 (truncated: bootstrapped, no accumulation past it)
+    #        A1 = 1 + 0 - 3 = -2 (terminated: the value 7.0 is ignored)
+    #        A2 = 1 + .9 * 2 - 1 = 1.8
+    want = torch.tensor([[3.12575, 2.6], [3.835, -2.0], [3.3, 1.8]])
+    torch.testing.assert_close(adv, want, rtol=0, atol=1e-6)
+    torch.testing.assert_close(ret, want + values, rtol=0, atol=1e-6)
+
+
+def _gae_reference(r, v, nv, term, trunc, g, lam):
+    """Straightforward per-env NumPy GAE for comparison."""
+    T, N = r.shape
+    adv = np.zeros((T, N))
+    for i in range(N):
+        a = 0.0
+        for t in reversed(range(T)):
+            boot = 0.0 if term[t, i] else nv[t, i]
+            delta = r[t, i] + g * boot - v[t, i]
+            a = delta + (0.0 if (term[t, i] or trunc[t, i]) else g * lam * a)
+            adv[t, i] = a
+    return adv
+
+
+def test_gae_matches_reference_on_random_rollouts():
+    rng = np.random.default_rng(0)
+    T, N = 17, 6
+    r, v, nv = rng.normal(size=(3, T, N))
+    term = rng.random((T, N)) < 0.1
+    trunc = (rng.random((T, N)) < 0.1) & ~term
+    adv, _ = compute_gae(*(torch.tensor(x) for x in (r, v, nv, term, trunc)), gamma=0.97, lam=0.9)
+    np.testing.assert_allclose(adv.numpy(), _gae_reference(r, v, nv, term, trunc, 0.97, 0.9))
+
+
+def test_gae_truncation_differs_from_termination_only_by_the_bootstrap():
+    r = torch.tensor([[1.0]])
+    v = torch.tensor([[0.0]])
+    nv = torch.tensor([[10.0]])
+    a_trunc, _ = compute_gae(r, v, nv, torch.tensor([[False]]), torch.tensor([[True]]), 0.5, 1)
+    a_term, _ = compute_gae(r, v, nv, torch.tensor([[True]]), torch.tensor([[False]]), 0.5, 1)
+    assert float(a_trunc) == pytest.approx(6.0)  # 1 + 0.5 * 10
+    assert float(a_term) == pytest.approx(1.0)
+
+
+# --------------------------------------------------------------------------------------------
+# PPO pieces
+# --------------------------------------------------------------------------------------------
+
+
+def test_policy_loss_clips_the_ratio():
+    logp_old = torch.zeros(2)
+    logp = torch.full((2,), math.log(1.5))
+    adv = torch.tensor([1.0, -1.0])
+    loss, kl, cf = policy_loss(logp, logp_old, adv, clip=0.2)
+    # positive advantage: min(1.5, 1.2) = 1.2; negative: min(-1.5, -1.2) = -1.5
+    assert float(loss) == pytest.approx(-(1.2 - 1.5) / 2)
+    assert float(cf) == 1.0
+    assert float(kl) == pytest.approx(0.5 - math.log(1.5))
+
+
+def test_value_and_bound_losses():
+    v = torch.tensor([1.0, 3.0])
+    ret = torch.tensor([2.0, 1.0])
+    assert float(value_loss(v, v, ret, 0.0)) == pytest.approx(0.5 * (1 + 4) / 2)
+    v_old = torch.tensor([1.0, 1.0])
+    # clipped: v_clip = [1, 1.5] -> errors max((1-2)^2,(1-2)^2)=1, max(4, .25) = 4
+    assert float(value_loss(v, v_old, ret, 0.5)) == pytest.approx(0.5 * (1 + 4) / 2)
+    mean = torch.tensor([[1.5, -2.0, 0.3]])
+    assert float(bound_loss(mean)) == pytest.approx(0.25 + 1.0)
+
+
+def test_lr_schedules_and_explained_variance():
+    assert lr_factor("constant", 5, 10, 0.1) == 1.0
+    assert lr_factor("linear", 0, 11, 0.1) == 1.0
+    assert lr_factor("linear", 10, 11, 0.1) == pytest.approx(0.1)
+    assert lr_factor("cosine", 5, 11, 0.0) == pytest.approx(0.5)
+    t = torch.tensor([1.0, 2.0, 3.0])
+    assert explained_variance(t, t) == 1.0
+    assert explained_variance(torch.zeros(3), t) == pytest.approx(0.0)
+
+
+def test_ppo_update_improves_the_surrogate_and_respects_fixed_std():
+    cfg = Config().ppo
+    cfg.epochs, cfg.minibatches = 4, 2
+    torch.manual_seed(0)
+    ppo = PPO(5, 2, cfg)
+    obs = torch.randn(256, 5)
+    with torch.no_grad():
+        dist = ppo.actor.distribution(obs)
+        actions = dist.sample()
+        logp = dist.log_prob(actions).sum(-1)
+    adv = actions[:, 0] - actions[:, 0].mean()  # rewards the first action dimension
+    batch = Batch(obs, actions, logp, torch.zeros(256), adv, adv.clone())
+    stats = ppo.update(batch, np.random.default_rng(0))
+    with torch.no_grad():
+        new_logp = ppo.actor.distribution(obs).log_prob(actions).sum(-1)
+    assert float(((new_logp - logp).exp() * adv).mean()) > float(adv.mean())
+    assert stats["action_std"] == pytest.approx(cfg.action_std)
+    for key in ("policy_loss", "value_loss", "approx_kl", "clip_fraction", "explained_variance"):
+        assert math.isfinite(stats[key])
+
+
+def test_learned_std_is_a_parameter():
+    cfg = Config().ppo
+    cfg.learn_std = True
+    ppo = PPO(3, 2, cfg)
+    assert any(p is ppo.actor.log_std for p in ppo.actor.parameters())
+
+
+# --------------------------------------------------------------------------------------------
+# Discriminator losses, gradient penalty, regularisers
+# --------------------------------------------------------------------------------------------
+
+
+def test_lsgan_and_bce_losses_and_rewards():
+    d_ref = torch.tensor([1.0, 0.0])
+    d_pol = torch.tensor([-1.0, 1.0])
+    assert float(lsgan_loss(d_ref, d_pol)) == pytest.approx(0.5 * (0.5 + 2.0))
+    assert float(bce_loss(torch.zeros(3), torch.zeros(3))) == pytest.approx(math.log(2))
+    # bce: -log sigma(2) for the reference, -log(1 - sigma(-1)) for the policy
+    want = 0.5 * (-math.log(1 / (1 + math.exp(-2))) - math.log(1 - 1 / (1 + math.exp(1))))
+    assert float(bce_loss(torch.tensor([2.0]), torch.tensor([-1.0]))) == pytest.approx(want)
+    r = lsgan_reward(torch.tensor([1.0, -1.0, 3.0, 0.0, 2.0]))
+    torch.testing.assert_close(r, torch.tensor([1.0, 0.0, 0.0, 0.75, 0.75]))
+    assert float(bce_reward(torch.tensor(0.0))) == pytest.approx(math.log(2))
+    assert float(bce_reward(torch.tensor(50.0))) == pytest.approx(-math.log(1e-4))
+
+
+def _linear_disc(in_dim: int) -> DiscNet:
+    net = DiscNet(in_dim, [], norm_clip=0.0, logit_init=1.0)
+    return net
+
+
+def test_gradient_penalty_of_a_linear_discriminator_is_its_squared_weight_norm():
+    torch.manual_seed(0)
+    net = _linear_disc(4)
+    x = torch.randn(8, 4)
+    gp = gradient_penalty(net.from_normalised, x)
+    w = net.logit.weight.detach()[0]
+    assert float(gp.detach()) == pytest.approx(float(w.square().sum()), rel=1e-6)
+    # create_graph: the penalty is differentiable in the weights, d|w|^2/dw = 2w
+    gp.backward()
+    torch.testing.assert_close(net.logit.weight.grad[0], 2 * w)
+
+
+def test_gradient_penalty_is_taken_wrt_the_normalised_input():
+    """With inputs of std 2 the raw-input gradient is w/2, the normalised one w: the
+    penalty must see w."""
+    torch.manual_seed(1)
+    net = _linear_disc(3)
+    net.norm.update(torch.randn(10000, 3) * 2.0 + 5.0)
+    x = torch.randn(16, 3) * 2.0 + 5.0
+    cfg = Config().disc
+    cfg.logit_reg = cfg.weight_decay = 0.0
+    _, terms = disc_loss_terms(net, x, x, cfg)
+    w = net.logit.weight.detach()[0]
+    assert float(terms["grad_penalty"].detach()) == pytest.approx(float(w.square().sum()), rel=1e-6)
+
+
+def test_gradient_penalty_matches_finite_differences_for_an_mlp():
+    torch.manual_seed(2)
+    net = DiscNet(5, [16, 16], norm_clip=0.0, logit_init=1.0).double()
+    x = torch.randn(6, 5, dtype=torch.float64)
+    gp = gradient_penalty(net.from_normalised, x)
+    eps = 1e-6
+    grads = np.zeros((6, 5))
+    with torch.no_grad():
+        for j in range(5):
+            e = torch.zeros(5, dtype=torch.float64)
+            e[j] = eps
+            grads[:, j] = (
+                (net.from_normalised(x + e) - net.from_normalised(x - e)) / (2 * eps)
+            ).numpy()
+    assert float(gp) == pytest.approx(float((grads**2).sum(1).mean()), rel=1e-6)
+
+
+def test_disc_total_loss_combines_its_terms():
+    torch.manual_seed(3)
+    net = DiscNet(4, [8], norm_clip=10.0, logit_init=1.0)
+    cfg = Config().disc
+    x_ref, x_pol = torch.randn(32, 4) + 1, torch.randn(32, 4) - 1
+    total, t = disc_loss_terms(net, x_ref, x_pol, cfg)
+    want = (
+        t["class_loss"]
+        + 0.5 * cfg.grad_penalty * t["grad_penalty"]
+        + cfg.logit_reg * t["logit_reg"]
+        + cfg.weight_decay * t["weight_decay"]
+    )
+    assert float(total) == pytest.approx(float(want), rel=1e-6)
+    assert float(t["logit_reg"]) == pytest.approx(float(net.logit.weight.square().sum()))
+    assert float(t["weight_decay"]) == pytest.approx(float(net.trunk[0].weight.square().sum()))
+    cfg.loss = "bce"
+    _, tb = disc_loss_terms(net, x_ref, x_pol, cfg)
+    assert 0 <= float(tb["accuracy"]) <= 1
+
+
+@pytest.mark.parametrize("loss", ["lsgan", "bce"])
+def test_amp_discriminator_learns_to_separate(loss):
+    torch.manual_seed(4)
+    cfg = Config()
+    cfg.algo, cfg.disc.loss, cfg.disc.lr = "amp", loss, 1e-3
+    disc = make_discriminator(cfg, local_dim=3, global_dim=0)
+    ref = {"local": torch.randn(512, 6) + 1.0}
+    pol = {"local": torch.randn(512, 6) - 1.0}
+    disc.update_normalizers(pol, ref)
+    r_before = disc.style_reward(pol)[0].mean()
+    for _ in range(150):
+        stats = disc.step(pol, ref)
+    assert stats["accuracy"] > 0.9
+    assert float(disc.style_reward(ref)[0].mean()) > float(disc.style_reward(pol)[0].mean())
+    assert float(disc.style_reward(pol)[0].mean()) < float(r_before)
+    total, parts = disc.total_reward(torch.full((512,), 0.4), pol)
+    want = cfg.disc.task_weight * 0.4 + cfg.disc.style_weight * parts["style"]
+    torch.testing.assert_close(total, want)
+
+
+# --------------------------------------------------------------------------------------------
+# Algorithm 1: alpha
+# --------------------------------------------------------------------------------------------
+
+
+def test_alpha_step_hand_computed_and_bounded():
+    # pose loss 0.6 > disc loss 0.2: imbalance (0.2 - 0.6) / 0.8 = -0.5 -> alpha 0.5 - 0.025
+    assert adaptive_alpha_step(0.5, 0.6, 0.2, 0.05, 0.1, 0.9) == pytest.approx(0.475)
+    assert adaptive_alpha_step(0.5, 0.2, 0.6, 0.05, 0.1, 0.9) == pytest.approx(0.525)
+    assert adaptive_alpha_step(0.5, 0.3, 0.3, 0.05, 0.1, 0.9) == pytest.approx(0.5)
+    assert adaptive_alpha_step(0.11, 1.0, 0.0, 0.05, 0.1, 0.9) == pytest.approx(0.1)
+    assert adaptive_alpha_step(0.89, 0.0, 1.0, 0.05, 0.1, 0.9) == pytest.approx(0.9)
+
+
+def test_adaptive_discriminator_reward_and_alpha_update():
+    cfg = Config()
+    cfg.algo = "adaptive"
+    cfg.adaptive.loss_ema = 0.5
+    disc = make_discriminator(cfg, local_dim=2, global_dim=0)
+    feats = {"local": torch.randn(64, 4)}
+    r_task = torch.full((64,), 0.2)  # pose loss 0.8
+    total, parts = disc.total_reward(r_task, feats)
+    torch.testing.assert_close(total, 0.5 * r_task + 0.5 * parts["style"])
+    disc_loss = float(1 - parts["style"].mean())  # lsgan realness = style reward (scale 1)
+    out = disc.end_iteration()
+    want = adaptive_alpha_step(0.5, 0.8, disc_loss, 0.05, 0.1, 0.9)
+    assert out["alpha"] == pytest.approx(want)
+    assert float(disc.alpha) == pytest.approx(want)
+    # second iteration: EMA with m = 0.5 of the pose losses 0.8 and 0.0
+    total, parts = disc.total_reward(torch.ones(64), feats)
+    torch.testing.assert_close(total, (1 - want) * torch.ones(64) + want * parts["style"])
+    disc.end_iteration()
+    assert float(disc.pose_loss_ema) == pytest.approx(0.4)
+
+
+# --------------------------------------------------------------------------------------------
+# Algorithm 2: weights
+# --------------------------------------------------------------------------------------------
+
+
+def test_weight_objective_converges_to_softmax_of_negative_losses():
+    beta = torch.nn.Parameter(torch.zeros(2))
+    opt = torch.optim.Adam([beta], lr=0.05)
+    losses = torch.tensor([0.2, 0.6])
+    tau = 0.2
+    for _ in range(3000):
+        opt.zero_grad()
+        weight_objective(beta, losses, tau).backward()
+        opt.step()
+    want = torch.softmax(-losses / tau, 0)  # (0.881, 0.119)
+    torch.testing.assert_close(torch.softmax(beta.detach(), 0), want, atol=2e-3, rtol=0)
+
+
+def test_hierarchical_weights_move_to_the_discriminator_that_separates():
+    """Local features separate policy from reference, global ones do not: w_local grows."""
+    torch.manual_seed(5)
+    cfg = Config()
+    cfg.algo, cfg.disc.lr, cfg.hier.weight_lr = "hier", 1e-3, 0.05
+    disc = make_discriminator(cfg, local_dim=2, global_dim=5)
+    n = 256
+    ref = {"local": torch.randn(n, 4) + 1.5, "global": torch.randn(n, 5)}
+    pol = {"local": torch.randn(n, 4) - 1.5, "global": torch.randn(n, 5)}
+    disc.update_normalizers(pol, ref)
+    for _ in range(200):
+        stats = disc.step(pol, ref)
+    assert stats["w_local"] > 0.75 > stats["w_global"]
+    assert stats["w_local"] + stats["w_global"] == pytest.approx(1.0)
+    r, parts = disc.style_reward(pol)
+    w = disc.weights()
+    torch.testing.assert_close(r, w[0] * parts["local"] + w[1] * parts["global"])
+    out = disc.end_iteration()
+    assert out["w_local"] == pytest.approx(float(w[0]))
+
+
+# --------------------------------------------------------------------------------------------
+# Replay buffer, normaliser
+# --------------------------------------------------------------------------------------------
+
+
+def test_replay_buffer_fifo_sampling_and_state():
+    buf = ReplayBuffer(5)
+    buf.add({"x": torch.arange(3.0)[:, None]})
+    buf.add({"x": torch.arange(3.0, 7.0)[:, None]})  # wraps: holds 2..6
+    assert len(buf) == 5
+    assert sorted(buf.data["x"][:, 0].tolist()) == [2.0, 3.0, 4.0, 5.0, 6.0]
+    s = buf.sample(100, np.random.default_rng(0))["x"]
+    assert set(s[:, 0].tolist()) <= {2.0, 3.0, 4.0, 5.0, 6.0}
+    other = ReplayBuffer(1)
+    other.load_state_dict(buf.state_dict())
+    torch.testing.assert_close(other.data["x"], buf.data["x"])
+    assert (other.head, other.size) == (buf.head, buf.size)
+    buf.add({"x": torch.arange(10.0, 20.0)[:, None]})  # larger than capacity: keep the last 5
+    assert sorted(buf.data["x"][:, 0].tolist()) == [15.0, 16.0, 17.0, 18.0, 19.0]
+
+
+def test_normalizer_matches_numpy_and_freezes():
+    rng = np.random.default_rng(0)
+    data = rng.normal(3.0, 2.0, size=(1000, 4))
+    norm = RunningNormalizer(4, clip=0.0)
+    for chunk in np.array_split(data, 7):
+        norm.update(torch.tensor(chunk))
+    np.testing.assert_allclose(norm.mean.numpy(), data.mean(0), rtol=1e-12)
+    np.testing.assert_allclose(norm.var.numpy(), data.var(0), rtol=1e-10)
+    frozen = RunningNormalizer(2, clip=1.0, max_samples=10)
+    frozen.update(torch.zeros(10, 2))
+    frozen.update(torch.full((10, 2), 100.0))
+    assert float(frozen.count) == 10
+    assert float(frozen(torch.full((1, 2), 100.0)).max()) == 1.0  # clipped
+
+
+# --------------------------------------------------------------------------------------------
+# Checkpoints
+# --------------------------------------------------------------------------------------------
+
+
+def test_checkpoint_round_trip_and_rotation(tmp_path):
+    torch.manual_seed(6)
+    cfg = Config()
+    ppo = PPO(4, 2, cfg.ppo)
+    disc = make_discriminator(cfg, 3, 7)
+    disc.update_normalizers(
+        {"local": torch.randn(8, 6), "global": torch.randn(8, 7)},
+        {"local": torch.randn(8, 6), "global": torch.randn(8, 7)},
+    )
+    disc.step(
+        {"local": torch.randn(8, 6), "global": torch.randn(8, 7)},
+        {"local": torch.randn(8, 6), "global": torch.randn(8, 7)},
+    )
+    state = {
+        "iteration": 3,
+        "config": to_dict(cfg),
+        "ppo": ppo.state_dict(),
+        "disc": disc.state_dict(),
+        "disc_optim": disc.optim_state_dict(),
+    }
+    for it in (1, 2, 3):
+        ckpt.save(ckpt.checkpoint_path(tmp_path, it), state, keep=2)
+    assert [p.name for p in sorted((tmp_path / "checkpoints").glob("*.pt"))] == [
+        "ckpt_000002.pt",
+        "ckpt_000003.pt",
+    ]
+    loaded = ckpt.load(tmp_path)
+    assert loaded["iteration"] == 3 and loaded["format_version"] == ckpt.FORMAT_VERSION
+    ppo2, disc2 = PPO(4, 2, cfg.ppo), make_discriminator(cfg, 3, 7)
+    ppo2.load_state_dict(loaded["ppo"])
+    disc2.load_state_dict(loaded["disc"])
+    disc2.load_optim_state_dict(loaded["disc_optim"])
+    x = torch.randn(5, 4)
+    torch.testing.assert_close(ppo2.actor(x), ppo.actor(x))
+    f = {"local": torch.randn(5, 6), "global": torch.randn(5, 7)}
+    torch.testing.assert_close(disc2.style_reward(f)[0], disc.style_reward(f)[0])
+    assert from_dict(loaded["config"]) == cfg
+    bad = tmp_path / "bad.pt"
+    torch.save({"format_version": 99}, bad)
+    with pytest.raises(ValueError, match="format"):
+        ckpt.load(bad)
+
+
+# --------------------------------------------------------------------------------------------
+# Config
+# --------------------------------------------------------------------------------------------
+
+
+def _parse(argv):
+    import argparse
+
+    p = argparse.ArgumentParser()
+    add_config_arguments(p)
+    return config_from_args(p.parse_args(argv))
+
+
+def test_config_layers_yaml_flags_and_set(tmp_path):
+    y = tmp_path / "c.yaml"
+    y.write_text("algo: amp\nppo:\n  actor_lr: 1.0e-5\n  actor_hidden: [64]\nenv:\n  num_envs: 8\n")
+    cfg = _parse(
+        [
+            "--config",
+            str(y),
+            "--ppo.actor_lr",
+            "2e-5",
+            "--set",
+            "disc.loss=bce",
+            "--set",
+            "env.reward={pose: 0.7}",
+            "--dataset",
+            "walk",
+            "--env.enable_termination",
+            "false",
+        ]
+    )
+    assert cfg.algo == "amp"
+    assert cfg.ppo.actor_lr == pytest.approx(2e-5)
+    assert cfg.ppo.actor_hidden == [64]
+    assert cfg.env.num_envs == 8
+    assert cfg.disc.loss == "bce"
+    assert cfg.env.reward == {"pose": 0.7}
+    assert cfg.env.dataset == "walk"
+    assert cfg.env.enable_termination is False
+    with pytest.raises(KeyError, match="unknown config field"):
+        _parse(["--set", "ppo.nope=1"])
+    with pytest.raises(ValueError, match="algo"):
+        _parse(["--algo", "gail"])
+    with pytest.raises(ValueError, match="integer"):
+        _parse(["--env.num_envs", "1.5"])
+
+
+def test_default_yaml_matches_the_dataclass_defaults():
+    """configs/default.yaml restates the documented defaults (no silent divergence)."""
+    assert _parse([]) == Config()
+
+
+def test_every_config_field_is_documented():
+    table = markdown_table()
+    for name, _, _, help_text in iter_fields():
+        assert help_text, f"config field {name} has no documentation"
+        assert f"`{name}`" in table
+
+
+# --------------------------------------------------------------------------------------------
+# Tensor conversion, glTF, evaluation geometry, plot
+# --------------------------------------------------------------------------------------------
+
+
+def test_tensor_round_trip_is_zero_copy_on_read():
+    from py_client.client import as_torch, from_numpy, to_numpy
+
+    for dtype in (np.float32, np.float64, np.int32, np.int64, np.uint8):
+        a = (np.arange(12) % 7).astype(dtype).reshape(3, 4)
+        t = from_numpy(a)
+        b = to_numpy(t)
+        np.testing.assert_array_equal(a, b)
+        assert b.dtype == a.dtype and not b.flags.writeable
+    t = from_numpy(np.ones((2, 3), np.float32))
+    view = to_numpy(t)
+    assert view.base is not None and bytes(view.base) == t.data  # a view on the message bytes
+    assert np.shares_memory(as_torch(view).numpy(), view)
+    np.testing.assert_array_equal(to_numpy(from_numpy(np.array([True, False]))), [1, 0])
+    bad = from_numpy(np.ones(3, np.float32))
+    bad.shape[:] = [4]
+    with pytest.raises(ValueError, match="bytes"):
+        to_numpy(bad)
+
+
+def test_glb_export_round_trip(tmp_path):
+    from py_client.gltf_export import read_glb, write_glb
+
+    pos = np.random.default_rng(0).normal(size=(5, 3, 3))
+    path = write_glb(tmp_path / "a.glb", np.arange(5) / 30, {"sim": pos, "ref": pos + 1})
+    doc, blob = read_glb(path)
+    assert len(doc["nodes"]) == 2 * 3 + 2
+    assert len(doc["animations"][0]["channels"]) == 6
+    acc = doc["accessors"][doc["animations"][0]["samplers"][0]["output"]]
+    view = doc["bufferViews"][acc["bufferView"]]
+    track = np.frombuffer(blob, np.float32, 15, view["byteOffset"]).reshape(5, 3)
+    p = pos[:, 0].astype(np.float32)
+    np.testing.assert_allclose(track, np.stack([p[:, 0], p[:, 2], -p[:, 1]], 1))
+
+
+def test_rotation_helpers_round_trip():
+    from py_client.evaluate import heading_free_q, quat_from_tan_norm, quat_to_matrix
+
+    rng = np.random.default_rng(1)
+    q = rng.normal(size=(10, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    q *= np.sign(q[:, :1])
+    m = quat_to_matrix(q)
+    back = quat_from_tan_norm(m[:, :, 0], m[:, :, 2])
+    np.testing.assert_allclose(back, q, atol=1e-9)
+    full = np.concatenate([rng.normal(size=(10, 3)), q, rng.normal(size=(10, 2))], 1)
+    h = heading_free_q(full)
+    x_axis = quat_to_matrix(h[:, 3:7])[:, :, 0]
+    np.testing.assert_allclose(x_axis[:, 1], 0, atol=1e-9)  # heading removed
+    assert (x_axis[:, 0] >= 0).all()
+    np.testing.assert_allclose(h[:, :2], 0)
+    np.testing.assert_allclose(h[:, 2], full[:, 2])
+
+
+def test_plot_with_seed_bands(tmp_path):
+    import json
+
+    from py_client.plot import curves, plot
+
+    runs = []
+    for seed in range(2):
+        run = tmp_path / f"r{seed}"
+        run.mkdir()
+        (run / "config.yaml").write_text("algo: amp\n")
+        with open(run / "metrics.jsonl", "w") as f:
+            for it in range(1, 6):
+                f.write(json.dumps({"iteration": it, "tracking/pose_error": 0.1 / it + seed}))
+                f.write("\n")
+        runs.append(run)
+    data = curves(runs, "tracking/pose_error", "iteration", "metrics", "algo")
+    xs, mean, std, n = data["amp"]
+    assert n == 2 and list(xs) == [1, 2, 3, 4, 5]
+    np.testing.assert_allclose(std, 0.5)
+    out = plot(runs, tmp_path / "p.png")
+    assert out.stat().st_size > 1000
