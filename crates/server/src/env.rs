@@ -47,19 +47,19 @@ pub struct EnvShared {
 }
 
 impl EnvShared {
-    pub fn new(model: Arc<Model>, dataset: Arc<Dataset>, cfg: EnvConfig) -> Self {
-        let features = Features::new(&model, cfg.global_window);
-        let key_bodies = features.key_bodies(&model);
+    pub fn new(model: Arc<Model>, dataset: Arc<Dataset>, cfg: EnvConfig) -> Result<Self, String> {
+        let features = Features::new(&model, cfg.global_window)?;
+        let key_bodies = features.key_bodies();
         let obs = ObsLayout::new(&model, &key_bodies, cfg.reference_frames_in_obs);
         let actions = ActionMap::new(&model);
-        EnvShared {
+        Ok(EnvShared {
             model,
             dataset,
             features,
             obs,
             actions,
             cfg,
-        }
+        })
     }
 
     pub fn local_dim(&self) -> usize {

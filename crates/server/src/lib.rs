@@ -97,6 +97,8 @@ pub fn build_state(cfg: &ServerConfig) -> Result<Arc<ServerState>, String> {
         ),
     };
     check_model(&model)?;
+    reference::Features::new(&model, config::DEFAULT_GLOBAL_WINDOW as usize)
+        .map_err(|e| format!("the model does not fit the AMP features: {e}"))?;
     let model = Arc::new(model);
     let dataset = match &cfg.dataset_manifest {
         None => Dataset::default_walk(model.clone())?,

@@ -110,7 +110,9 @@ impl RolloutService {
         } else {
             st.model.clone()
         };
-        let shared = Arc::new(EnvShared::new(model, st.dataset.clone(), env_cfg));
+        let shared = Arc::new(
+            EnvShared::new(model, st.dataset.clone(), env_cfg).map_err(ApiError::internal)?,
+        );
         let bytes = response_bytes(&shared, shared.cfg.num_envs);
         if bytes > limits.max_message_bytes as u64 {
             return Err(ApiError::exhausted(format!(

@@ -14,6 +14,7 @@ use crate::reward::COMPONENTS;
 use crate::tensor::i32_tensor;
 use crate::tensor::{f64_tensor, u8_tensor, write_f32, F32Tensor};
 use bytes::Bytes;
+use motion::ReferenceSampler;
 use rand::Rng;
 use rayon::prelude::*;
 use std::sync::Arc;
@@ -349,7 +350,8 @@ impl Session {
     }
 
     /// `n` reference samples: (Φ_L(s_t), Φ_L(s_{t+1})) pairs at the control dt and Φ_H windows of
-    /// k frames, each drawn as RSI draws (clip by weight, uniform time). `seed` = 0 uses and
+    /// k frames, each with a clip drawn by weight and a uniform time placed so that every frame
+    /// lies in the clip (`motion::sampling`). `seed` = 0 uses and
     /// advances the session's own stream; sample i of a call depends only on (stream, i).
     pub fn sample_reference(&mut self, n: usize, seed: u64) -> SampleReferenceResponse {
         let stream_seed = if seed == 0 {
@@ -363,47 +365,29 @@ impl Session {
         let (l, g) = (sh.local_dim(), sh.global_dim());
         let mut pairs = F32Tensor::zeros(&[n, 2, l]);
         let mut windows = F32Tensor::zeros(&[n, g]);
-        let k = sh.cfg.global_window;
         let dt = sh.cfg.control_dt;
-        let ds = &sh.dataset;
-        let model = &*sh.model;
+        let lib = &sh.dataset.lib;
+        let cfg = &sh.features.cfg;
         pairs
             .bytes
             .par_chunks_mut((8 * l).max(1))
             .zip(windows.bytes.par_chunks_mut((4 * g).max(1)))
             .enumerate()
             .for_each_init(
-                || (Scratch::new(sh), Vec::with_capacity(k)),
-                |(s, window), (i, (pair, win))| {
+                || {
+                    (
+                        ReferenceSampler::new(lib, cfg),
+                        vec![0.0; 2 * l],
+                        vec![0.0; g],
+                    )
+                },
+                |(sampler, pair_buf, win_buf), (i, (pair, win))| {
                     let mut rng = stream(stream_seed, 1, i as u64);
                     let u: [f64; 4] = [rng.random(), rng.random(), rng.random(), rng.random()];
-                    // Pair: t uniform over the times where t + dt is in the clip.
-                    let clip = ds.sample_clip(u[0]);
-                    let span =
-                        ds.clip_duration(clip) - if ds.clip_looping(clip) { 0.0 } else { dt };
-                    let t = u[1] * span.max(0.0);
-                    s.reference(sh, clip, t);
-                    sh.features.local(model, &s.refd, &mut s.phi);
-                    write_f32(&mut pair[..4 * l], &s.phi);
-                    s.reference(sh, clip, t + dt);
-                    sh.features.local(model, &s.refd, &mut s.phi);
-                    write_f32(&mut pair[4 * l..], &s.phi);
-                    // Window: k frames ending at t_end, all inside the clip.
-                    let clip = ds.sample_clip(u[2]);
-                    let lead = (k - 1) as f64 * dt;
-                    let t_end = if ds.clip_looping(clip) {
-                        u[3] * ds.clip_duration(clip)
-                    } else {
-                        let span = (ds.clip_duration(clip) - lead).max(0.0);
-                        lead + u[3] * span
-                    };
-                    window.clear();
-                    for j in 0..k {
-                        s.reference(sh, clip, t_end - (k - 1 - j) as f64 * dt);
-                        window.push(sh.features.summary(model, &s.refd));
-                    }
-                    sh.features.global(window, dt, &mut s.glob);
-                    write_f32(win, &s.glob);
+                    sampler.local_pair(lib, cfg, u[0], u[1], dt, pair_buf);
+                    write_f32(pair, pair_buf);
+                    sampler.global_window(lib, cfg, u[2], u[3], dt, win_buf);
+                    write_f32(win, win_buf);
                 },
             );
         SampleReferenceResponse {
