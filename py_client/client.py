@@ -142,6 +142,15 @@ class StepResult:
     final_global_features: np.ndarray  # [N, global_dim], rows valid where done
     physics_reset: np.ndarray  # [N] bool
     step_count: int
+    ref_clip: np.ndarray  # [N] int32 clip index of the current reference ([] if not sent)
+    ref_time: np.ndarray  # [N] float64 clip time of the current state, s
+    episode_step: np.ndarray  # [N] int32 control steps into the current episode
+    # Only when the request set return_state (else empty arrays); current state, i.e. after
+    # the reset for envs that were done:
+    q: np.ndarray  # [N, nq] float64, MuJoCo qpos
+    qd: np.ndarray  # [N, nv] float64, MuJoCo qvel
+    body_pos: np.ndarray  # [N, nbody, 3] float64 world positions, m
+    ref_body_pos: np.ndarray  # [N, nbody, 3] float64, the reference at ref_time
 
 
 def _opt(msg, name: str, like: np.ndarray | None = None) -> np.ndarray:
@@ -173,6 +182,13 @@ def parse_step(msg) -> StepResult:
         final_global_features=_opt(msg, "final_global_features", gf),
         physics_reset=_opt(msg, "physics_reset", zeros_n).view(np.bool_),
         step_count=int(msg.step_count),
+        ref_clip=_opt(msg, "ref_clip"),
+        ref_time=_opt(msg, "ref_time"),
+        episode_step=_opt(msg, "episode_step"),
+        q=_opt(msg, "q"),
+        qd=_opt(msg, "qd"),
+        body_pos=_opt(msg, "body_pos"),
+        ref_body_pos=_opt(msg, "ref_body_pos"),
     )
 
 
@@ -236,18 +252,22 @@ class Session:
         )
         self.closed = False
 
-    def reset(self, env_ids: list[int] | None = None) -> StepResult:
-        """Reset all envs (or `env_ids`) with reference state initialisation."""
-        req = pb.ResetRequest(session_id=self.id, env_ids=list(env_ids or []))
+    def reset(self, env_ids: list[int] | None = None, return_state: bool = False) -> StepResult:
+        """Reset all envs (or `env_ids`) with reference state initialisation; with
+        `return_state` the result also holds q, qd, body_pos and ref_body_pos."""
+        req = pb.ResetRequest(
+            session_id=self.id, env_ids=list(env_ids or []), return_state=return_state
+        )
         return parse_step(self.client.stub.Reset(req, timeout=self.client.timeout_s))
 
-    def step(self, actions: np.ndarray) -> StepResult:
-        """One control step; `actions` [num_envs, act_dim] in [-1, 1] (sent as float32)."""
+    def step(self, actions: np.ndarray, return_state: bool = False) -> StepResult:
+        """One control step; `actions` [num_envs, act_dim] in [-1, 1] (sent as float32).
+        With `return_state` the result also holds q, qd, body_pos and ref_body_pos."""
         a = np.ascontiguousarray(actions, dtype="<f4")
         if a.shape != (self.num_envs, self.act_dim):
             want = (self.num_envs, self.act_dim)
             raise ValueError(f"actions of shape {a.shape}, expected {want}")
-        req = pb.StepRequest(session_id=self.id, actions=from_numpy(a))
+        req = pb.StepRequest(session_id=self.id, actions=from_numpy(a), return_state=return_state)
         return parse_step(self.client.stub.Step(req, timeout=self.client.timeout_s))
 
     def sample_reference(self, n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:

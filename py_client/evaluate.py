@@ -13,11 +13,11 @@ without early termination, runs the DETERMINISTIC policy (the Gaussian's mean) f
 - global error: mean global body position error, averaged likewise;
 - success rate: fraction of envs whose global error stays <= 0.5 m at every step.
 
-The rendering shows the simulated character and the reference side by side, each drawn in its
-own heading frame with its root above the origin (the step response carries no world root
-position or heading of the simulated body, only the heading-free observation), so it compares
-poses, not drift. Body positions come from QueryDynamics of the joint positions rebuilt from
-the observation (sim) and of the reference's q (QueryReference).
+Per-clip rows use the clip index the server reports for each env (StepResponse.ref_clip).
+The export records env 0 with ``return_state``: the simulated world body positions and the
+reference's at the same clip time (StepResponse.body_pos / ref_body_pos), written to
+rollout.glb (both characters, the reference shifted 1 m sideways) and drawn as stick figures
+side by side in rollout.gif, the camera following the simulated root.
 """
 
 from __future__ import annotations
@@ -34,7 +34,7 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from py_client.client import RolloutClient, as_torch, pb  # noqa: E402
+from py_client.client import RolloutClient, as_torch  # noqa: E402
 from py_client.config import REPO_ROOT, Config  # noqa: E402
 
 SUCCESS_THRESHOLD_M = 0.5
@@ -49,8 +49,9 @@ class EvalResult:
     clip_of_env: np.ndarray  # [N] clip index (-1 = unknown)
     clip_names: list[str]
     control_dt: float
-    observations: np.ndarray | None = None  # [T+1, N, obs_dim] when recorded
-    obs_names: list[str] = field(default_factory=list)
+    body_pos: np.ndarray | None = None  # [T, nbody, 3] env 0, world, m (when recorded)
+    ref_body_pos: np.ndarray | None = None  # [T, nbody, 3] env 0's reference
+    body_names: list[str] = field(default_factory=list)
 
     def success(self) -> np.ndarray:
         """[N] bool: the global error stayed <= 0.5 m throughout."""
@@ -83,28 +84,6 @@ class EvalResult:
         return rows
 
 
-def _identify_clips(session, obs: np.ndarray, names: list[str], dt: float) -> np.ndarray:
-    """Clip index of each env at t = 0, matched through the first reference frame's joint
-    positions in the observation (columns ref1_q_*) against QueryReference at t = dt."""
-    n = obs.shape[0]
-    cols = [i for i, c in enumerate(names) if c.startswith("ref1_q_")]
-    try:
-        clip_names = list(session.query_reference(0, [0.0]).clip_names)
-    except Exception:  # noqa: BLE001 - tools tolerate an older server
-        return np.full(n, -1), []
-    if len(clip_names) <= 1:
-        return np.zeros(n, np.int64), clip_names
-    if not cols:
-        return np.full(n, -1), clip_names
-    from py_client.client import to_numpy
-
-    dists = []
-    for c in range(len(clip_names)):
-        q = to_numpy(session.query_reference(c, [dt]).q)[0, 7:]
-        dists.append(np.abs(obs[:, cols] - q[None, : len(cols)]).mean(1))
-    return np.argmin(np.stack(dists, 1), 1), clip_names
-
-
 @torch.no_grad()
 def run_evaluation(
     client: RolloutClient, cfg: Config, ppo, obs_norm, record: bool = False, seed: int = 0
@@ -114,31 +93,32 @@ def run_evaluation(
     from py_client.vec_env import RolloutVecEnv
 
     env = RolloutVecEnv(client, session_config(cfg, derived_seed(cfg.seed, seed, 7), True))
+    env.return_state = record
     try:
-        names = list(env.spec.observation.column_names)
-        obs, _ = env.reset()
-        clip_of_env, clip_names = _identify_clips(env.session, obs, names, env.control_dt)
-        pose, glob, frames = [], [], [np.array(obs)] if record else []
+        obs, info = env.reset()
+        clip_of_env = np.array(info["ref_clip"], np.int64)
+        if clip_of_env.size != env.num_envs:
+            clip_of_env = np.full(env.num_envs, -1)
+        pose, glob, sim_pos, ref_pos = [], [], [], []
         for _ in range(cfg.eval_steps):
+            if record:  # the state the action is taken in (before the step)
+                sim_pos.append(np.array(info["body_pos"][0]))
+                ref_pos.append(np.array(info["ref_body_pos"][0]))
             x = obs_norm(as_torch(obs).float())
-            action = ppo.actor(x)
-            obs, _, term, trunc, info = env.step(action.numpy())
-            # At the last step (truncation) the true final observation is in final_obs.
-            shown = np.where((term | trunc)[:, None], info["final_obs"], obs)
+            obs, _, _, _, info = env.step(ppo.actor(x).numpy())
             pose.append(np.array(info["pose_error"]))
             glob.append(np.array(info["global_error"]))
-            if record:
-                frames.append(np.array(shown))
     finally:
         env.close()
     return EvalResult(
         pose_error=np.stack(pose),
         global_error=np.stack(glob),
-        clip_of_env=np.asarray(clip_of_env),
-        clip_names=clip_names,
+        clip_of_env=clip_of_env,
+        clip_names=env.clip_names,
         control_dt=env.control_dt,
-        observations=np.stack(frames) if record else None,
-        obs_names=names,
+        body_pos=np.stack(sim_pos) if record else None,
+        ref_body_pos=np.stack(ref_pos) if record else None,
+        body_names=env.body_names,
     )
 
 
@@ -147,97 +127,23 @@ def run_evaluation(
 # --------------------------------------------------------------------------------------------
 
 
-def quat_from_tan_norm(tan: np.ndarray, norm: np.ndarray) -> np.ndarray:
-    """Unit quaternions (w, x, y, z) of rotations R with R x = tan, R z = norm ([..., 3])."""
-    x = tan / np.linalg.norm(tan, axis=-1, keepdims=True)
-    z = norm - (norm * x).sum(-1, keepdims=True) * x
-    z = z / np.linalg.norm(z, axis=-1, keepdims=True)
-    y = np.cross(z, x)
-    m = np.stack([x, y, z], axis=-1)  # columns
-    return matrix_to_quat(m)
-
-
-def matrix_to_quat(m: np.ndarray) -> np.ndarray:
-    """Rotation matrices [..., 3, 3] -> quaternions (w, x, y, z), w >= 0."""
-    m = np.asarray(m, np.float64)
-    w = np.sqrt(np.maximum(0.0, 1 + m[..., 0, 0] + m[..., 1, 1] + m[..., 2, 2])) / 2
-    x = np.sqrt(np.maximum(0.0, 1 + m[..., 0, 0] - m[..., 1, 1] - m[..., 2, 2])) / 2
-    y = np.sqrt(np.maximum(0.0, 1 - m[..., 0, 0] + m[..., 1, 1] - m[..., 2, 2])) / 2
-    z = np.sqrt(np.maximum(0.0, 1 - m[..., 0, 0] - m[..., 1, 1] + m[..., 2, 2])) / 2
-    x = np.copysign(x, m[..., 2, 1] - m[..., 1, 2])
-    y = np.copysign(y, m[..., 0, 2] - m[..., 2, 0])
-    z = np.copysign(z, m[..., 1, 0] - m[..., 0, 1])
-    q = np.stack([w, x, y, z], -1)
-    return q / np.linalg.norm(q, axis=-1, keepdims=True)
-
-
-def quat_to_matrix(q: np.ndarray) -> np.ndarray:
-    """Quaternions (w, x, y, z) [..., 4] -> rotation matrices [..., 3, 3]."""
-    w, x, y, z = np.moveaxis(np.asarray(q, np.float64), -1, 0)
-    return np.stack(
-        [
-            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-            np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
-        ],
-        -2,
-    )
-
-
-def sim_q_from_obs(obs: np.ndarray, names: list[str]) -> np.ndarray:
-    """Heading-free q [n, nq] (root xy = 0) rebuilt from observations [n, obs_dim]."""
-    col = {c: i for i, c in enumerate(names)}
-    tan = obs[:, [col[f"root_rot_tan_{a}"] for a in "xyz"]]
-    nrm = obs[:, [col[f"root_rot_norm_{a}"] for a in "xyz"]]
-    joints = obs[:, [i for i, c in enumerate(names) if c.startswith("q_")]]
-    n = obs.shape[0]
-    root = np.zeros((n, 3))
-    root[:, 2] = obs[:, col["root_height"]]
-    return np.concatenate([root, quat_from_tan_norm(tan, nrm), joints], 1).astype(np.float64)
-
-
-def heading_free_q(q: np.ndarray) -> np.ndarray:
-    """q with root xy set to 0 and the root heading (about +z) removed."""
-    q = np.array(q, np.float64)
-    r = quat_to_matrix(q[:, 3:7])
-    h = np.arctan2(r[:, 1, 0], r[:, 0, 0])
-    c, s = np.cos(-h), np.sin(-h)
-    rz = np.zeros_like(r)
-    rz[:, 0, 0], rz[:, 0, 1], rz[:, 1, 0], rz[:, 1, 1], rz[:, 2, 2] = c, -s, s, c, 1
-    q[:, 3:7] = matrix_to_quat(rz @ r)
-    q[:, :2] = 0
-    return q
-
-
-def body_positions(client: RolloutClient, model: str, q: np.ndarray) -> np.ndarray:
-    """World positions [n, nbody, 3] of states q via QueryDynamics."""
-    from py_client.client import from_numpy, to_numpy
-
-    n, nq = q.shape
-    nv = nq - 1  # a free root (7 -> 6) and 1-dof joints
-    zeros = np.zeros((n, nv))
-    req = pb.QueryDynamicsRequest(
-        model=model, q=from_numpy(q), qd=from_numpy(zeros), tau=from_numpy(zeros)
-    )
-    return np.array(to_numpy(client.stub.QueryDynamics(req, timeout=120).body_pos))
-
-
-def skeleton_parents(model: str) -> list[int]:
-    """Parent index of each non-world body (-1 for the root) from the MJCF of `model`
+def skeleton_parents(model: str, body_names: list[str]) -> list[int]:
+    """Parent index (into `body_names`; -1 for none) of each body, from the MJCF of `model`
     (models/<model>.xml, or models/amp_humanoid.xml for the default); [] if not found."""
     path = REPO_ROOT / "models" / f"{model or 'amp_humanoid'}.xml"
     if not path.is_file():
         return []
-    root = ET.parse(path).getroot().find("worldbody")
-    parents: list[int] = []
+    parent_name: dict[str, str] = {}
 
-    def walk(elem, parent: int) -> None:
+    def walk(elem, parent: str) -> None:
         for child in elem.findall("body"):
-            parents.append(parent)
-            walk(child, len(parents) - 1)
+            name = child.get("name", "")
+            parent_name[name] = parent
+            walk(child, name)
 
-    walk(root, -1)
-    return parents
+    walk(ET.parse(path).getroot().find("worldbody"), "")
+    index = {n: i for i, n in enumerate(body_names)}
+    return [index.get(parent_name.get(n, ""), -1) for n in body_names]
 
 
 def render_gif(path: Path, sim: np.ndarray, ref: np.ndarray, parents: list[int], dt: float):
@@ -249,7 +155,7 @@ def render_gif(path: Path, sim: np.ndarray, ref: np.ndarray, parents: list[int],
     import matplotlib.pyplot as plt
 
     stride = max(1, len(sim) // 120)
-    offset = np.array([0.0, 0.8, 0.0])
+    offset = np.array([0.0, 0.5, 0.0])
     frames = []
     fig = plt.figure(figsize=(5, 4), dpi=80)
     ax = fig.add_subplot(111, projection="3d")
@@ -259,7 +165,8 @@ def render_gif(path: Path, sim: np.ndarray, ref: np.ndarray, parents: list[int],
             (sim[t], "tab:blue", "policy", -offset),
             (ref[t], "tab:orange", "reference", offset),
         ):
-            p = pos + shift
+            centre = np.array([sim[t, 0, 0], sim[t, 0, 1], 0.0])  # follow the simulated root
+            p = pos + shift - centre
             ax.scatter(p[:, 0], p[:, 1], p[:, 2], c=colour, s=8, label=label)
             for b, par in enumerate(parents[: len(p)]):
                 if par >= 0:
@@ -278,42 +185,20 @@ def render_gif(path: Path, sim: np.ndarray, ref: np.ndarray, parents: list[int],
     return path
 
 
-def export_rollout(
-    client: RolloutClient, cfg: Config, result: EvalResult, out: Path, gif: bool, glb: bool
-) -> dict[str, str]:
-    """Write env 0's rollout (sim and reference) as rollout.glb and rollout.gif in `out`."""
-    from py_client.client import to_numpy
+def export_rollout(cfg: Config, result: EvalResult, out: Path, gif: bool, glb: bool) -> dict:
+    """Write env 0's recorded rollout (sim and reference) as rollout.glb and rollout.gif."""
     from py_client.gltf_export import write_glb
-    from py_client.train import derived_seed, session_config
-    from py_client.vec_env import RolloutVecEnv
 
-    obs = result.observations[:, 0]
-    t_count = len(obs)
-    sim_q = sim_q_from_obs(obs, result.obs_names)
-    clip = int(max(result.clip_of_env[0], 0))
-    times = (np.arange(t_count) * result.control_dt).tolist()
-    env = RolloutVecEnv(client, session_config(cfg, derived_seed(cfg.seed, 0, 7), True))
-    try:
-        ref_q = np.array(to_numpy(env.session.query_reference(clip, times).q))
-    finally:
-        env.close()
-    sim_pos = body_positions(client, cfg.env.model, sim_q)
-    ref_pos = body_positions(client, cfg.env.model, heading_free_q(ref_q))
+    sim, ref = result.body_pos, result.ref_body_pos
+    times = np.arange(len(sim)) * result.control_dt
     written = {}
     if glb:
-        side = np.array([0.0, 0.8, 0.0])
-        written["glb"] = str(
-            write_glb(
-                out / "rollout.glb",
-                np.asarray(times),
-                {"policy": sim_pos - side, "reference": ref_pos + side},
-            )
-        )
+        side = np.array([0.0, 1.0, 0.0])
+        chars = {"policy": sim, "reference": ref + side}
+        written["glb"] = str(write_glb(out / "rollout.glb", times, chars, result.body_names))
     if gif:
-        parents = skeleton_parents(cfg.env.model)
-        written["gif"] = str(
-            render_gif(out / "rollout.gif", sim_pos, ref_pos, parents, result.control_dt)
-        )
+        parents = skeleton_parents(cfg.env.model, result.body_names)
+        written["gif"] = str(render_gif(out / "rollout.gif", sim, ref, parents, result.control_dt))
     return written
 
 
@@ -375,9 +260,7 @@ def main(argv: list[str] | None = None) -> int:
             "per_clip": result.per_clip(),
         }
         if record:
-            report["files"] = export_rollout(
-                client, cfg, result, out, not args.no_gif, not args.no_glb
-            )
+            report["files"] = export_rollout(cfg, result, out, not args.no_gif, not args.no_glb)
             for kind, path in report["files"].items():
                 print(f"{kind}: {path}")
         (out / "eval_report.json").write_text(json.dumps(report, indent=2))

@@ -1,10 +1,12 @@
 """Start the project's rollout server on a free loopback port, wait until it answers, stop it.
 
 ``ServerProcess`` launches ``target/release/server`` (built by ``cargo build --release
---workspace``) bound to 127.0.0.1 on a port picked free by the OS, polls GetServerInfo until
-the service answers, and stops the process (SIGTERM, then SIGKILL after a grace period) when
-``stop`` is called, at interpreter exit (atexit), on SIGTERM/SIGINT/SIGHUP, and, through
-PR_SET_PDEATHSIG on Linux, even when the Python process is killed outright.
+--workspace``) as ``server --addr 127.0.0.1:0 --port-file FILE --no-ansi [--threads N]``: the
+server binds a port the OS picks (no race with other processes) and writes HOST:PORT to FILE
+once listening. It then polls GetServerInfo until the service answers, and stops the process
+(SIGTERM, then SIGKILL after a grace period) when ``stop`` is called, at interpreter exit
+(atexit), on SIGTERM/SIGHUP, and, through PR_SET_PDEATHSIG on Linux, even when the Python
+process is killed outright.
 """
 
 from __future__ import annotations
@@ -14,7 +16,6 @@ import contextlib
 import ctypes
 import os
 import signal
-import socket
 import subprocess
 import sys
 import tempfile
@@ -24,16 +25,8 @@ from pathlib import Path
 REPO_ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_BINARY = REPO_ROOT / "target" / "release" / "server"
 
-#: Command-line arguments of the server; {addr} is replaced by HOST:PORT, {threads} by the
-#: physics thread count.
-ARGS_TEMPLATE = ["--addr", "{addr}", "--threads", "{threads}"]
-
-
-def free_port(host: str = "127.0.0.1") -> int:
-    """A TCP port on `host` that was free a moment ago (bound to port 0 and released)."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind((host, 0))
-        return int(s.getsockname()[1])
+#: How long a start-up may take before it is abandoned, s.
+STARTUP_TIMEOUT_S = 60.0
 
 
 def _die_with_parent() -> None:  # runs in the child between fork and exec
@@ -56,7 +49,7 @@ class ServerProcess:
         binary: str | Path = DEFAULT_BINARY,
         threads: int = 0,
         extra_args: list[str] | None = None,
-        startup_timeout_s: float = 60.0,
+        startup_timeout_s: float = STARTUP_TIMEOUT_S,
     ):
         """`threads`: physics threads (0 = the server's default, all cores)."""
         self.binary = Path(binary)
@@ -68,6 +61,7 @@ class ServerProcess:
         self.proc: subprocess.Popen | None = None
         self.address = ""
         self.log_path: Path | None = None
+        self._port_file: Path | None = None
 
     def start(self) -> str:
         """Launch the server and wait until GetServerInfo answers; returns the address."""
@@ -76,14 +70,12 @@ class ServerProcess:
                 f"server binary {self.binary} not found: build it with "
                 "`cargo build --release --workspace` (or `make build`), or pass --server HOST:PORT"
             )
-        self.address = f"127.0.0.1:{free_port()}"
-        args = [
-            a.format(addr=self.address, threads=self.threads)
-            for a in ARGS_TEMPLATE
-            if not (self.threads == 0 and a in ("--threads", "{threads}"))
-        ]
         fd, log = tempfile.mkstemp(prefix="rollout-server-", suffix=".log")
         self.log_path = Path(log)
+        self._port_file = self.log_path.with_suffix(".addr")
+        args = ["--addr", "127.0.0.1:0", "--port-file", str(self._port_file), "--no-ansi"]
+        if self.threads:
+            args += ["--threads", str(self.threads)]
         self.proc = subprocess.Popen(
             [str(self.binary), *args, *self.extra_args],
             stdout=fd,
@@ -101,14 +93,17 @@ class ServerProcess:
         from py_client.client import RolloutClient, grpc
 
         deadline = time.monotonic() + self.startup_timeout_s
+        while not (self._port_file.is_file() and self._port_file.read_text().strip()):
+            self._check_alive()
+            if time.monotonic() > deadline:
+                self.stop()
+                raise TimeoutError(f"server did not start listening:\n{self.log_tail()}")
+            time.sleep(0.05)
+        self.address = self._port_file.read_text().strip()
         client = RolloutClient(self.address, timeout_s=2.0)
         try:
             while True:
-                if self.proc.poll() is not None:
-                    raise RuntimeError(
-                        f"server exited with code {self.proc.returncode} at start-up:\n"
-                        f"{self.log_tail()}"
-                    )
+                self._check_alive()
                 try:
                     client.server_info()
                     return
@@ -122,6 +117,11 @@ class ServerProcess:
                     time.sleep(0.1)
         finally:
             client.close()
+
+    def _check_alive(self) -> None:
+        if self.proc is None or self.proc.poll() is not None:
+            code = None if self.proc is None else self.proc.returncode
+            raise RuntimeError(f"server exited with code {code} at start-up:\n{self.log_tail()}")
 
     def log_tail(self, n: int = 40) -> str:
         """The last `n` lines of the server's output."""
@@ -142,8 +142,9 @@ class ServerProcess:
         if self in ServerProcess._live:
             ServerProcess._live.remove(self)
         if self.log_path is not None:
-            with contextlib.suppress(OSError):
-                self.log_path.unlink()
+            for path in (self.log_path, self._port_file or self.log_path):
+                with contextlib.suppress(OSError):
+                    path.unlink()
             self.log_path = None
 
     def __enter__(self) -> ServerProcess:

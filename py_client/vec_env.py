@@ -13,7 +13,9 @@ returned observation is already the first observation of the next episode.
   - ``pose_error``, ``global_error`` [N] in metres, ``reward_components`` [N, C],
   - ``local_features`` [N, 2, local_dim] (Phi_L(s_t), Phi_L(s_t+1)), ``global_features``
     [N, global_dim] (window ending at s_t+1), ``final_local_features``,
-    ``final_global_features`` (rows valid where done), ``physics_reset`` [N].
+    ``final_global_features`` (rows valid where done), ``physics_reset`` [N],
+  - ``ref_clip``, ``ref_time``, ``episode_step`` [N] of the current state, and with
+    ``return_state=True`` (attribute) ``q``, ``body_pos``, ``ref_body_pos`` (else empty).
 The reward is the server's pose-tracking reward r^G.
 """
 
@@ -40,6 +42,12 @@ def _info(r: StepResult) -> dict:
         "final_global_features": r.final_global_features,
         "physics_reset": r.physics_reset,
         "step_count": r.step_count,
+        "ref_clip": r.ref_clip,
+        "ref_time": r.ref_time,
+        "episode_step": r.episode_step,
+        "q": r.q,
+        "body_pos": r.body_pos,
+        "ref_body_pos": r.ref_body_pos,
     }
 
 
@@ -70,6 +78,11 @@ class RolloutVecEnv(VectorEnv):
         self.control_dt = float(spec.control_dt)
         self.local_dim = self.session.local_dim
         self.global_dim = self.session.global_dim
+        self.clip_names = list(spec.clip_names)
+        self.clip_durations = list(spec.clip_durations)
+        self.body_names = list(spec.body_names)
+        #: Ask the server for q, body_pos and ref_body_pos with every reset and step.
+        self.return_state = False
         self.closed = False
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
@@ -80,13 +93,13 @@ class RolloutVecEnv(VectorEnv):
         if seed is not None:
             raise ValueError("RolloutVecEnv: seed the session through SessionConfig.seed")
         env_ids = (options or {}).get("env_ids")
-        r = self.session.reset(env_ids)
+        r = self.session.reset(env_ids, return_state=self.return_state)
         return r.observation, _info(r)
 
     def step(self, actions: np.ndarray):
         """Step all envs with `actions` [N, act_dim] (clipped to the action bounds)."""
         a = np.clip(actions, self.single_action_space.low, self.single_action_space.high)
-        r = self.session.step(a)
+        r = self.session.step(a, return_state=self.return_state)
         return r.observation, r.reward, r.terminated, r.truncated, _info(r)
 
     def sample_reference(self, n: int, seed: int = 0):

@@ -541,23 +541,13 @@ def test_glb_export_round_trip(tmp_path):
     np.testing.assert_allclose(track, np.stack([p[:, 0], p[:, 2], -p[:, 1]], 1))
 
 
-def test_rotation_helpers_round_trip():
-    from py_client.evaluate import heading_free_q, quat_from_tan_norm, quat_to_matrix
+def test_skeleton_parents_of_the_default_humanoid():
+    from py_client.evaluate import skeleton_parents
 
-    rng = np.random.default_rng(1)
-    q = rng.normal(size=(10, 4))
-    q /= np.linalg.norm(q, axis=1, keepdims=True)
-    q *= np.sign(q[:, :1])
-    m = quat_to_matrix(q)
-    back = quat_from_tan_norm(m[:, :, 0], m[:, :, 2])
-    np.testing.assert_allclose(back, q, atol=1e-9)
-    full = np.concatenate([rng.normal(size=(10, 3)), q, rng.normal(size=(10, 2))], 1)
-    h = heading_free_q(full)
-    x_axis = quat_to_matrix(h[:, 3:7])[:, :, 0]
-    np.testing.assert_allclose(x_axis[:, 1], 0, atol=1e-9)  # heading removed
-    assert (x_axis[:, 0] >= 0).all()
-    np.testing.assert_allclose(h[:, :2], 0)
-    np.testing.assert_allclose(h[:, 2], full[:, 2])
+    names = ["pelvis", "torso", "head", "right_thigh", "unknown"]
+    parents = skeleton_parents("", names)
+    assert parents[:3] == [-1, 0, 1]
+    assert parents[3] == 0 and parents[4] == -1
 
 
 def test_plot_with_seed_bands(tmp_path):
