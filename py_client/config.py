@@ -180,7 +180,9 @@ class Config:
     seed: int = doc(0, "seed of PyTorch, NumPy and the server sessions")
     iterations: int = doc(300, "PPO iterations to run (total, counting resumed ones)")
     time_budget_s: float = doc(0.0, "also stop after this much training wall time, s; 0 = off")
-    eval_every: int = doc(25, "evaluate every this many iterations (and at the end); 0 = off")
+    eval_every: int = doc(
+        25, "evaluate before training, every this many iterations and at the end; 0 = off"
+    )
     eval_envs: int = doc(16, "envs of the evaluation session (clips start at t = 0)")
     eval_steps: int = doc(150, "control steps of one deterministic evaluation episode")
     checkpoint_every: int = doc(

@@ -525,6 +525,10 @@ def train(cfg: Config, client: RolloutClient, run_dir: Path, resume: dict | None
     last_eval: dict = {}
     iteration = start
     try:
+        if cfg.eval_every and start == 0:  # the untrained policy: the curves' first point
+            res = run_evaluation(client, cfg, learner.ppo, learner.obs_norm)
+            last_eval = {f"eval/{k}": v for k, v in res.summary().items()}
+            logger.write("eval.jsonl", 0, 0, {**last_eval, "perf/wall_time_s": 0.0})
         while iteration < cfg.iterations:
             if cfg.time_budget_s and wall_before + time.monotonic() - t0 >= cfg.time_budget_s:
                 break
@@ -588,7 +592,8 @@ def train(cfg: Config, client: RolloutClient, run_dir: Path, resume: dict | None
             if cfg.eval_every and (iteration % cfg.eval_every == 0 or is_last):
                 res = run_evaluation(client, cfg, learner.ppo, learner.obs_norm)
                 last_eval = {f"eval/{k}": v for k, v in res.summary().items()}
-                logger.write("eval.jsonl", iteration, step, last_eval)
+                wall = {"perf/wall_time_s": scalars["perf/wall_time_s"]}
+                logger.write("eval.jsonl", iteration, step, {**last_eval, **wall})
             if bar is not None:
                 bar.update(1)
                 bar.set_postfix(

@@ -1,0 +1,187 @@
+"""Training through the REAL rollout server (target/release/server): client, vector env and
+server process against the service, a short run of each algorithm in which the evaluation
+pose error falls, exact resume from a checkpoint, and the evaluation/plot tools.
+
+Budget: the whole file runs in about 3 minutes on the project's 2-core machine (sizes
+below). Nothing here skips: an unbuilt server FAILS with the command that builds it.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO))
+
+from py_client import checkpoint as ckpt  # noqa: E402
+from py_client.client import RolloutClient  # noqa: E402
+from py_client.server_process import DEFAULT_BINARY, ServerProcess  # noqa: E402
+
+#: Smoke-run sizes: small enough for ~40 s per algorithm on 2 cores, large enough to learn.
+SMOKE = [
+    "--num-envs",
+    "32",
+    "--ppo.steps_per_iter",
+    "16",
+    "--ppo.minibatches",
+    "2",
+    "--disc.minibatch_size",
+    "256",
+    "--eval_envs",
+    "8",
+    "--eval_steps",
+    "30",
+    "--checkpoint_every",
+    "100",
+    "--progress",
+    "false",
+    "--torch_threads",
+    "1",
+]
+
+
+@pytest.fixture(scope="module")
+def server():
+    if not DEFAULT_BINARY.is_file():
+        pytest.fail(
+            f"{DEFAULT_BINARY} not found: build it with `cargo build --release --workspace` "
+            "(or `make build`)",
+            pytrace=False,
+        )
+    with ServerProcess(DEFAULT_BINARY) as proc:
+        yield proc.address
+
+
+def _train(args: list[str]) -> dict:
+    from py_client.train import main
+
+    torch.set_num_threads(1)
+    assert main(args) == 0
+    run = Path(args[args.index("--run-dir") + 1])
+
+    def lines(name):
+        path = run / name
+        return [json.loads(x) for x in path.read_text().splitlines()] if path.is_file() else []
+
+    return {"metrics": lines("metrics.jsonl"), "eval": lines("eval.jsonl")}
+
+
+def test_vec_env_contract_on_the_real_server(server):
+    from py_client.config import Config
+    from py_client.train import session_config
+    from py_client.vec_env import RolloutVecEnv
+
+    cfg = Config()
+    cfg.env.num_envs = 4
+    cfg.env.episode_length = 5
+    client = RolloutClient(server)
+    env = RolloutVecEnv(client, session_config(cfg, 123))
+    try:
+        obs, info = env.reset()
+        assert obs.shape == (4, env.single_observation_space.shape[0])
+        assert not obs.flags.writeable  # a zero-copy view of the response bytes
+        a = np.zeros((4, env.single_action_space.shape[0]), np.float32)
+        for _ in range(5):
+            obs, r, term, trunc, info = env.step(a)
+            assert r.shape == (4,) and term.dtype == np.bool_
+            assert info["local_features"].shape == (4, 2, env.local_dim)
+            assert info["global_features"].shape == (4, env.global_dim)
+        assert (trunc | term).all()  # episode_length 5
+        done = trunc & ~term
+        # the final observation is the pre-reset one, the observation the new episode's first
+        assert not np.allclose(info["final_obs"][done], obs[done])
+        local, glob = env.sample_reference(16, seed=5)
+        assert local.shape == (16, 2, env.local_dim) and glob.shape == (16, env.global_dim)
+        local2, _ = env.sample_reference(16, seed=5)
+        np.testing.assert_array_equal(local, local2)
+    finally:
+        env.close()
+        client.close()
+
+
+@pytest.mark.parametrize("algo", ["amp", "adaptive", "hier"])
+def test_smoke_training_reduces_pose_error(server, tmp_path, algo):
+    run = tmp_path / algo
+    out = _train(
+        ["--algo", algo, "--server", server, "--run-dir", str(run), "--iterations", "24"]
+        + ["--eval_every", "12"]
+        + SMOKE
+    )
+    evals = [e["eval/pose_error"] for e in out["eval"]]
+    assert [e["iteration"] for e in out["eval"]] == [0, 12, 24]
+    assert evals[-1] < 0.85 * evals[0], f"{algo}: eval pose error {evals} did not fall"
+    m = out["metrics"][-1]
+    for key in ("ppo/approx_kl", "disc/loss", "disc/accuracy", "perf/collect_s", "reward/task"):
+        assert np.isfinite(m[key]), key
+    if algo == "adaptive":
+        assert 0.1 <= m["adaptive/alpha"] <= 0.9
+    if algo == "hier":
+        assert m["hier/w_local"] + m["hier/w_global"] == pytest.approx(1.0)
+    assert (run / "config.yaml").is_file() and (run / "git.txt").is_file()
+    assert list((run / "tb").glob("events.*"))
+    assert ckpt.latest(run).name == "ckpt_000024.pt"
+
+
+def test_resume_reproduces_the_next_iteration(server, tmp_path):
+    common = ["--algo", "hier", "--server", server, "--iterations", "2"] + SMOKE
+    common += ["--eval_every", "0", "--checkpoint_every", "1"]
+    a = _train(common + ["--run-dir", str(tmp_path / "a")])
+    b = _train(
+        common
+        + ["--run-dir", str(tmp_path / "b")]
+        + ["--resume", str(ckpt.checkpoint_path(tmp_path / "a", 1))]
+    )
+    ma, mb = a["metrics"][-1], b["metrics"][-1]
+    assert ma["iteration"] == mb["iteration"] == 2 and len(b["metrics"]) == 1
+    for key, value in ma.items():
+        if key.startswith("perf/"):
+            continue  # timings
+        assert mb[key] == value, f"{key}: resumed {mb[key]!r} != uninterrupted {value!r}"
+    sa = ckpt.load(ckpt.checkpoint_path(tmp_path / "a", 2))
+    sb = ckpt.load(ckpt.checkpoint_path(tmp_path / "b", 2))
+    for part in ("actor", "critic"):
+        for k, v in sa["ppo"][part].items():
+            torch.testing.assert_close(sb["ppo"][part][k], v, rtol=0, atol=0)
+    for k, v in sa["disc"].items():
+        torch.testing.assert_close(sb["disc"][k], v, rtol=0, atol=0)
+
+
+def test_evaluate_and_plot_tools(server, tmp_path):
+    from py_client.evaluate import main as evaluate_main
+    from py_client.gltf_export import read_glb
+    from py_client.plot import main as plot_main
+
+    run = tmp_path / "run"
+    _train(
+        ["--algo", "amp", "--server", server, "--run-dir", str(run), "--iterations", "2"]
+        + ["--eval_every", "1"]
+        + SMOKE
+    )
+    out = tmp_path / "eval"
+    assert evaluate_main([str(run), "--server", server, "--out", str(out), "--steps", "20"]) == 0
+    report = json.loads((out / "eval_report.json").read_text())
+    assert 0 <= report["success_rate"] <= 1 and report["pose_error"] > 0
+    assert report["per_clip"] and report["per_clip"][0]["clip"] != "(unidentified)"
+    doc, _ = read_glb(out / "rollout.glb")
+    assert len(doc["animations"][0]["channels"]) > 10
+    assert (out / "rollout.gif").stat().st_size > 10_000
+    png = tmp_path / "p.png"
+    assert plot_main([str(run), "--out", str(png)]) == 0 and png.stat().st_size > 1000
+    assert plot_main([str(run), "--source", "eval", "--out", str(png)]) == 0
+
+
+def test_server_process_stops_its_server():
+    proc = ServerProcess(DEFAULT_BINARY)
+    address = proc.start()
+    child = proc.proc
+    client = RolloutClient(address)
+    assert client.server_info().version
+    client.close()
+    proc.stop()
+    assert child.poll() is not None
