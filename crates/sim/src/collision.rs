@@ -548,6 +548,7 @@ mod tests {
 
     #[test]
     fn stacked_boxes_make_face_contacts() {
+        // A smaller box resting 1 mm deep on a larger one: its four bottom corners touch the top face.
         let a = Shape {
             kind: GeomKind::Box,
             pos: DVec3::ZERO,
@@ -556,13 +557,13 @@ mod tests {
         };
         let b = Shape {
             kind: GeomKind::Box,
-            pos: DVec3::new(0.0, 0.0, 0.999),
+            pos: DVec3::new(0.0, 0.0, 0.899),
             mat: DMat3::IDENTITY,
-            size: DVec3::splat(0.5),
+            size: DVec3::new(0.4, 0.3, 0.4),
         };
         let c = collect(&a, &b);
         let deep: Vec<_> = c.iter().filter(|k| k.2 < 0.0).collect();
-        assert!(deep.len() >= 4, "{c:?}");
+        assert_eq!(deep.len(), 4, "{c:?}");
         assert!(deep
             .iter()
             .all(|k| (k.1 - DVec3::Z).length() < 1e-9 && (k.2 + 0.001).abs() < 1e-9));

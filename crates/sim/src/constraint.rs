@@ -1,43 +1,57 @@
 //! Velocity-level constraint solve: contacts with Coulomb friction, joint limits and joint
-//! friction loss, by projected Gauss–Seidel (PGS) on impulses in joint space.
+//! friction loss, by projected Gauss–Seidel (PGS) on impulses in joint space; then a separate
+//! position-level recovery of penetrations.
 //!
 //! # What is solved
-//! Given the unconstrained next velocity `v* = q̇ + h M̃⁻¹ (τ − C)` (see [`crate::step`]), find
-//! impulses `λ` (N·s) on constraint rows `J` with
+//! Given the unconstrained next velocity `v* = M̃⁻¹ (M q̇ + h (τ − C))` (see [`crate::step`]),
+//! find impulses `λ` (N·s) on constraint rows `J` with
 //!   q̇⁺ = v* + M̃⁻¹ Jᵀ λ
-//! such that, per contact (normal n, tangents t₁, t₂, friction μ):
-//!   λ_n ≥ 0,  J_n q̇⁺ ≥ b,  λ_n (J_n q̇⁺ − b) = 0,   ‖λ_t‖ ≤ μ λ_n, and λ_t opposes sliding;
-//! per limit row: the same unilateral law without friction; per friction-loss row:
-//! |λ| ≤ frictionloss·h with zero velocity while inside the bound. No restitution.
+//! such that
+//! - per contact (normal n, tangents t₁, t₂, friction μ): λ_n ≥ 0, J_n q̇⁺ ≥ b,
+//!   λ_n (J_n q̇⁺ − b) = 0, ‖λ_t‖ ≤ μ λ_n, and a sliding contact's friction opposes its
+//!   velocity (maximal dissipation) — Coulomb's law, no restitution;
+//! - per joint limit: the same unilateral law on the joint velocity, without friction;
+//! - per joint with friction loss: |λ| ≤ frictionloss·h, zero joint velocity while inside.
 //!
-//! # Targets
-//! With signed distance `d` (m or rad; negative = penetration):
-//!   d ≥ 0:  b = −d / h  (a gap may close within this step but no further: speculative rows,
-//!           so a contact is in place the moment two geoms touch and nothing tunnels);
-//!   d < 0:  b = min(β · (−d − slop) / h, v_max)  (Baumgarte-style recovery beyond the slop).
-//! The parameters are [`crate::model::SolverSettings`]. MJCF's `solref`/`solimp` (MuJoCo's soft
-//! constraints) are ignored: these constraints are hard. condim 1 gives a frictionless contact;
-//! condim 3, 4 and 6 give sliding friction only (torsional and rolling friction are not modelled).
+//! Servos enter through `M̃` and `v*`, linearised at the solution of the servo Newton solve
+//! (unsaturated servos as implicit damping, saturated ones as constant torques).
+//!
+//! The velocity target is `b = −d/h` for a gap `d ≥ 0` (a gap may close within this step but
+//! no further: speculative rows, so a contact is in place the moment two geoms touch and
+//! nothing tunnels) and `b = 0` for a penetration (`d < 0`). With `b ≤ 0` the problem is always
+//! feasible and the solve never adds kinetic energy.
+//!
+//! # Penetration recovery
+//! Penetration beyond `slop` is removed at the position level ("split impulse"): a second PGS
+//! on the normal and limit rows finds a pseudo-velocity `w = M̃⁻¹ Jᵀ μ` with
+//! `J w ≥ min(β (−d − slop) / h, v_max)`, μ ≥ 0; the positions move by `h w` and `q̇` does not,
+//! so recovery cannot pump energy into the motion.
+//!
+//! # Parameters
+//! [`crate::model::SolverSettings`]. MJCF's `solref`/`solimp` (MuJoCo's soft constraints) are
+//! ignored: these constraints are hard. condim 1 gives a frictionless contact; condim 3, 4 and 6
+//! give sliding friction only (torsional and rolling friction are not modelled).
 //!
 //! # How
-//! PGS over blocks (a contact's normal, then its two tangents as one 2×2 block projected onto
-//! the friction disk; limits and friction loss as scalars), warm-started from the previous
-//! step's impulses of the same contacts, until no impulse changes by more than `tolerance`.
+//! PGS over blocks: a contact's normal row, then its two tangents as one 2×2 block solved
+//! exactly on the friction disk ([`friction_block`]); limits and friction loss as scalars. Warm-started from the previous step's impulses of the same constraints (unless that
+//! start would raise the energy), until no impulse changes by more than `tolerance`.
 
 use crate::collision::Contact;
 use crate::crba;
 use crate::data::Data;
 use crate::jacobian::for_each_chain_dof;
 use crate::model::{JointKind, Model};
+use crate::spatial::SpatialVec;
 use glam::DVec3;
 
 /// What a block of rows constrains.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum BlockKind {
     /// A contact: one normal row, then two tangent rows if it has friction.
-    Contact { friction: f64 },
-    /// A joint limit (unilateral, one row).
-    Limit,
+    Contact { friction: f64, dist: f64 },
+    /// A joint limit (unilateral, one row) at distance `dist` from the limit.
+    Limit { dist: f64 },
     /// Joint friction loss: |λ| ≤ bound (one row).
     FrictionLoss { bound: f64 },
 }
@@ -50,7 +64,8 @@ pub struct Block {
     pub dim: usize,
     /// Identifies the same constraint in the next step (for warm starts).
     pub key: u64,
-    /// 1 / A_nn of the first row.
+    /// A_00, the Delassus diagonal of the first row, and its inverse (0 if degenerate).
+    pub a00: f64,
     pub inv_a00: f64,
     /// Inverse of the 2×2 tangent block of a frictional contact, row-major.
     pub inv_att: [f64; 4],
@@ -72,9 +87,14 @@ pub struct ConstraintRows {
     /// Warm-start memory: keys and impulses of the previous step's blocks.
     pub prev_keys: Vec<u64>,
     pub prev_lambda: Vec<[f64; 3]>,
-    /// Velocity being solved for (nv).
+    /// Velocity being solved for (nv): holds `v*` on entry, `q̇⁺` on exit.
     pub velocity: Vec<f64>,
-    /// Sweeps used by the last solve.
+    /// Pseudo-velocity of penetration recovery (nv), valid when `has_pseudo_velocity`.
+    pub pseudo_velocity: Vec<f64>,
+    pub has_pseudo_velocity: bool,
+    /// Scratch for the unconstrained velocity (nv).
+    pub free_velocity: Vec<f64>,
+    /// Sweeps used by the last velocity solve.
     pub iterations_used: usize,
 }
 
@@ -107,12 +127,34 @@ impl ConstraintRows {
             prev_keys: Vec::with_capacity(max_blocks),
             prev_lambda: Vec::with_capacity(max_blocks),
             velocity: vec![0.0; nv],
+            pseudo_velocity: vec![0.0; nv],
+            has_pseudo_velocity: false,
+            free_velocity: vec![0.0; nv],
             iterations_used: 0,
         }
     }
 
-    fn row_mut(&mut self, r: usize) -> &mut [f64] {
-        &mut self.j[r * self.nv..(r + 1) * self.nv]
+    fn row(&self, r: usize) -> &[f64] {
+        &self.j[r * self.nv..(r + 1) * self.nv]
+    }
+
+    fn push_block(&mut self, kind: BlockKind, dim: usize, key: u64) -> usize {
+        let start = self.nrows;
+        self.blocks.push(Block {
+            kind,
+            start,
+            dim,
+            key,
+            a00: 0.0,
+            inv_a00: 0.0,
+            inv_att: [0.0; 4],
+        });
+        self.nrows += dim;
+        for r in start..start + dim {
+            self.j[r * self.nv..(r + 1) * self.nv].fill(0.0);
+            self.target[r] = 0.0;
+        }
+        start
     }
 }
 
@@ -129,24 +171,21 @@ pub fn tangent_frame(n: DVec3) -> (DVec3, DVec3) {
     (t1, n.cross(t1))
 }
 
-/// Velocity target of a unilateral row at signed distance `d`.
-fn unilateral_target(model: &Model, d: f64, h: f64) -> f64 {
-    let s = &model.opt.solver;
-    if d >= 0.0 {
-        -d / h
-    } else {
-        (s.baumgarte * (-d - s.slop).max(0.0) / h).min(s.max_correction_speed)
-    }
-}
-
-/// Builds the rows for `data.contacts`, the joint limits and the friction loss, solves for the
-/// impulses, and leaves the constrained velocity in `data.efc.velocity`, which must hold `v*`
-/// on entry. `M̃` must be factored in `data.qld`/`data.qld_diag`.
-pub fn solve_constraints(model: &Model, data: &mut Data, h: f64) {
-    build_rows(model, data, h);
+/// Builds the rows (contacts, limits and friction loss; none when `contacts_and_limits` is
+/// false), solves for the impulses and leaves `q̇⁺` in `data.efc.velocity`, which must
+/// hold `v*` on entry, and the recovery pseudo-velocity in `data.efc.pseudo_velocity`.
+/// `M̃` must be factored in `data.qld`/`data.qld_diag`.
+pub fn solve_constraints(model: &Model, data: &mut Data, h: f64, contacts_and_limits: bool) {
+    build_rows(model, data, h, contacts_and_limits);
     let efc = &mut data.efc;
+    efc.has_pseudo_velocity = false;
+    if efc.nrows == 0 {
+        efc.prev_keys.clear();
+        efc.prev_lambda.clear();
+        efc.iterations_used = 0;
+        return;
+    }
     let nv = efc.nv;
-    // M̃⁻¹ Jᵀ, one row at a time.
     for r in 0..efc.nrows {
         let (src, dst) = (
             &efc.j[r * nv..(r + 1) * nv],
@@ -156,9 +195,9 @@ pub fn solve_constraints(model: &Model, data: &mut Data, h: f64) {
         crba::solve_with_factor(model, &data.qld, &data.qld_diag, dst);
     }
     prepare_blocks(efc);
-    warm_start(efc);
-    pgs(model, efc);
-    // Remember the impulses for the next step.
+    efc.free_velocity.copy_from_slice(&efc.velocity);
+    warm_start(model, efc, &data.qld, &data.qld_diag);
+    efc.iterations_used = pgs(model, efc, false);
     efc.prev_keys.clear();
     efc.prev_lambda.clear();
     for b in &efc.blocks {
@@ -167,91 +206,68 @@ pub fn solve_constraints(model: &Model, data: &mut Data, h: f64) {
         efc.prev_keys.push(b.key);
         efc.prev_lambda.push(l);
     }
+    recover_penetration(model, efc, h);
 }
 
-fn build_rows(model: &Model, data: &mut Data, h: f64) {
+fn build_rows(model: &Model, data: &mut Data, h: f64, contacts_and_limits: bool) {
     let nv = model.nv;
     let efc = &mut data.efc;
     efc.nrows = 0;
     efc.blocks.clear();
-    for c in &data.contacts {
-        let frictional = c.condim > 1 && c.friction > 0.0;
-        let dim = if frictional { 3 } else { 1 };
-        if efc.nrows + dim > efc.max_rows {
-            break;
-        }
-        let start = efc.nrows;
-        let (t1, t2) = tangent_frame(c.normal);
-        let dirs = [c.normal, t1, t2];
-        for (k, dir) in dirs.iter().take(dim).enumerate() {
-            let r = start + k;
-            efc.row_mut(r).fill(0.0);
-            contact_row(model, &data.cdof, c, *dir, &mut efc.j[r * nv..(r + 1) * nv]);
-            efc.target[r] = 0.0;
-        }
-        efc.target[start] = unilateral_target(model, c.dist, h);
-        efc.blocks.push(Block {
-            kind: if frictional {
+    if contacts_and_limits {
+        for c in &data.contacts {
+            let frictional = c.condim > 1 && c.friction > 0.0;
+            let dim = if frictional { 3 } else { 1 };
+            if efc.nrows + dim > efc.max_rows {
+                break;
+            }
+            let friction = if frictional { c.friction } else { 0.0 };
+            let start = efc.push_block(
                 BlockKind::Contact {
-                    friction: c.friction,
-                }
-            } else {
-                BlockKind::Contact { friction: 0.0 }
-            },
-            start,
-            dim,
-            key: c.key(),
-            inv_a00: 0.0,
-            inv_att: [0.0; 4],
-        });
-        efc.nrows += dim;
-    }
-    for (jid, joint) in model.joints.iter().enumerate() {
-        if joint.limited && matches!(joint.kind, JointKind::Hinge | JointKind::Slide) {
-            let q = data.q[joint.qpos_adr];
-            let qd = efc.velocity[joint.dof_adr];
-            let reach = model.opt.solver.limit_margin + qd.abs() * h;
-            for (side, d, sign) in [
-                (0u64, q - joint.range[0], 1.0),
-                (1u64, joint.range[1] - q, -1.0),
-            ] {
-                if d < reach && efc.nrows < efc.max_rows {
-                    let r = efc.nrows;
-                    efc.row_mut(r).fill(0.0);
-                    efc.j[r * nv + joint.dof_adr] = sign;
-                    efc.target[r] = unilateral_target(model, d, h);
-                    efc.blocks.push(Block {
-                        kind: BlockKind::Limit,
-                        start: r,
-                        dim: 1,
-                        key: (1u64 << 62) | ((jid as u64) << 1) | side,
-                        inv_a00: 0.0,
-                        inv_att: [0.0; 4],
-                    });
-                    efc.nrows += 1;
+                    friction,
+                    dist: c.dist,
+                },
+                dim,
+                c.key(),
+            );
+            let (t1, t2) = tangent_frame(c.normal);
+            for (k, dir) in [c.normal, t1, t2].iter().take(dim).enumerate() {
+                let r = start + k;
+                contact_row(model, &data.cdof, c, *dir, &mut efc.j[r * nv..(r + 1) * nv]);
+            }
+            efc.target[start] = (-c.dist / h).min(0.0);
+        }
+        for (jid, joint) in model.joints.iter().enumerate() {
+            if joint.limited && matches!(joint.kind, JointKind::Hinge | JointKind::Slide) {
+                let q = data.q[joint.qpos_adr];
+                let reach = model.opt.solver.limit_margin + efc.velocity[joint.dof_adr].abs() * h;
+                for (side, dist, sign) in [
+                    (0u64, q - joint.range[0], 1.0),
+                    (1u64, joint.range[1] - q, -1.0),
+                ] {
+                    if dist < reach && efc.nrows < efc.max_rows {
+                        let key = (1u64 << 62) | ((jid as u64) << 1) | side;
+                        let r = efc.push_block(BlockKind::Limit { dist }, 1, key);
+                        efc.j[r * nv + joint.dof_adr] = sign;
+                        efc.target[r] = (-dist / h).min(0.0);
+                    }
                 }
             }
-        }
-        if joint.frictionloss > 0.0 {
-            for k in 0..joint.kind.nv() {
-                if efc.nrows >= efc.max_rows {
-                    break;
+            if joint.frictionloss > 0.0 {
+                for k in 0..joint.kind.nv() {
+                    if efc.nrows >= efc.max_rows {
+                        break;
+                    }
+                    let key = (2u64 << 62) | ((joint.dof_adr + k) as u64);
+                    let r = efc.push_block(
+                        BlockKind::FrictionLoss {
+                            bound: joint.frictionloss * h,
+                        },
+                        1,
+                        key,
+                    );
+                    efc.j[r * nv + joint.dof_adr + k] = 1.0;
                 }
-                let r = efc.nrows;
-                efc.row_mut(r).fill(0.0);
-                efc.j[r * nv + joint.dof_adr + k] = 1.0;
-                efc.target[r] = 0.0;
-                efc.blocks.push(Block {
-                    kind: BlockKind::FrictionLoss {
-                        bound: joint.frictionloss * h,
-                    },
-                    start: r,
-                    dim: 1,
-                    key: (1u64 << 63) | ((joint.dof_adr + k) as u64),
-                    inv_a00: 0.0,
-                    inv_att: [0.0; 4],
-                });
-                efc.nrows += 1;
             }
         }
     }
@@ -259,13 +275,7 @@ fn build_rows(model: &Model, data: &mut Data, h: f64) {
 
 /// `row = dirᵀ (J_p,2(p) − J_p,1(p))`: relative velocity of geom2's body over geom1's at the
 /// contact point along `dir`.
-fn contact_row(
-    model: &Model,
-    cdof: &[crate::spatial::SpatialVec],
-    c: &Contact,
-    dir: DVec3,
-    row: &mut [f64],
-) {
+fn contact_row(model: &Model, cdof: &[SpatialVec], c: &Contact, dir: DVec3, row: &mut [f64]) {
     let b1 = model.geoms[c.geom1].body;
     let b2 = model.geoms[c.geom2].body;
     for_each_chain_dof(model, b2, |i| row[i] += dir.dot(cdof[i].velocity_at(c.pos)));
@@ -285,41 +295,59 @@ fn axpy(y: &mut [f64], a: f64, x: &[f64]) {
 /// Diagonal blocks of the Delassus matrix `A = J M̃⁻¹ Jᵀ`, inverted.
 fn prepare_blocks(efc: &mut ConstraintRows) {
     let nv = efc.nv;
-    for b in efc.blocks.iter_mut() {
-        let row = |r: usize| &efc.j[r * nv..(r + 1) * nv];
+    for bi in 0..efc.blocks.len() {
+        let b = efc.blocks[bi];
         let mrow = |r: usize| &efc.minv_jt[r * nv..(r + 1) * nv];
-        let a00 = dot(row(b.start), mrow(b.start));
-        b.inv_a00 = if a00 > 1e-14 { 1.0 / a00 } else { 0.0 };
+        let a00 = dot(efc.row(b.start), mrow(b.start));
+        let mut block = b;
+        block.a00 = a00;
+        block.inv_a00 = if a00 > 1e-14 { 1.0 / a00 } else { 0.0 };
         if b.dim == 3 {
             let (r1, r2) = (b.start + 1, b.start + 2);
-            let a11 = dot(row(r1), mrow(r1));
-            let a12 = dot(row(r1), mrow(r2));
-            let a22 = dot(row(r2), mrow(r2));
+            let a11 = dot(efc.row(r1), mrow(r1));
+            let a12 = dot(efc.row(r1), mrow(r2));
+            let a22 = dot(efc.row(r2), mrow(r2));
             let eps = 1e-12 * (a11 + a22).max(1e-12);
             let (a11, a22) = (a11 + eps, a22 + eps);
             let det = a11 * a22 - a12 * a12;
-            b.inv_att = if det > 0.0 {
+            block.inv_att = if det > 0.0 {
                 [a22 / det, -a12 / det, -a12 / det, a11 / det]
             } else {
                 [0.0; 4]
             };
         }
+        efc.blocks[bi] = block;
     }
 }
 
-fn warm_start(efc: &mut ConstraintRows) {
+/// Starts from the previous step's impulses of the same constraints, unless that start is worse
+/// than zero impulses for the solve's objective f(λ) = E(v) − E(v*) − λᵀb (E: kinetic energy
+/// in M̃), in which case it starts from zero; so warm starts never add energy.
+fn warm_start(model: &Model, efc: &mut ConstraintRows, l: &[f64], d: &[f64]) {
     let nv = efc.nv;
     efc.lambda[..efc.nrows].fill(0.0);
+    let mut any = false;
+    let mut lambda_dot_b = 0.0;
     for bi in 0..efc.blocks.len() {
         let b = efc.blocks[bi];
         if let Some(p) = efc.prev_keys.iter().position(|k| *k == b.key) {
             let prev = efc.prev_lambda[p];
-            for k in 0..b.dim {
+            for (k, &value) in prev.iter().enumerate().take(b.dim) {
                 let r = b.start + k;
-                efc.lambda[r] = prev[k];
+                efc.lambda[r] = value;
+                lambda_dot_b += value * efc.target[r];
                 let (v, m) = (&mut efc.velocity, &efc.minv_jt[r * nv..(r + 1) * nv]);
-                axpy(v, prev[k], m);
+                axpy(v, value, m);
+                any = true;
             }
+        }
+    }
+    if any {
+        let e_warm = crba::quadratic_form_with_factor(model, l, d, &efc.velocity);
+        let e_free = crba::quadratic_form_with_factor(model, l, d, &efc.free_velocity);
+        if e_warm - e_free - lambda_dot_b > 0.0 {
+            efc.lambda[..efc.nrows].fill(0.0);
+            efc.velocity.copy_from_slice(&efc.free_velocity);
         }
     }
 }
@@ -336,7 +364,6 @@ fn friction_block(inv_a: [f64; 4], v: [f64; 2], old: [f64; 2], r: f64) -> [f64; 
     if r <= 0.0 {
         return [0.0, 0.0];
     }
-    // Recover A from its inverse.
     let det_inv = inv_a[0] * inv_a[3] - inv_a[1] * inv_a[2];
     if det_inv <= 0.0 {
         return [0.0, 0.0];
@@ -385,22 +412,33 @@ fn friction_block(inv_a: [f64; 4], v: [f64; 2], old: [f64; 2], r: f64) -> [f64; 
     }
 }
 
-fn pgs(model: &Model, efc: &mut ConstraintRows) {
+/// PGS sweeps on `efc.lambda`/`efc.velocity`; returns the sweeps used. With `recovery`, only
+/// the normal and limit rows take part, with the penetration targets already in `target`.
+fn pgs(model: &Model, efc: &mut ConstraintRows, recovery: bool) -> usize {
     let nv = efc.nv;
     let settings = &model.opt.solver;
+    let max_sweeps = if recovery {
+        settings.recovery_iterations
+    } else {
+        settings.iterations
+    };
     let mut used = 0;
-    for _ in 0..settings.iterations {
+    for _ in 0..max_sweeps {
         used += 1;
         let mut max_change: f64 = 0.0;
         for bi in 0..efc.blocks.len() {
             let b = efc.blocks[bi];
+            if recovery && !matches!(b.kind, BlockKind::Contact { .. } | BlockKind::Limit { .. }) {
+                continue;
+            }
             let r0 = b.start;
             let old0 = efc.lambda[r0];
-            let v0 = dot(&efc.j[r0 * nv..(r0 + 1) * nv], &efc.velocity);
-            let mut new0 = old0 + (efc.target[r0] - v0) * b.inv_a00;
-            new0 = match b.kind {
-                BlockKind::Contact { .. } | BlockKind::Limit => new0.max(0.0),
-                BlockKind::FrictionLoss { bound } => new0.clamp(-bound, bound),
+            let v0 = dot(efc.row(r0), &efc.velocity);
+            let new0 = match b.kind {
+                BlockKind::Contact { .. } | BlockKind::Limit { .. } => {
+                    (old0 + (efc.target[r0] - v0) * b.inv_a00).max(0.0)
+                }
+                BlockKind::FrictionLoss { bound } => (old0 - v0 * b.inv_a00).clamp(-bound, bound),
             };
             let d0 = new0 - old0;
             if d0 != 0.0 {
@@ -408,10 +446,13 @@ fn pgs(model: &Model, efc: &mut ConstraintRows) {
                 axpy(&mut efc.velocity, d0, &efc.minv_jt[r0 * nv..(r0 + 1) * nv]);
                 max_change = max_change.max(d0.abs());
             }
-            if let (BlockKind::Contact { friction }, 3) = (b.kind, b.dim) {
+            if recovery {
+                continue;
+            }
+            if let (BlockKind::Contact { friction, .. }, 3) = (b.kind, b.dim) {
                 let (r1, r2) = (r0 + 1, r0 + 2);
-                let v1 = dot(&efc.j[r1 * nv..(r1 + 1) * nv], &efc.velocity);
-                let v2 = dot(&efc.j[r2 * nv..(r2 + 1) * nv], &efc.velocity);
+                let v1 = dot(efc.row(r1), &efc.velocity);
+                let v2 = dot(efc.row(r2), &efc.velocity);
                 let (o1, o2) = (efc.lambda[r1], efc.lambda[r2]);
                 let [n1, n2] =
                     friction_block(b.inv_att, [v1, v2], [o1, o2], friction * efc.lambda[r0]);
@@ -427,5 +468,39 @@ fn pgs(model: &Model, efc: &mut ConstraintRows) {
             break;
         }
     }
-    efc.iterations_used = used;
+    used
+}
+
+/// Position-level recovery of penetrations deeper than `slop` (see the module docs). Reuses
+/// the rows, `M̃⁻¹ Jᵀ` and Delassus diagonals of the velocity solve; `velocity` is restored.
+fn recover_penetration(model: &Model, efc: &mut ConstraintRows, h: f64) {
+    let s = &model.opt.solver;
+    let mut any = false;
+    for bi in 0..efc.blocks.len() {
+        let b = efc.blocks[bi];
+        let depth = match b.kind {
+            BlockKind::Contact { dist, .. } | BlockKind::Limit { dist } => -dist,
+            _ => continue,
+        };
+        let target = if depth > s.slop {
+            (s.baumgarte * (depth - s.slop) / h).min(s.max_correction_speed)
+        } else {
+            -1e30
+        };
+        any |= target > -1e30;
+        efc.target[b.start] = target;
+    }
+    if !any {
+        return;
+    }
+    // Solve in the pseudo-velocity from zero; keep q̇⁺ aside in free_velocity.
+    std::mem::swap(&mut efc.velocity, &mut efc.free_velocity);
+    efc.velocity.fill(0.0);
+    for b in &efc.blocks {
+        efc.lambda[b.start] = 0.0;
+    }
+    pgs(model, efc, true);
+    std::mem::swap(&mut efc.velocity, &mut efc.pseudo_velocity);
+    std::mem::swap(&mut efc.velocity, &mut efc.free_velocity);
+    efc.has_pseudo_velocity = true;
 }

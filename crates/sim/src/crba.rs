@@ -60,7 +60,7 @@ fn factor_in_place(model: &Model, h: &mut [f64], diag: &mut [f64]) -> bool {
     let nv = model.nv;
     for k in (0..nv).rev() {
         let hkk = h[k * nv + k];
-        if !(hkk > 0.0) {
+        if hkk.is_nan() || hkk <= 0.0 {
             return false;
         }
         let mut i = model.dof_parent[k];
@@ -111,4 +111,20 @@ pub fn solve_with_factor(model: &Model, l: &[f64], d: &[f64], x: &mut [f64]) {
         }
         x[k] = acc;
     }
+}
+
+/// `½ vᵀ (Lᵀ D L) v`: the quadratic form of a factored matrix (e.g. kinetic energy in M̃).
+pub fn quadratic_form_with_factor(model: &Model, l: &[f64], d: &[f64], v: &[f64]) -> f64 {
+    let nv = model.nv;
+    let mut e = 0.0;
+    for k in 0..nv {
+        let mut y = v[k];
+        let mut i = model.dof_parent[k];
+        while let Some(ii) = i {
+            y += l[k * nv + ii] * v[ii];
+            i = model.dof_parent[ii];
+        }
+        e += 0.5 * d[k] * y * y;
+    }
+    e
 }

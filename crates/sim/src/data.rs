@@ -1,5 +1,6 @@
 //! One env's mutable state and all the scratch its computations need, sized once.
 
+use crate::actuation::ServoState;
 use crate::collision::Contact;
 use crate::constraint::ConstraintRows;
 use crate::model::{JointKind, Model};
@@ -61,10 +62,19 @@ pub struct Data {
     pub qfrc_passive: Vec<f64>,
     /// Actuator forces in joint space (explicit part).
     pub qfrc_actuator: Vec<f64>,
+    /// Per-actuator servo terms of the current step.
+    pub servo: ServoState,
     /// Per-dof coefficient of the implicit servo damping `g² (kp h + kv)`.
     pub actuator_implicit: Vec<f64>,
     /// Diagonal added to M in the velocity update of a step.
     pub implicit_diag: Vec<f64>,
+    /// Scratch of the servo Newton solve in a step (nv each): right-hand side, iterate,
+    /// gradient, direction, trial point.
+    pub servo_rhs: Vec<f64>,
+    pub servo_v: Vec<f64>,
+    pub servo_grad: Vec<f64>,
+    pub servo_dir: Vec<f64>,
+    pub servo_trial: Vec<f64>,
     /// Positions at the start of the current step (restored if the step goes bad).
     pub q_prev: Vec<f64>,
 
@@ -130,8 +140,14 @@ impl Data {
             qfrc_bias: vec![0.0; nv],
             qfrc_passive: vec![0.0; nv],
             qfrc_actuator: vec![0.0; nv],
+            servo: ServoState::new(model.nu()),
             actuator_implicit: vec![0.0; nv],
             implicit_diag: vec![0.0; nv],
+            servo_rhs: vec![0.0; nv],
+            servo_v: vec![0.0; nv],
+            servo_grad: vec![0.0; nv],
+            servo_dir: vec![0.0; nv],
+            servo_trial: vec![0.0; nv],
             q_prev: model.qpos0.clone(),
             rnea_acc: vec![SpatialVec::ZERO; nv],
             rnea_force: vec![SpatialVec::ZERO; nv],

@@ -31,6 +31,29 @@ pub fn integrate_positions(model: &Model, data: &mut Data, h: f64) {
     }
 }
 
+/// Moves `data.q` by `h` times the pseudo-velocity of penetration recovery
+/// (`data.efc.pseudo_velocity`), leaving `q̇` untouched.
+pub fn apply_position_correction(model: &Model, data: &mut Data, h: f64) {
+    for joint in &model.joints {
+        let (qa, da) = (joint.qpos_adr, joint.dof_adr);
+        let w = &data.efc.pseudo_velocity;
+        match joint.kind {
+            JointKind::Hinge | JointKind::Slide => data.q[qa] += h * w[da],
+            JointKind::Ball => {
+                let r = DVec3::new(w[da], w[da + 1], w[da + 2]) * h;
+                rotate(&mut data.q, qa, r);
+            }
+            JointKind::Free => {
+                for k in 0..3 {
+                    data.q[qa + k] += h * w[da + k];
+                }
+                let r = DVec3::new(w[da + 3], w[da + 4], w[da + 5]) * h;
+                rotate(&mut data.q, qa + 3, r);
+            }
+        }
+    }
+}
+
 /// `quat ← normalise(quat · exp(r))` for the rotation vector `r` in the local frame.
 fn rotate(q: &mut [f64], adr: usize, r: DVec3) {
     let quat = quat_from_q(q, adr) * DQuat::from_scaled_axis(r);

@@ -48,7 +48,7 @@ pub fn forward_kinematics(model: &Model, data: &mut Data) {
                 }
                 JointKind::Ball => {
                     let anchor = pos + rot * joint.pos;
-                    rot = rot * quat_from_q(&data.q, qa);
+                    rot *= quat_from_q(&data.q, qa);
                     pos = anchor - rot * joint.pos;
                     data.xanchor[j] = anchor;
                     data.xaxis[j] = rot * DVec3::Z;
@@ -61,7 +61,7 @@ pub fn forward_kinematics(model: &Model, data: &mut Data) {
                     let anchor = pos + rot * joint.pos;
                     let axis = rot * joint.axis;
                     let angle = data.q[qa] - model.qpos0[qa];
-                    rot = rot * DQuat::from_axis_angle(joint.axis, angle);
+                    rot *= DQuat::from_axis_angle(joint.axis, angle);
                     pos = anchor - rot * joint.pos;
                     data.xanchor[j] = anchor;
                     data.xaxis[j] = axis;

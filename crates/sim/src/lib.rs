@@ -29,6 +29,9 @@
 //! [`actuation`], [`collision`], [`constraint`] and [`integrate`]. [`batch`] steps many envs that
 //! share one model on a rayon pool.
 
+// Index loops over several parallel arrays read like the equations they implement.
+#![allow(clippy::needless_range_loop)]
+
 pub mod aba;
 pub mod actuation;
 pub mod batch;

@@ -190,14 +190,17 @@ pub struct SolverSettings {
     pub contact_margin: f64,
     /// Joint-limit rows are generated when a joint is closer than this to its limit (rad or m).
     pub limit_margin: f64,
-    /// Fraction of the penetration beyond `slop` removed per step (Baumgarte factor, 0..1).
+    /// Fraction of the penetration beyond `slop` removed per step at the position level
+    /// (0..1).
     pub baumgarte: f64,
     /// Penetration tolerated without correction (m).
     pub slop: f64,
-    /// Largest correction speed (m/s) from penetration recovery.
+    /// Largest pseudo-velocity (m/s) of penetration recovery.
     pub max_correction_speed: f64,
     /// Projected Gauss–Seidel sweeps at most.
     pub iterations: usize,
+    /// Projected Gauss–Seidel sweeps of the penetration recovery at most.
+    pub recovery_iterations: usize,
     /// Early exit when no impulse changed by more than this (N·s).
     pub tolerance: f64,
     /// Contacts kept per env and step (the deepest ones are kept).
@@ -213,6 +216,7 @@ impl Default for SolverSettings {
             slop: 0.0005,
             max_correction_speed: 1.0,
             iterations: 100,
+            recovery_iterations: 30,
             tolerance: 1e-9,
             max_contacts: 40,
         }
