@@ -22,7 +22,7 @@ use tokio::sync::mpsc;
 use tokio_stream::wrappers::ReceiverStream;
 use tokio_stream::Stream;
 use tonic::{Request, Response, Status, Streaming};
-use tracing::{info, warn};
+use tracing::{debug, info, warn};
 
 /// Version string of GetServerInfo.
 pub const VERSION: &str = concat!(
@@ -328,8 +328,12 @@ impl Rollout for RolloutService {
                             break;
                         }
                     }
-                    Ok(None) => break,
-                    Err(_) => {
+                    Ok(None) => {
+                        debug!("step stream: the client ended its requests");
+                        break;
+                    }
+                    Err(e) => {
+                        debug!(error = %e, "step stream: inbound error");
                         disconnected = true;
                         break;
                     }
