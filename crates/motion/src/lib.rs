@@ -5,5 +5,22 @@
 //! Z up); every conversion is a named function with a round-trip test.
 
 pub mod axes;
+pub mod clip;
+pub mod deepmimic_convert;
+pub mod default_clip;
+pub mod features;
+pub mod library;
+pub mod manifest;
+pub mod metrics;
+pub mod quat;
 pub mod readers;
+pub mod sampling;
 pub mod skeleton;
+
+pub use clip::{Clip, MotionError};
+pub use features::{
+    frame_summary, global_feature_names, global_features, local_feature_names, local_features,
+    FeatureConfig, FrameSummary, MAX_KEY_BODIES,
+};
+pub use library::MotionLibrary;
+pub use sampling::ReferenceSampler;

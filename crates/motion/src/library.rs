@@ -1,0 +1,544 @@
+//! The motion library: clips on one model, with weights, interpolation, velocities and loops.
+//!
+//! # Interpolation
+//! The reference state at a time `τ` inside a clip blends frames `i = ⌊τ·fps⌋` and `i + 1`
+//! with `α = τ·fps − i`, joint group by joint group ([`JointGroup`]):
+//! - free joint: position `p = (1 − α) p_i + α p_{i+1}`, quaternion `slerp(q_i, q_{i+1}, α)`;
+//! - ball joint: `slerp`;
+//! - **hinge triple** (a spherical joint written as three serial hinges): each frame's angles
+//!   give a rotation `R = Rot(a₁,θ₁)·Rot(a₂,θ₂)·Rot(a₃,θ₃)` (angles measured from `qpos0`); the
+//!   two rotations are slerped and the result converted back to the triple's angles (intrinsic
+//!   XYZ Euler in the triple's axis order, [`TripleAxes::to_angles_ranged`]): of the two Euler
+//!   branches and 2π shifts, one inside the joint range, nearest to the linear blend of the two
+//!   frames' angles (so angles stay continuous), then clamped to the joint range widened to
+//!   include both frames' values (the data is never clamped, but an interpolated angle never
+//!   leaves the range unless a frame does);
+//! - other hinges and slides: linear interpolation.
+//!
+//! At a frame time (`α = 0` or `1`) the frame is returned exactly.
+//!
+//! # Velocities (one scheme)
+//! `qd` at frame `i` is a **central difference at the clip rate**, `h = 1/fps`, in MuJoCo's
+//! `qvel` layout:
+//! - free joint, linear (world frame): `v = (p_{i+1} − p_{i−1}) / 2h`;
+//! - free joint angular (**body** frame) and ball joints (child frame):
+//!   `ω = (log(q_i⁻¹ q_{i+1}) − log(q_i⁻¹ q_{i−1})) / 2h`, with the SO(3) log, both terms in the
+//!   frame of `q_i` (second-order accurate);
+//! - hinge and slide coordinates: `(θ_{i+1} − θ_{i−1}) / 2h` (hinge differences wrapped to
+//!   (−π, π]).
+//!
+//! At the ends of a non-looping clip the difference is one-sided (forward at frame 0, backward at
+//! the last frame). A looping clip wraps: frame 0's previous frame is frame `T − 2` of the
+//! previous cycle, and the last frame's velocity is frame 0's (its root velocity turned by the
+//! cycle's heading change), so velocities are continuous across the loop. Between frames, `qd`
+//! is the linear blend of the two frames' velocities with the same `α` (so integrating `qd` over
+//! a frame interval is the trapezoid rule on the frame velocities).
+//!
+//! # Loops
+//! A looping clip's **cycle transform** is the planar rigid motion (turn about z, horizontal
+//! shift) that takes the root of frame 0 to the root of the last frame: the heading change `Δψ`
+//! (only if `|Δψ| > TURN_THRESHOLD`, smaller changes being mocap noise that would bend a straight
+//! walk into a circle) and the horizontal displacement. At time `t = n·D + τ` (`D` = duration,
+//! `0 ≤ τ < D`) the state is the clip's state at `τ` with the `n`-th power of the cycle transform
+//! applied to the root position (x, y), its orientation (turned by `n·Δψ`) and its world linear
+//! velocity; the root height and all joints are the clip's. Non-looping clips clamp `t` to
+//! `[0, D]`.
+
+use crate::clip::{Clip, JointGroup, JointLayout, MotionError};
+#[allow(unused_imports)]
+use crate::quat::TripleAxes;
+use crate::quat::{heading, log, rotate_z, slerp, wrap_angle, yaw_quat};
+use glam::DVec3;
+use sim::data::{quat_from_q, quat_to_q};
+use sim::Model;
+use std::path::Path;
+use std::sync::Arc;
+
+/// Heading changes per cycle below this (rad, ≈ 29°) are not applied when looping: mocap loops
+/// are rarely closed exactly (DeepMimic's straight walk ends 7° off its first heading), and applying
+/// such noise would bend a straight walk into a circle.
+pub const TURN_THRESHOLD: f64 = 0.5;
+
+/// The planar cycle transform of a looping clip: `z ↦ r·z + d` on the horizontal plane written
+/// as complex numbers (`r = e^{iΔψ}`).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Cycle {
+    /// Heading change per cycle `Δψ` (rad; 0 when below [`TURN_THRESHOLD`]).
+    pub yaw: f64,
+    /// `d` (m): the horizontal shift after the turn.
+    pub shift: [f64; 2],
+    /// Root displacement per cycle, last frame minus first (m, world, horizontal).
+    pub displacement: [f64; 2],
+}
+
+impl Cycle {
+    /// `Tⁿ` applied to the horizontal point `(x, y)`:
+    ///   Tⁿ(z) = rⁿ z + d (1 − rⁿ)/(1 − r)   (= z + n d when r = 1).
+    pub fn apply(&self, n: f64, x: f64, y: f64) -> (f64, f64) {
+        if n == 0.0 {
+            return (x, y);
+        }
+        let (d0, d1) = (self.shift[0], self.shift[1]);
+        if self.yaw == 0.0 {
+            return (x + n * d0, y + n * d1);
+        }
+        let (sn, cn) = (n * self.yaw).sin_cos();
+        let (s1, c1) = self.yaw.sin_cos();
+        // rⁿ z
+        let rx = cn * x - sn * y;
+        let ry = sn * x + cn * y;
+        // (1 − rⁿ)/(1 − r) as a complex quotient.
+        let (ax, ay) = (1.0 - cn, -sn);
+        let (bx, by) = (1.0 - c1, -s1);
+        let den = bx * bx + by * by;
+        let qx = (ax * bx + ay * by) / den;
+        let qy = (ay * bx - ax * by) / den;
+        (rx + qx * d0 - qy * d1, ry + qx * d1 + qy * d0)
+    }
+}
+
+/// Derived data of one clip.
+#[derive(Clone, Debug)]
+struct ClipData {
+    /// `T × nv` velocities at the frames.
+    qd: Vec<f64>,
+    cycle: Cycle,
+}
+
+/// Clips on one model, with normalised weights; see the module docs for the interpolation,
+/// velocity and loop conventions.
+#[derive(Clone, Debug)]
+pub struct MotionLibrary {
+    model: Arc<Model>,
+    layout: JointLayout,
+    clips: Vec<Clip>,
+    data: Vec<ClipData>,
+    /// Normalised weights (sum 1).
+    weights: Vec<f64>,
+    /// Cumulative weights; the last is exactly 1.
+    cumulative: Vec<f64>,
+}
+
+impl MotionLibrary {
+    /// A library of `clips` with sampling weights (normalised here). Every clip must match the
+    /// model's `nq`/`nv` and have finite values; every weight must be positive and finite.
+    pub fn new(model: Arc<Model>, clips: Vec<(Clip, f64)>) -> Result<Self, MotionError> {
+        if clips.is_empty() {
+            return Err(MotionError::Config(
+                "a motion library needs at least one clip".into(),
+            ));
+        }
+        let layout = JointLayout::new(&model);
+        let mut total = 0.0;
+        for (clip, w) in &clips {
+            clip.validate(&model)?;
+            if !(w.is_finite() && *w > 0.0) {
+                return Err(MotionError::clip(
+                    &clip.name,
+                    None,
+                    format!("weight {w} is not a positive number"),
+                ));
+            }
+            total += w;
+        }
+        let mut lib = MotionLibrary {
+            model,
+            layout,
+            clips: Vec::with_capacity(clips.len()),
+            data: Vec::with_capacity(clips.len()),
+            weights: Vec::with_capacity(clips.len()),
+            cumulative: Vec::with_capacity(clips.len()),
+        };
+        let mut acc = 0.0;
+        for (clip, w) in clips {
+            let cycle = lib.cycle_of(&clip);
+            let qd = lib.frame_velocities(&clip, &cycle);
+            lib.clips.push(clip);
+            lib.data.push(ClipData { qd, cycle });
+            lib.weights.push(w / total);
+            acc += w / total;
+            lib.cumulative.push(acc);
+        }
+        if let Some(last) = lib.cumulative.last_mut() {
+            *last = 1.0;
+        }
+        Ok(lib)
+    }
+
+    /// Loads a dataset manifest (see [`crate::manifest`]) onto `model`.
+    pub fn from_manifest(path: &Path, model: Arc<Model>) -> Result<Self, MotionError> {
+        crate::manifest::load_library(path, model)
+    }
+
+    /// The project's generated walking clip ([`crate::default_clip`]) as a one-clip library.
+    /// `model` must be the default humanoid (same joint names and structure).
+    pub fn default_walk(model: Arc<Model>) -> Result<Self, MotionError> {
+        let clip = crate::default_clip::generate(&model)?;
+        Self::new(model, vec![(clip, 1.0)])
+    }
+
+    pub fn model(&self) -> &Arc<Model> {
+        &self.model
+    }
+
+    /// The joint grouping used for interpolation.
+    pub fn layout(&self) -> &JointLayout {
+        &self.layout
+    }
+
+    pub fn num_clips(&self) -> usize {
+        self.clips.len()
+    }
+
+    pub fn clip(&self, i: usize) -> &Clip {
+        &self.clips[i]
+    }
+
+    /// Normalised weight of clip `i` (the weights sum to 1).
+    pub fn weight(&self, i: usize) -> f64 {
+        self.weights[i]
+    }
+
+    /// Velocities of clip `i` at its frames (`T × nv`, see the module docs).
+    pub fn frame_velocities_of(&self, i: usize) -> &[f64] {
+        &self.data[i].qd
+    }
+
+    /// The cycle transform of clip `i` (zero for non-looping clips).
+    pub fn cycle(&self, i: usize) -> &Cycle {
+        &self.data[i].cycle
+    }
+
+    /// A clip index drawn by weight from `u` uniform in [0, 1) (the caller owns the RNG).
+    pub fn sample_clip(&self, u: f64) -> usize {
+        let u = if u.is_finite() { u } else { 0.0 };
+        let i = self.cumulative.partition_point(|&c| c <= u);
+        i.min(self.clips.len() - 1)
+    }
+
+    /// Reference state at time `t` (s) of clip `clip`: `q` (nq) and `qd` (nv), see the module
+    /// docs. Looping clips repeat with the root advanced per cycle; non-looping clips clamp `t`
+    /// to `[0, duration]`. Allocates nothing.
+    pub fn state_at(&self, clip: usize, t: f64, q: &mut [f64], qd: &mut [f64]) {
+        let c = &self.clips[clip];
+        let d = c.duration();
+        let t = if t.is_finite() { t } else { 0.0 };
+        let (n, tau) = if c.looping && d > 0.0 {
+            let n = (t / d).floor();
+            (n, (t - n * d).clamp(0.0, d))
+        } else {
+            (0.0, t.clamp(0.0, d))
+        };
+        self.eval(clip, tau, q, qd);
+        if n != 0.0 {
+            self.apply_cycles(clip, n, q, qd);
+        }
+    }
+
+    /// State at `τ ∈ [0, D]` inside the clip's first cycle (no loop transform).
+    fn eval(&self, clip: usize, tau: f64, q: &mut [f64], qd: &mut [f64]) {
+        let c = &self.clips[clip];
+        let (nq, nv) = (c.nq, c.nv);
+        let frames = c.num_frames();
+        let vel = &self.data[clip].qd;
+        if frames == 1 {
+            q.copy_from_slice(c.frame(0));
+            qd.copy_from_slice(&vel[..nv]);
+            return;
+        }
+        let mut x = tau * c.fps;
+        if (x - x.round()).abs() < 1e-9 {
+            x = x.round();
+        }
+        let i = (x.floor().max(0.0) as usize).min(frames - 2);
+        let alpha = (x - i as f64).clamp(0.0, 1.0);
+        let (qa, qb) = (c.frame(i), c.frame(i + 1));
+        let (va, vb) = (&vel[i * nv..(i + 1) * nv], &vel[(i + 1) * nv..(i + 2) * nv]);
+        if alpha == 0.0 {
+            q.copy_from_slice(qa);
+            qd.copy_from_slice(va);
+            return;
+        }
+        if alpha == 1.0 {
+            q.copy_from_slice(qb);
+            qd.copy_from_slice(vb);
+            return;
+        }
+        debug_assert_eq!(q.len(), nq);
+        for k in 0..nv {
+            qd[k] = (1.0 - alpha) * va[k] + alpha * vb[k];
+        }
+        interpolate_q(&self.layout, qa, qb, alpha, q);
+    }
+
+    /// Applies `n` cycle transforms to the root of `(q, qd)`.
+    fn apply_cycles(&self, clip: usize, n: f64, q: &mut [f64], qd: &mut [f64]) {
+        let Some((qa, da)) = self.layout.free_joint() else {
+            return;
+        };
+        let cyc = &self.data[clip].cycle;
+        let (x, y) = cyc.apply(n, q[qa], q[qa + 1]);
+        q[qa] = x;
+        q[qa + 1] = y;
+        if cyc.yaw != 0.0 {
+            let turn = n * cyc.yaw;
+            let rot = yaw_quat(turn) * quat_from_q(q, qa + 3);
+            quat_to_q(rot, q, qa + 3);
+            let v = rotate_z(turn, DVec3::new(qd[da], qd[da + 1], qd[da + 2]));
+            qd[da] = v.x;
+            qd[da + 1] = v.y;
+            qd[da + 2] = v.z;
+        }
+    }
+
+    /// The cycle transform of a clip (see the module docs).
+    fn cycle_of(&self, clip: &Clip) -> Cycle {
+        let Some((qa, _)) = self.layout.free_joint() else {
+            return Cycle::default();
+        };
+        if !clip.looping || clip.num_frames() < 2 {
+            return Cycle::default();
+        }
+        let (f0, f1) = (clip.frame(0), clip.frame(clip.num_frames() - 1));
+        let dpsi = wrap_angle(heading(quat_from_q(f1, qa + 3)) - heading(quat_from_q(f0, qa + 3)));
+        let yaw = if dpsi.abs() > TURN_THRESHOLD {
+            dpsi
+        } else {
+            0.0
+        };
+        // d = p₁ − r·p₀ so that T(p₀) = p₁.
+        let (s, c) = yaw.sin_cos();
+        let (x0, y0) = (f0[qa], f0[qa + 1]);
+        Cycle {
+            yaw,
+            shift: [f1[qa] - (c * x0 - s * y0), f1[qa + 1] - (s * x0 + c * y0)],
+            displacement: [f1[qa] - x0, f1[qa + 1] - y0],
+        }
+    }
+
+    /// Frame velocities by central differences (module docs).
+    fn frame_velocities(&self, clip: &Clip, cycle: &Cycle) -> Vec<f64> {
+        let (nq, nv, frames) = (clip.nq, clip.nv, clip.num_frames());
+        let mut qd = vec![0.0; frames * nv];
+        if frames < 2 {
+            return qd;
+        }
+        let h = 1.0 / clip.fps;
+        let mut prev_buf = vec![0.0; nq];
+        let last = frames - 1;
+        for i in 0..frames {
+            if clip.looping && i == last {
+                break; // copied from frame 0 below
+            }
+            // Neighbours and the time between them.
+            let (prev, next, span): (&[f64], &[f64], f64) = if clip.looping {
+                let next = clip.frame(i + 1);
+                if i == 0 {
+                    prev_buf.copy_from_slice(clip.frame(last - 1));
+                    self.transform_root(cycle, -1.0, &mut prev_buf);
+                    (&prev_buf, next, 2.0 * h)
+                } else {
+                    (clip.frame(i - 1), next, 2.0 * h)
+                }
+            } else if i == 0 {
+                (clip.frame(0), clip.frame(1), h)
+            } else if i == last {
+                (clip.frame(last - 1), clip.frame(last), h)
+            } else {
+                (clip.frame(i - 1), clip.frame(i + 1), 2.0 * h)
+            };
+            let cur = clip.frame(i);
+            let out = &mut qd[i * nv..(i + 1) * nv];
+            difference(&self.layout, prev, cur, next, span, out);
+        }
+        if clip.looping {
+            let (head, tail) = qd.split_at_mut(last * nv);
+            tail.copy_from_slice(&head[..nv]);
+            if let Some((_, da)) = self.layout.free_joint() {
+                let v = rotate_z(cycle.yaw, DVec3::new(tail[da], tail[da + 1], tail[da + 2]));
+                tail[da] = v.x;
+                tail[da + 1] = v.y;
+                tail[da + 2] = v.z;
+            }
+        }
+        qd
+    }
+
+    /// Applies `n` cycle transforms to the root position and orientation of `q`.
+    fn transform_root(&self, cycle: &Cycle, n: f64, q: &mut [f64]) {
+        if let Some((qa, _)) = self.layout.free_joint() {
+            let (x, y) = cycle.apply(n, q[qa], q[qa + 1]);
+            q[qa] = x;
+            q[qa + 1] = y;
+            if cycle.yaw != 0.0 {
+                let rot = yaw_quat(n * cycle.yaw) * quat_from_q(q, qa + 3);
+                quat_to_q(rot, q, qa + 3);
+            }
+        }
+    }
+
+    /// Clip `i` resampled at `fps` (Hz) over its whole duration, with this library's
+    /// interpolation. The rate is adjusted so the duration holds a whole number of frame
+    /// intervals (`n = max(1, round(D·fps))`, rate `n / D`), so a looping clip stays a loop and the
+    /// duration is kept exactly.
+    pub fn resampled_clip(&self, i: usize, fps: f64) -> Result<Clip, MotionError> {
+        let c = &self.clips[i];
+        self.cut_clip(i, 0.0, c.duration(), fps, c.looping, c.name.clone())
+    }
+
+    /// The part `[start, end]` (s) of clip `i`, sampled at about `fps` (adjusted as in
+    /// [`Self::resampled_clip`]), as a new clip.
+    pub fn cut_clip(
+        &self,
+        i: usize,
+        start: f64,
+        end: f64,
+        fps: f64,
+        looping: bool,
+        name: String,
+    ) -> Result<Clip, MotionError> {
+        let c = &self.clips[i];
+        let d = c.duration();
+        if !(fps.is_finite() && fps > 0.0) {
+            return Err(MotionError::clip(
+                &c.name,
+                None,
+                format!("resampling rate {fps} is not a positive number"),
+            ));
+        }
+        if !(start.is_finite() && end.is_finite() && 0.0 <= start && start < end && end <= d + 1e-9)
+        {
+            return Err(MotionError::clip(
+                &c.name,
+                None,
+                format!("time range [{start}, {end}] s is not inside [0, {d}] s"),
+            ));
+        }
+        let end = end.min(d);
+        let span = end - start;
+        let n = ((span * fps).round() as usize).max(1);
+        let rate = n as f64 / span;
+        let mut frames = vec![0.0; (n + 1) * c.nq];
+        let mut qd = vec![0.0; c.nv];
+        for k in 0..=n {
+            let tau = if k == n { end } else { start + k as f64 / rate };
+            self.eval(i, tau, &mut frames[k * c.nq..(k + 1) * c.nq], &mut qd);
+        }
+        Ok(Clip {
+            name,
+            fps: rate,
+            nq: c.nq,
+            nv: c.nv,
+            frames,
+            looping,
+        })
+    }
+
+    /// The library with every clip resampled at `fps` ([`Self::resampled_clip`]), same weights.
+    pub fn resample(&self, fps: f64) -> Result<Self, MotionError> {
+        let clips = (0..self.num_clips())
+            .map(|i| Ok((self.resampled_clip(i, fps)?, self.weights[i])))
+            .collect::<Result<Vec<_>, MotionError>>()?;
+        Self::new(self.model.clone(), clips)
+    }
+}
+
+/// `q = interp(qa, qb, α)` group by group (module docs). Allocates nothing.
+pub fn interpolate_q(layout: &JointLayout, qa: &[f64], qb: &[f64], alpha: f64, q: &mut [f64]) {
+    for g in &layout.groups {
+        match *g {
+            JointGroup::Free { qadr, .. } => {
+                for k in 0..3 {
+                    q[qadr + k] = (1.0 - alpha) * qa[qadr + k] + alpha * qb[qadr + k];
+                }
+                let r = slerp(quat_from_q(qa, qadr + 3), quat_from_q(qb, qadr + 3), alpha);
+                quat_to_q(r, q, qadr + 3);
+            }
+            JointGroup::Ball { qadr, .. } => {
+                let r = slerp(quat_from_q(qa, qadr), quat_from_q(qb, qadr), alpha);
+                quat_to_q(r, q, qadr);
+            }
+            JointGroup::Triple {
+                qadr,
+                q0,
+                axes,
+                range,
+                ..
+            } => {
+                let ta = [
+                    qa[qadr[0]] - q0[0],
+                    qa[qadr[1]] - q0[1],
+                    qa[qadr[2]] - q0[2],
+                ];
+                let tb = [
+                    qb[qadr[0]] - q0[0],
+                    qb[qadr[1]] - q0[1],
+                    qb[qadr[2]] - q0[2],
+                ];
+                let near = [
+                    ta[0] + alpha * (tb[0] - ta[0]),
+                    ta[1] + alpha * (tb[1] - ta[1]),
+                    ta[2] + alpha * (tb[2] - ta[2]),
+                ];
+                let r = slerp(axes.to_quat(ta), axes.to_quat(tb), alpha);
+                let rel = [0, 1, 2].map(|k| [range[k][0] - q0[k], range[k][1] - q0[k]]);
+                let th = axes.to_angles_ranged(r, near, rel);
+                for k in 0..3 {
+                    let (va, vb) = (qa[qadr[k]], qb[qadr[k]]);
+                    let lo = range[k][0].min(va).min(vb);
+                    let hi = range[k][1].max(va).max(vb);
+                    q[qadr[k]] = (th[k] + q0[k]).clamp(lo, hi);
+                }
+            }
+            JointGroup::Scalar { qadr, .. } => {
+                q[qadr] = (1.0 - alpha) * qa[qadr] + alpha * qb[qadr];
+            }
+        }
+    }
+}
+
+/// Central difference `(next ⊖ prev) / span` in `qvel` layout, rotations in the frame of `cur`
+/// (module docs).
+fn difference(
+    layout: &JointLayout,
+    prev: &[f64],
+    cur: &[f64],
+    next: &[f64],
+    span: f64,
+    out: &mut [f64],
+) {
+    // ω = (log(q⁻¹ q_next) − log(q⁻¹ q_prev)) / span, in the frame of q (= cur).
+    let ang = |adr: usize| -> DVec3 {
+        let qc = quat_from_q(cur, adr);
+        let qn = quat_from_q(next, adr);
+        let qp = quat_from_q(prev, adr);
+        (log(qc.conjugate() * qn) - log(qc.conjugate() * qp)) / span
+    };
+    for g in &layout.groups {
+        match *g {
+            JointGroup::Free { qadr, dadr } => {
+                for k in 0..3 {
+                    out[dadr + k] = (next[qadr + k] - prev[qadr + k]) / span;
+                }
+                let w = ang(qadr + 3);
+                out[dadr + 3] = w.x;
+                out[dadr + 4] = w.y;
+                out[dadr + 5] = w.z;
+            }
+            JointGroup::Ball { qadr, dadr } => {
+                let w = ang(qadr);
+                out[dadr] = w.x;
+                out[dadr + 1] = w.y;
+                out[dadr + 2] = w.z;
+            }
+            JointGroup::Triple { qadr, dadr, .. } => {
+                for k in 0..3 {
+                    out[dadr[k]] = wrap_angle(next[qadr[k]] - prev[qadr[k]]) / span;
+                }
+            }
+            JointGroup::Scalar { qadr, dadr, .. } => {
+                out[dadr] = (next[qadr] - prev[qadr]) / span;
+            }
+        }
+    }
+}

@@ -1,0 +1,233 @@
+//! Dataset manifests: YAML files that list clips with weights and optional time ranges.
+//!
+//! ```yaml
+//! # datasets/walk.yaml
+//! vars:                      # defaults of ${NAME} variables, paths relative to this file;
+//!   SHARED_DATA: ../../shared/data   # an environment variable of the same name overrides
+//! fps: 30                    # optional: resample every clip to this rate (Hz)
+//! clips:
+//!   - file: ${SHARED_DATA}/deepmimic/humanoid3d_walk.txt   # relative paths: to this file
+//!     weight: 1.0            # optional, default 1; must be > 0 (normalised over the clips)
+//!     start: 0.2             # optional time range (s) within the clip; default: all of it
+//!     end: 1.0
+//!     loop: false            # optional; default: the file's loop flag, or false with a range
+//!     name: walk_part        # optional; default: the file stem
+//!     format: deepmimic      # optional; default from the extension (.txt/.json: deepmimic)
+//! ```
+//!
+//! `${NAME}` in a `file` is replaced by the environment variable `NAME` when it is set, else by
+//! `vars.NAME` resolved against the manifest's folder; an unknown variable is an error. Every
+//! clip is converted onto the library's model (DeepMimic clips with
+//! [`crate::deepmimic_convert`]). BVH, ASF/AMC and glTF clips need retargeting onto the model,
+//! which is not available yet, so a manifest that lists them is rejected with a message that says
+//! so. The project's own generated clip is named by `file: builtin:default_walk`.
+//!
+//! Errors name the manifest and the line of the offending entry.
+
+use crate::clip::{Clip, MotionError};
+use crate::library::MotionLibrary;
+use serde::Deserialize;
+use sim::Model;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+/// The `file` value naming the project's generated walking clip.
+pub const BUILTIN_DEFAULT_WALK: &str = "builtin:default_walk";
+
+/// A parsed manifest (before loading any clip).
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Manifest {
+    /// Variable defaults (paths relative to the manifest).
+    #[serde(default)]
+    pub vars: BTreeMap<String, String>,
+    /// Resampling rate for every clip (Hz).
+    #[serde(default)]
+    pub fps: Option<f64>,
+    pub clips: Vec<ClipEntry>,
+}
+
+/// One `clips` entry.
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct ClipEntry {
+    pub file: String,
+    #[serde(default = "one")]
+    pub weight: f64,
+    #[serde(default)]
+    pub start: Option<f64>,
+    #[serde(default)]
+    pub end: Option<f64>,
+    #[serde(default, rename = "loop")]
+    pub looping: Option<bool>,
+    #[serde(default)]
+    pub name: Option<String>,
+    #[serde(default)]
+    pub format: Option<String>,
+}
+
+fn one() -> f64 {
+    1.0
+}
+
+fn manifest_error(file: &Path, line: usize, message: impl Into<String>) -> MotionError {
+    MotionError::Manifest {
+        file: file.to_path_buf(),
+        line,
+        message: message.into(),
+    }
+}
+
+/// 1-based line of the first line containing `needle` (0 if none).
+fn line_of(text: &str, needle: &str) -> usize {
+    text.lines()
+        .position(|l| l.contains(needle))
+        .map_or(0, |i| i + 1)
+}
+
+/// Parses manifest text; `file` is used in error messages.
+pub fn parse(text: &str, file: &Path) -> Result<Manifest, MotionError> {
+    let m: Manifest = serde_norway::from_str(text).map_err(|e| {
+        let line = e.location().map_or(0, |l| l.line());
+        let msg = e.to_string();
+        // serde's message carries " at line L column C"; the line is reported separately.
+        let msg = match msg.find(" at line ") {
+            Some(i) => msg[..i].to_string(),
+            None => msg,
+        };
+        manifest_error(file, line, msg)
+    })?;
+    if m.clips.is_empty() {
+        return Err(manifest_error(
+            file,
+            line_of(text, "clips"),
+            "no clips listed",
+        ));
+    }
+    if let Some(fps) = m.fps {
+        if !(fps.is_finite() && fps > 0.0) {
+            return Err(manifest_error(
+                file,
+                line_of(text, "fps"),
+                format!("fps {fps} is not a positive number"),
+            ));
+        }
+    }
+    Ok(m)
+}
+
+/// Expands `${NAME}` variables in `s` (module docs).
+fn expand(s: &str, vars: &BTreeMap<String, String>, dir: &Path) -> Result<String, String> {
+    let mut out = String::new();
+    let mut rest = s;
+    while let Some(i) = rest.find("${") {
+        out.push_str(&rest[..i]);
+        let after = &rest[i + 2..];
+        let j = after
+            .find('}')
+            .ok_or_else(|| format!("unterminated variable in {s:?}"))?;
+        let name = &after[..j];
+        let value = match std::env::var(name) {
+            Ok(v) if !v.is_empty() => v,
+            _ => match vars.get(name) {
+                Some(v) => dir.join(v).display().to_string(),
+                None => {
+                    return Err(format!(
+                        "unknown variable ${{{name}}} (set the environment variable or add it under vars:)"
+                    ))
+                }
+            },
+        };
+        out.push_str(&value);
+        rest = &after[j + 1..];
+    }
+    out.push_str(rest);
+    Ok(out)
+}
+
+/// Loads every clip of the manifest at `path` onto `model` and builds the library.
+pub fn load_library(path: &Path, model: Arc<Model>) -> Result<MotionLibrary, MotionError> {
+    let text = std::fs::read_to_string(path).map_err(|source| MotionError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let manifest = parse(&text, path)?;
+    let dir = path.parent().unwrap_or(Path::new("."));
+    let mut clips = Vec::with_capacity(manifest.clips.len());
+    for entry in &manifest.clips {
+        let line = line_of(&text, &entry.file);
+        let err = |msg: String| manifest_error(path, line, msg);
+        if !(entry.weight.is_finite() && entry.weight > 0.0) {
+            return Err(err(format!(
+                "weight {} of {:?} is not a positive number",
+                entry.weight, entry.file
+            )));
+        }
+        let clip = load_entry(entry, &manifest, dir, &model).map_err(|e| match e {
+            MotionError::Config(m) => err(m),
+            other => other,
+        })?;
+        clips.push((clip, entry.weight));
+    }
+    MotionLibrary::new(model, clips)
+}
+
+/// One entry → one clip on the model (range cut, loop flag, resampling).
+fn load_entry(
+    entry: &ClipEntry,
+    manifest: &Manifest,
+    dir: &Path,
+    model: &Arc<Model>,
+) -> Result<Clip, MotionError> {
+    let mut clip = if entry.file == BUILTIN_DEFAULT_WALK {
+        crate::default_clip::generate(model)?
+    } else {
+        let file = expand(&entry.file, &manifest.vars, dir).map_err(MotionError::Config)?;
+        let file = PathBuf::from(file);
+        let file = if file.is_relative() {
+            dir.join(file)
+        } else {
+            file
+        };
+        let format = match &entry.format {
+            Some(f) => f.to_ascii_lowercase(),
+            None => match file.extension().and_then(|e| e.to_str()) {
+                Some("txt") | Some("json") => "deepmimic".to_string(),
+                Some(e) => e.to_ascii_lowercase(),
+                None => String::new(),
+            },
+        };
+        match format.as_str() {
+            "deepmimic" => crate::deepmimic_convert::load(&file, model)?,
+            "bvh" | "amc" | "asf" | "gltf" | "glb" => {
+                return Err(MotionError::Config(format!(
+                "{}: {format} clips need retargeting onto the model, which is not available yet",
+                file.display()
+            )))
+            }
+            other => {
+                return Err(MotionError::Config(format!(
+                    "{}: unknown clip format {other:?} (known: deepmimic)",
+                    file.display()
+                )))
+            }
+        }
+    };
+    if let Some(name) = &entry.name {
+        clip.name = name.clone();
+    }
+    let ranged = entry.start.is_some() || entry.end.is_some();
+    let looping = entry.looping.unwrap_or(clip.looping && !ranged);
+    if ranged || manifest.fps.is_some() || looping != clip.looping {
+        let one = MotionLibrary::new(model.clone(), vec![(clip, 1.0)])?;
+        let c = one.clip(0);
+        let start = entry.start.unwrap_or(0.0);
+        let end = entry.end.unwrap_or(c.duration());
+        let fps = manifest.fps.unwrap_or(c.fps);
+        clip = one
+            .cut_clip(0, start, end, fps, looping, c.name.clone())
+            .map_err(|e| MotionError::Config(e.to_string()))?;
+    }
+    Ok(clip)
+}

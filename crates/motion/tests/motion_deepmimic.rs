@@ -1,0 +1,117 @@
+//! DeepMimic clips converted onto the default humanoid: forward kinematics agreement with
+//! DeepMimic's own FK, loop flags and rates, and the `walk`/`all` dataset manifests.
+
+use glam::DVec3;
+use motion::axes::y_up_to_z_up_vec;
+use motion::deepmimic_convert::{self, BODY_FOR_JOINT};
+use motion::readers::deepmimic;
+use motion::MotionLibrary;
+use sim::{kinematics, Data, Model};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+fn data_dir() -> PathBuf {
+    let dir = match std::env::var_os("SHARED_DATA") {
+        Some(d) => PathBuf::from(d),
+        None => repo().join("../shared/data"),
+    };
+    assert!(
+        dir.is_dir(),
+        "shared data {} is missing (set SHARED_DATA)",
+        dir.display()
+    );
+    dir
+}
+
+fn model() -> Arc<Model> {
+    Arc::new(sim::mjcf::load_file(repo().join("models/amp_humanoid.xml")).unwrap())
+}
+
+/// Every humanoid3d clip except the character file.
+fn all_clips() -> Vec<PathBuf> {
+    let mut v: Vec<PathBuf> = std::fs::read_dir(data_dir().join("deepmimic"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| {
+            let n = p.file_name().unwrap().to_string_lossy();
+            n.starts_with("humanoid3d_") && n.ends_with(".txt")
+        })
+        .collect();
+    v.sort();
+    assert!(
+        v.len() >= 10,
+        "expected the 10 humanoid3d clips, found {}",
+        v.len()
+    );
+    v
+}
+
+/// Our FK of every converted frame equals DeepMimic's FK (humanoid3d offsets) mapped to Z up.
+#[test]
+fn converted_clips_match_deepmimic_forward_kinematics() {
+    let m = model();
+    let mut data = Data::new(&m);
+    let body_ids: Vec<usize> = BODY_FOR_JOINT
+        .iter()
+        .map(|n| m.body_id(n).unwrap())
+        .collect();
+    let mut worst: f64 = 0.0;
+    for path in all_clips() {
+        let raw = deepmimic::load(&path, &Default::default()).unwrap();
+        let clip = deepmimic_convert::load(&path, &m).unwrap();
+        assert_eq!(clip.num_frames(), raw.raw_frames.len());
+        let mut clip_worst: f64 = 0.0;
+        for (f, rf) in raw.raw_frames.iter().enumerate() {
+            data.q.copy_from_slice(clip.frame(f));
+            kinematics::forward_kinematics(&m, &mut data);
+            let dm = deepmimic::forward_kinematics(rf);
+            for (j, &b) in body_ids.iter().enumerate() {
+                let expected: DVec3 = y_up_to_z_up_vec(dm[j]);
+                clip_worst = clip_worst.max((data.xpos[b] - expected).length());
+            }
+        }
+        let (n_out, excess) = deepmimic_convert::count_out_of_range(&clip, &m, 1e-9);
+        eprintln!(
+            "{}: {} frames at {} Hz, loop {}, FK max error {:.2e} m, {} hinge values out of range (worst {:.3} rad)",
+            clip.name, clip.num_frames(), clip.fps, clip.looping, clip_worst, n_out, excess
+        );
+        worst = worst.max(clip_worst);
+    }
+    assert!(worst < 1e-6, "FK disagreement {worst:e} m");
+}
+
+#[test]
+fn print_loop_properties() {
+    let m = model();
+    for path in all_clips() {
+        let clip = deepmimic_convert::load(&path, &m).unwrap();
+        let name = clip.name.clone();
+        let looping = clip.looping;
+        let f0 = clip.frame(0).to_vec();
+        let f1 = clip.frame(clip.num_frames() - 1).to_vec();
+        let lib = MotionLibrary::new(m.clone(), vec![(clip, 1.0)]).unwrap();
+        let d = lib.clip(0).duration();
+        let h0 = motion::quat::heading(sim::data::quat_from_q(&f0, 3));
+        let h1 = motion::quat::heading(sim::data::quat_from_q(&f1, 3));
+        let mut qa = vec![0.0; m.nq];
+        let mut qb = vec![0.0; m.nq];
+        let mut va = vec![0.0; m.nv];
+        lib.state_at(0, d - 1e-9, &mut qa, &mut va);
+        lib.state_at(0, d + 1e-9, &mut qb, &mut va);
+        let jump: f64 = qa
+            .iter()
+            .zip(&qb)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
+        eprintln!(
+            "{name}: loop {looping} D {d:.3} dpsi {:.4} disp {:?} loop jump {jump:.4} cycle {:?}",
+            motion::quat::wrap_angle(h1 - h0),
+            [f1[0] - f0[0], f1[1] - f0[1]],
+            lib.cycle(0)
+        );
+    }
+}
