@@ -90,11 +90,7 @@ pub struct Clip {
 impl Clip {
     /// Number of frames `T`.
     pub fn num_frames(&self) -> usize {
-        if self.nq == 0 {
-            0
-        } else {
-            self.frames.len() / self.nq
-        }
+        self.frames.len().checked_div(self.nq).unwrap_or(0)
     }
 
     /// Duration `(T − 1) / fps` (s).

@@ -733,10 +733,10 @@ impl<'a> Gait<'a> {
         self.leg_ik(self.foot(s, phi), self.hip_centre(s, phi))
     }
 
-    /// Stance knee flexion of leg `s` at φ with the pelvis at height `z` (−1 if out of reach).
-    fn stance_knee_at(&self, s: usize, phi: f64, z: f64) -> f64 {
-        let u = Self::leg_phase(s, phi);
-        let (rt, rs, _, ok) = self.leg_ik(self.stance_foot(s, u), self.hip_centre_at(s, phi, z));
+    /// Knee flexion of leg `s` reaching `target` at φ with the pelvis at height `z` (−1 if out
+    /// of reach).
+    fn knee_at(&self, s: usize, phi: f64, z: f64, target: FootTarget) -> f64 {
+        let (rt, rs, _, ok) = self.leg_ik(target, self.hip_centre_at(s, phi, z));
         if ok {
             twist_angle(rt.conjugate() * rs, DVec3::Y)
         } else {
@@ -744,13 +744,13 @@ impl<'a> Gait<'a> {
         }
     }
 
-    /// Pelvis height at which the stance knee of leg `s` at φ has flexion `knee` (bisection; the
-    /// knee straightens as the pelvis rises).
-    fn height_for_knee(&self, s: usize, phi: f64, knee: f64) -> f64 {
+    /// Pelvis height at which leg `s` reaches `target` at φ with knee flexion `knee` (bisection;
+    /// the knee straightens as the pelvis rises).
+    fn height_for_knee(&self, s: usize, phi: f64, knee: f64, target: FootTarget) -> f64 {
         let (mut lo, mut hi) = (0.3, 1.2);
         for _ in 0..60 {
             let z = 0.5 * (lo + hi);
-            if self.stance_knee_at(s, phi, z) > knee {
+            if self.knee_at(s, phi, z, target) > knee {
                 lo = z;
             } else {
                 hi = z;
@@ -853,8 +853,9 @@ pub fn generate_with(model: &Model, p: &GaitParams) -> Result<Clip, MotionError>
     };
     set_geometry(&mut g);
     // Pelvis height: where the stance knee has its published flexion (the lower of the two
-    // heights in double support), as a smooth curve of period ½ (4 harmonics), lowered where it
-    // would straighten a stance knee beyond `min_stance_knee`.
+    // heights in double support), as a smooth curve of period ½ (3 harmonics), lowered where it
+    // would straighten a knee beyond `min_stance_knee` in stance or while a sole point is held
+    // at its footprint (the settle phases at the ends of swing).
     let samples = 240;
     let mut raw = Vec::with_capacity(samples);
     let mut limit = Vec::with_capacity(samples);
@@ -863,15 +864,24 @@ pub fn generate_with(model: &Model, p: &GaitParams) -> Result<Clip, MotionError>
         let (mut z, mut zl) = (f64::INFINITY, f64::INFINITY);
         for s in 0..2 {
             let u = Gait::leg_phase(s, phi);
-            if u <= p.toe_off {
-                z = z.min(g.height_for_knee(s, phi, g.curves.knee.eval(u)));
-                zl = zl.min(g.height_for_knee(s, phi, p.min_stance_knee));
+            // Stance, and the ends of swing where a sole point is held at its footprint: these
+            // targets do not depend on the pelvis height.
+            let settle = p.contact_settle;
+            if u <= p.toe_off + settle || u >= 1.0 - settle {
+                let target = g.foot(s, phi);
+                zl = zl.min(g.height_for_knee(s, phi, p.min_stance_knee, target));
+                if u <= p.toe_off {
+                    let knee = g.curves.knee.eval(u);
+                    z = z.min(g.height_for_knee(s, phi, knee, target));
+                }
             }
         }
-        raw.push((phi, z));
+        if z.is_finite() {
+            raw.push((phi, z));
+        }
         limit.push((phi, zl));
     }
-    let fit = Fourier::fit_values(&raw, 4, 2.0);
+    let fit = Fourier::fit_values(&raw, 3, 2.0);
     let excess = limit
         .iter()
         .map(|&(phi, zl)| fit.eval(phi) - zl)
@@ -912,7 +922,7 @@ pub fn generate_with(model: &Model, p: &GaitParams) -> Result<Clip, MotionError>
             DQuat::from_rotation_z(-g.pelvis_yaw(phi)) * DQuat::from_rotation_y(p.trunk_lean);
         put_triple(&g.sk.abdomen, rp.conjugate() * torso, q, prev);
         put_triple(&g.sk.neck, torso.conjugate(), q, prev);
-        for s in 0..2 {
+        for (s, side_name) in SIDES.iter().enumerate() {
             // Arms: the right arm swings forward with the left leg.
             let c = (TAU * (phi - 0.5 * s as f64)).cos();
             let flex = p.shoulder_mean - p.shoulder_swing * c;
@@ -930,8 +940,7 @@ pub fn generate_with(model: &Model, p: &GaitParams) -> Result<Clip, MotionError>
                 return Err(MotionError::model(
                     model,
                     format!(
-                        "default walk: the {} leg cannot reach its foot at phase {phi:.3}",
-                        SIDES[s]
+                        "default walk: the {side_name} leg cannot reach its foot at phase {phi:.3}"
                     ),
                 ));
             }
