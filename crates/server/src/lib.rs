@@ -166,6 +166,12 @@ pub async fn serve(
         .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
         .build_v1()
         .map_err(|e| format!("reflection service: {e}"))?;
+    // v1alpha too, for older tools (grpcurl before 1.9, Postman).
+    let reflection_alpha = tonic_reflection::server::Builder::configure()
+        .register_encoded_file_descriptor_set(pb::FILE_DESCRIPTOR_SET)
+        .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
+        .build_v1alpha()
+        .map_err(|e| format!("reflection service: {e}"))?;
 
     let rollout = RolloutServer::new(RolloutService::new(state.clone()))
         .max_decoding_message_size(limits.max_message_bytes)
@@ -193,6 +199,7 @@ pub async fn serve(
         .http2_keepalive_interval(Some(Duration::from_secs(30)))
         .add_service(health)
         .add_service(reflection)
+        .add_service(reflection_alpha)
         .add_service(rollout)
         .serve_with_incoming_shutdown(incoming, async {
             let _ = stop_rx.await;

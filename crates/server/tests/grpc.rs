@@ -552,24 +552,71 @@ async fn idle_sessions_expire() {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn health_serving_then_shutdown() {
-    let srv = TestServer::start(small_config()).await;
+async fn health_serving_then_not_serving_at_shutdown() {
+    use tonic_health::pb::health_check_response::ServingStatus;
+    let cfg = ServerConfig {
+        drain_delay: Duration::from_millis(300),
+        shutdown_timeout: Duration::from_secs(1),
+        ..small_config()
+    };
+    let srv = TestServer::start(cfg).await;
     let channel = Channel::from_shared(format!("http://{}", srv.addr))
         .unwrap()
         .connect()
         .await
         .unwrap();
     let mut health = tonic_health::pb::health_client::HealthClient::new(channel);
-    let r = health
-        .check(tonic_health::pb::HealthCheckRequest {
-            service: "rollout.v1.Rollout".into(),
-        })
+    let req = |s: &str| tonic_health::pb::HealthCheckRequest { service: s.into() };
+    for name in ["rollout.v1.Rollout", ""] {
+        let r = health.check(req(name)).await.unwrap().into_inner();
+        assert_eq!(r.status, ServingStatus::Serving as i32);
+    }
+    let mut watch = health
+        .watch(req("rollout.v1.Rollout"))
         .await
         .unwrap()
         .into_inner();
-    assert_eq!(
-        r.status,
-        tonic_health::pb::health_check_response::ServingStatus::Serving as i32
-    );
+    let first = watch.message().await.unwrap().unwrap();
+    assert_eq!(first.status, ServingStatus::Serving as i32);
+    let stopping = tokio::spawn(srv.stop());
+    let next = tokio::time::timeout(Duration::from_secs(5), watch.message())
+        .await
+        .expect("a status change before the server stops")
+        .unwrap()
+        .unwrap();
+    assert_eq!(next.status, ServingStatus::NotServing as i32);
+    stopping.await.unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn reflection_lists_the_services() {
+    use tonic_reflection::pb::v1::server_reflection_client::ServerReflectionClient;
+    use tonic_reflection::pb::v1::server_reflection_request::MessageRequest;
+    use tonic_reflection::pb::v1::server_reflection_response::MessageResponse;
+    use tonic_reflection::pb::v1::ServerReflectionRequest;
+    let srv = TestServer::start(small_config()).await;
+    let channel = Channel::from_shared(format!("http://{}", srv.addr))
+        .unwrap()
+        .connect()
+        .await
+        .unwrap();
+    let mut client = ServerReflectionClient::new(channel);
+    let req = ServerReflectionRequest {
+        host: String::new(),
+        message_request: Some(MessageRequest::ListServices(String::new())),
+    };
+    let mut stream = client
+        .server_reflection_info(tokio_stream::iter(vec![req]))
+        .await
+        .unwrap()
+        .into_inner();
+    let resp = stream.message().await.unwrap().unwrap();
+    let Some(MessageResponse::ListServicesResponse(list)) = resp.message_response else {
+        panic!("unexpected reflection answer {resp:?}");
+    };
+    let names: Vec<String> = list.service.into_iter().map(|s| s.name).collect();
+    for want in ["rollout.v1.Rollout", "grpc.health.v1.Health"] {
+        assert!(names.iter().any(|n| n == want), "{want} not in {names:?}");
+    }
     srv.stop().await;
 }
