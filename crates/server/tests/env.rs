@@ -131,7 +131,7 @@ fn episodes_truncate_at_their_length() {
         let r = step(&mut s, &pool);
         let t = (k % 3 == 0) as u8;
         assert_eq!(u8s(&r.truncated), vec![t, t], "step {k}");
-        assert_eq!(i32s(&r.episode_step), vec![(k % 3) as i32; 2]);
+        assert_eq!(i32s(&r.episode_step), vec![k % 3; 2]);
     }
 }
 
