@@ -13,6 +13,7 @@ eval_envs: 16
 eval_steps: 150
 checkpoint_every: 25
 keep_checkpoints: 3
+torch_threads: 1
 
 env:
   dataset: ""                 # "" = the server's default clip
@@ -27,7 +28,7 @@ env:
 
 ppo:
   steps_per_iter: 32
-  epochs: 5
+  epochs: 4
   minibatches: 4
   gamma: 0.95
   lam: 0.95
@@ -44,9 +45,9 @@ ppo:
 
 disc:
   loss: lsgan
-  hidden: [256, 256]
+  hidden: [256, 128]
   lr: 1.0e-4
-  epochs: 2
+  epochs: 1
   minibatch_size: 1024
   grad_penalty: 10.0
   logit_reg: 0.05
@@ -65,6 +66,7 @@ adaptive:
 
 hier:
   window: 10
+  global_hidden: [256, 128]
   weight_lr: 0.01
   weight_temperature: 0.2
   w_local_init: 0.5

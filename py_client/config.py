@@ -53,7 +53,12 @@ def doc(default: Any, help: str) -> Any:
 class EnvConfig:
     """The rollout session (SessionConfig of proto/rollout/v1/rollout.proto)."""
 
-    dataset: str = doc("", "motion dataset name from ServerInfo.datasets; '' = the default clip")
+    dataset: str = doc(
+        "",
+        "motion dataset: '' = the server's default clip (default_walk); a name NAME = the "
+        "manifest datasets/NAME.yaml, served by the server train.py starts (with --server "
+        "it must be among that server's ServerInfo.datasets)",
+    )
     model: str = doc("", "character model name from ServerInfo.models; '' = default humanoid")
     num_envs: int = doc(128, "parallel envs of the training session")
     control_hz: float = doc(30.0, "policy (control) rate, Hz; one env step is 1/control_hz s")
@@ -84,7 +89,7 @@ class PPOConfig:
     """Proximal policy optimisation (actor, critic, advantage estimation, update)."""
 
     steps_per_iter: int = doc(32, "control steps per env per iteration (rollout length T)")
-    epochs: int = doc(5, "passes over the rollout per iteration")
+    epochs: int = doc(4, "passes over the rollout per iteration")
     minibatches: int = doc(4, "minibatches per epoch (minibatch = num_envs*T/minibatches)")
     gamma: float = doc(0.95, "discount per control step")
     lam: float = doc(0.95, "GAE lambda")
@@ -103,6 +108,12 @@ class PPOConfig:
     )
     action_std: float = doc(0.1, "Gaussian policy std in normalised action units (initial)")
     learn_std: bool = doc(False, "learn a per-dimension log std instead of the fixed std")
+    residual_actions: bool = doc(
+        True,
+        "the policy outputs an offset from the reference action (PD targets at the next "
+        "reference frame's joint positions, read from the observation), so tracking starts "
+        "from the clip instead of from scratch; needs env.reference_frames_in_obs >= 1",
+    )
     actor_hidden: list[int] = doc([256, 256], "actor MLP hidden sizes")
     critic_hidden: list[int] = doc([256, 256], "critic MLP hidden sizes")
     activation: str = doc("relu", "hidden activation of actor and critic: relu | elu | tanh")
@@ -124,9 +135,9 @@ class DiscConfig:
         "lsgan: targets +1 (reference) / -1 (policy), r = max(0, 1 - (d-1)^2/4); "
         "bce: logistic, r = -log(max(1 - sigmoid(d), 1e-4))",
     )
-    hidden: list[int] = doc([256, 256], "discriminator MLP hidden sizes (ReLU), then a logit")
+    hidden: list[int] = doc([256, 128], "discriminator MLP hidden sizes (ReLU), then a logit")
     lr: float = doc(1e-4, "Adam learning rate of the discriminators")
-    epochs: int = doc(2, "passes over the rollout's policy samples per iteration")
+    epochs: int = doc(1, "passes over the rollout's policy samples per iteration")
     minibatch_size: int = doc(1024, "policy samples per discriminator step (as many reference)")
     grad_penalty: float = doc(
         10.0, "w_gp: loss += (w_gp/2) E_ref |grad_x D(x)|^2, x the normalised input"
@@ -164,7 +175,7 @@ class HierConfig:
     """Algorithm 2: hierarchical discriminator (see discriminators/hierarchical.py)."""
 
     window: int = doc(10, "k: frames of the global window Phi_H(s_t:t+k) (SessionConfig)")
-    global_hidden: list[int] = doc([256, 256], "MLP hidden sizes of the global discriminator")
+    global_hidden: list[int] = doc([256, 128], "MLP hidden sizes of the global discriminator")
     weight_lr: float = doc(0.01, "Adam learning rate of the weight logits beta")
     weight_temperature: float = doc(
         0.2, "tau: entropy weight of the weight objective; equilibrium w ~ softmax(-loss/tau)"
@@ -192,7 +203,11 @@ class Config:
     run_dir: str = doc("", "run directory; '' = runs/<algo>_<dataset>_s<seed>_<timestamp>")
     server: str = doc("", "HOST:PORT of a running server; '' = start target/release/server")
     server_binary: str = doc("target/release/server", "server binary train.py starts")
-    torch_threads: int = doc(2, "PyTorch intra-op threads")
+    torch_threads: int = doc(
+        1,
+        "PyTorch intra-op threads; 1 because the learn phase is small-matrix work that "
+        "OpenMP's second thread slows down as soon as anything else uses a core",
+    )
     progress: bool = doc(True, "show a progress bar")
     env: EnvConfig = field(default_factory=EnvConfig, metadata={"help": "rollout session"})
     ppo: PPOConfig = field(default_factory=PPOConfig, metadata={"help": "PPO"})

@@ -89,11 +89,12 @@ def run_evaluation(
     client: RolloutClient, cfg: Config, ppo, obs_norm, record: bool = False, seed: int = 0
 ) -> EvalResult:
     """Run the deterministic policy on a fresh evaluation session (see the module docs)."""
-    from py_client.train import derived_seed, session_config
+    from py_client.train import derived_seed, reference_action, session_config
     from py_client.vec_env import RolloutVecEnv
 
     env = RolloutVecEnv(client, session_config(cfg, derived_seed(cfg.seed, seed, 7), True))
     env.return_state = record
+    ref_action = reference_action(cfg, env)
     try:
         obs, info = env.reset()
         clip_of_env = np.array(info["ref_clip"], np.int64)
@@ -105,7 +106,10 @@ def run_evaluation(
                 sim_pos.append(np.array(info["body_pos"][0]))
                 ref_pos.append(np.array(info["ref_body_pos"][0]))
             x = obs_norm(as_torch(obs).float())
-            obs, _, _, _, info = env.step(ppo.actor(x).numpy())
+            action = ppo.actor(x).numpy()
+            if ref_action is not None:
+                action = action + ref_action(obs)
+            obs, _, _, _, info = env.step(action)
             pose.append(np.array(info["pose_error"]))
             glob.append(np.array(info["global_error"]))
     finally:

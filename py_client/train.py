@@ -59,7 +59,7 @@ from py_client.normalizer import RunningNormalizer  # noqa: E402
 from py_client.ppo import PPO, Batch, compute_gae, lr_factor  # noqa: E402
 from py_client.replay import ReplayBuffer  # noqa: E402
 from py_client.server_process import ServerProcess  # noqa: E402
-from py_client.vec_env import RolloutVecEnv  # noqa: E402
+from py_client.vec_env import ReferenceAction, RolloutVecEnv  # noqa: E402
 
 #: The server's default pose-tracking reward weights and scales (crates/server reward.rs),
 #: the base that ``env.reward`` overrides are applied to.
@@ -176,12 +176,27 @@ def session_config(cfg: Config, seed: int, evaluation: bool = False):
     return msg
 
 
+def dataset_args(cfg: Config) -> list[str]:
+    """Server arguments that serve ``env.dataset``: a server process serves one dataset,
+    the default clip ('' or 'default_walk') or the manifest datasets/<name>.yaml."""
+    name = cfg.env.dataset
+    if name in ("", "default_walk"):
+        return []
+    manifest = REPO_ROOT / "datasets" / f"{name}.yaml"
+    if not manifest.is_file():
+        known = sorted(p.stem for p in (REPO_ROOT / "datasets").glob("*.yaml"))
+        raise FileNotFoundError(f"dataset {name!r}: no {manifest}; known datasets: {known}")
+    return ["--dataset", str(manifest)]
+
+
 def connect_server(cfg: Config) -> tuple[RolloutClient, ServerProcess | None]:
     """A client of ``cfg.server``, or of a server process started here."""
     proc = None
     address = cfg.server
     if not address:
-        proc = ServerProcess(cfg.server_binary, threads=cfg.env.server_threads)
+        proc = ServerProcess(
+            cfg.server_binary, threads=cfg.env.server_threads, extra_args=dataset_args(cfg)
+        )
         address = proc.start()
     client = RolloutClient(address)
     client.wait_ready(30.0)
@@ -203,6 +218,12 @@ class Learner:
     replay: ReplayBuffer
     gen: torch.Generator  # action noise
     rng: np.random.Generator  # minibatch permutations and replay sampling
+    ref_action: ReferenceAction | None  # residual actions: env action = a_ref(obs) + policy
+
+    def env_action(self, raw_obs: np.ndarray, policy_action: torch.Tensor) -> np.ndarray:
+        """The action sent to the env: the policy's, plus a_ref with residual actions."""
+        a = policy_action.numpy()
+        return a if self.ref_action is None else a + self.ref_action(raw_obs)
 
 
 def build_learner(cfg: Config, env: RolloutVecEnv) -> Learner:
@@ -222,7 +243,21 @@ def build_learner(cfg: Config, env: RolloutVecEnv) -> Learner:
         replay=ReplayBuffer(cfg.disc.replay_size),
         gen=gen,
         rng=np.random.default_rng(derived_seed(cfg.seed, 2)),
+        ref_action=reference_action(cfg, env),
     )
+
+
+def reference_action(cfg: Config, env) -> ReferenceAction | None:
+    """The residual actions' a_ref of the session (None when ``ppo.residual_actions`` is off)."""
+    if not cfg.ppo.residual_actions:
+        return None
+    ref = ReferenceAction.build(env.spec)
+    if ref is None:
+        raise ValueError(
+            "ppo.residual_actions needs reference frames in the observation "
+            "(env.reference_frames_in_obs >= 1) and the spec's action targets"
+        )
+    return ref
 
 
 # ============================================================================================
@@ -287,7 +322,7 @@ def collect_rollout(
         norm.update(raw)
         x = norm(raw)
         action, logp, value = ppo.act(x, learner.gen)
-        obs_next, reward, term, trunc, info = env.step(action.numpy())
+        obs_next, reward, term, trunc, info = env.step(learner.env_action(obs, action))
         done = term | trunc
         next_value = torch.zeros(N)
         if done.any():

@@ -51,6 +51,33 @@ def _info(r: StepResult) -> dict:
     }
 
 
+class ReferenceAction:
+    """The action that sets every PD target to the next reference frame's joint position:
+
+        a_ref = clip((q_ref - target_mid) / target_half, -1, 1)   per action column j,
+
+    with q_ref the observation column ``ref1_q_<name_j>`` and target_mid/half from the spec
+    (PD target = mid + a * half). Built from a SessionSpec; ``None`` from ``build`` if the
+    observation holds no reference frame (``reference_frames_in_obs`` = 0)."""
+
+    def __init__(self, columns: np.ndarray, mid: np.ndarray, half: np.ndarray):
+        self.columns, self.mid, self.half = columns, mid, half
+
+    @classmethod
+    def build(cls, spec) -> ReferenceAction | None:
+        names = {n: i for i, n in enumerate(spec.observation.column_names)}
+        cols = [names.get(f"ref1_q_{a}") for a in spec.action.column_names]
+        if not cols or any(c is None for c in cols) or not spec.action_target_half:
+            return None
+        mid = np.asarray(spec.action_target_mid, np.float32)
+        half = np.asarray(spec.action_target_half, np.float32)
+        return cls(np.asarray(cols), mid, half)
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        """a_ref [N, act_dim] for raw observations [N, obs_dim]."""
+        return np.clip((obs[:, self.columns] - self.mid) / self.half, -1.0, 1.0)
+
+
 class RolloutVecEnv(VectorEnv):
     """Vector env of `config.num_envs` humanoids on the server behind `client`."""
 

@@ -92,6 +92,7 @@ def _setup(algo="hier", steps=7):
     cfg.disc.hidden = cfg.hier.global_hidden = [16]
     cfg.disc.minibatch_size = 8
     cfg.disc.replay_size = 64
+    cfg.ppo.residual_actions = False  # the test double has no reference frames
     env = FakeVecEnv()
     learner = build_learner(cfg, env)
     return cfg, env, learner
