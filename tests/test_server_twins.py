@@ -3,11 +3,11 @@ computed from the states it returns (``return_state``), with MuJoCo 4.0.1 (the r
 simulator) for forward kinematics.
 
 Twins (independent re-implementations of the documented layouts):
-- local features Φ_L: crates/motion/src/features.rs module docs;
-- global features Φ_H of the reset window (reference frames t0 − (k−1)·dt … t0);
-- observation: crates/server/src/observation.rs module docs;
-- tracking reward components: crates/server/src/reward.rs module docs;
-- pose error and global mean error: DESIGN.md.
+- local features Φ_L, global features Φ_H (here of the reset window, reference frames
+  t0 − (k−1)·dt … t0), pose error and global mean error: the motion crate's NumPy twins in
+  tests/test_features_metrics_numpy.py;
+- observation: crates/server/src/observation.rs module docs (below);
+- tracking reward components: crates/server/src/reward.rs module docs (below).
 
 Float32 outputs are compared with rtol 2e-5 / atol 2e-5 (float32 rounding of O(1) values).
 Rows of envs that were done in a step are skipped: their state is the new episode's, while the
@@ -19,6 +19,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 import pytest
+import test_features_metrics_numpy as twins
 from conftest import AMP_HUMANOID
 from test_server_support import Server, create, pb, random_actions, session_config, tensor
 from test_server_support import to_numpy as T
@@ -98,26 +99,6 @@ class Kin:
         mujoco.mj_kinematics(self.m, self.d)
         return self.d.xpos.copy(), self.d.xquat.copy()
 
-    def local_features(self, q, qd):
-        xpos, xquat = self.fk(q)
-        p, qr = xpos[1], xquat[1]
-        psi = heading(qr)
-        h = rz(-psi)
-        v = qd[0:3]  # free joint: world linear velocity of the root origin
-        w = rotmat(qr) @ qd[3:6]  # body-frame angular velocity → world
-        out = [[p[2]], tan_norm(qmul(yaw_quat(-psi), qr)), h @ v, h @ w]
-        for b in self.joint_bodies:
-            parent = self.m.body_parentid[b]
-            out.append(tan_norm(qmul(qconj(xquat[parent]), xquat[b])))
-        out.append(qd[6:])
-        for k in self.key:
-            out.append(h @ (xpos[k] - p))
-        return np.concatenate(out)
-
-    def summary(self, q, qd):
-        xpos, xquat = self.fk(q)
-        return dict(p=xpos[1].copy(), psi=heading(xquat[1]), key=xpos[self.key].copy(), v=qd[:3])
-
     def observation_self(self, q, qd):
         xpos, xquat = self.fk(q)
         p, qr = xpos[1], xquat[1]
@@ -158,37 +139,6 @@ class Kin:
         return np.exp(-SCALES * np.array([pose, vel, ee, root]))
 
 
-def global_features(window, dt):
-    """Φ_H of summaries (oldest first): motion::features module docs."""
-    k = len(window)
-    p0, psi0 = window[0]["p"], window[0]["psi"]
-    h0 = rz(-psi0)
-    out = [h0 @ (f["p"] - p0) for f in window[1:]]
-    for f in window[1:]:
-        d = np.arctan2(np.sin(f["psi"] - psi0), np.cos(f["psi"] - psi0))
-        out.append([np.cos(d), np.sin(d)])
-    for f in window:
-        for j in range(len(KEY_BODIES)):
-            out.append(h0 @ (f["key"][j] - p0))
-    span = (k - 1) * dt
-    out.append(h0 @ (window[-1]["p"] - p0) / span)
-    out.append([np.mean([np.linalg.norm(f["v"]) for f in window])])
-    for j in range(len(KEY_BODIES)):
-        path = sum(
-            np.linalg.norm(window[i]["key"][j] - window[i - 1]["key"][j]) for i in range(1, k)
-        )
-        out.append([path / span])
-    return np.concatenate([np.ravel(x) for x in out])
-
-
-def pose_error(sim, ref):
-    return np.mean(np.linalg.norm((sim - sim[0]) - (ref - ref[0]), axis=1))
-
-
-def global_error(sim, ref):
-    return np.mean(np.linalg.norm(sim - ref, axis=1))
-
-
 # --------------------------------------------------------------------------------------------
 # Tests
 # --------------------------------------------------------------------------------------------
@@ -199,6 +149,7 @@ def rollout():
     """A session with 2 reference frames in the observation and a 5-frame window: its spec,
     the Reset response and 12 Step responses with states, and reference queries."""
     kin = Kin()
+    feats = twins.Kinematics()
     with Server() as s:
         stub = s.stub()
         spec = create(
@@ -233,7 +184,15 @@ def rollout():
             t0 = float(T(reset.ref_time)[i])
             ts = [t0 - (4 - j) * spec.control_dt for j in range(5)]
             window_refs.append(query(T(reset.ref_clip)[i], ts))
-        yield dict(kin=kin, spec=spec, reset=reset, steps=steps, refs=refs, windows=window_refs)
+        yield dict(
+            kin=kin,
+            feats=feats,
+            spec=spec,
+            reset=reset,
+            steps=steps,
+            refs=refs,
+            windows=window_refs,
+        )
 
 
 def _rows(resp, done_ok: bool):
@@ -257,14 +216,16 @@ def test_pose_and_global_error_match_the_twins(rollout):
         bp, rbp = T(resp.body_pos), T(resp.ref_body_pos)
         pe, ge = T(resp.pose_error), T(resp.global_error)
         for i in _rows(resp, done_ok=resp is rollout["reset"]):
-            assert pe[i] == pytest.approx(pose_error(bp[i], rbp[i]), rel=RTOL, abs=ATOL)
-            assert ge[i] == pytest.approx(global_error(bp[i], rbp[i]), rel=RTOL, abs=ATOL)
+            pe_twin = twins.pose_error(bp[i], rbp[i])
+            assert pe[i] == pytest.approx(pe_twin, rel=RTOL, abs=ATOL)
+            ge_twin = twins.global_mean_error(bp[i], rbp[i])
+            assert ge[i] == pytest.approx(ge_twin, rel=RTOL, abs=ATOL)
     # Some steps must actually have a non-zero error for this to mean anything.
     assert max(float(np.max(T(s.pose_error))) for s in rollout["steps"]) > 1e-3
 
 
 def test_local_features_match_the_twin(rollout):
-    kin = rollout["kin"]
+    kin = rollout["feats"]
     for resp in [rollout["reset"], *rollout["steps"]]:
         q, qd, phi = T(resp.q), T(resp.qd), T(resp.local_features)
         for i in range(len(q)):
@@ -280,7 +241,7 @@ def test_local_features_match_the_twin(rollout):
 
 
 def test_reference_queries_match_the_local_feature_twin(rollout):
-    kin = rollout["kin"]
+    kin = rollout["feats"]
     for ref in list(rollout["refs"].values())[:20]:
         np.testing.assert_allclose(
             T(ref.local_features)[0],
@@ -291,13 +252,13 @@ def test_reference_queries_match_the_local_feature_twin(rollout):
 
 
 def test_reset_window_is_reference_frames_and_matches_the_global_twin(rollout):
-    kin, reset, spec = rollout["kin"], rollout["reset"], rollout["spec"]
+    kin, reset, spec = rollout["feats"], rollout["reset"], rollout["spec"]
     g = T(reset.global_features)
     for i, ref in enumerate(rollout["windows"]):
         q, qd = T(ref.q), T(ref.qd)
         window = [kin.summary(q[j], qd[j]) for j in range(5)]
         np.testing.assert_allclose(
-            g[i], global_features(window, spec.control_dt), rtol=RTOL, atol=ATOL
+            g[i], twins.global_features(window, spec.control_dt), rtol=RTOL, atol=ATOL
         )
         # Φ_L(s_{t−1}) at a reset is the reference's at t0 − dt.
         np.testing.assert_allclose(
