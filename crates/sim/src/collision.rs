@@ -413,7 +413,42 @@ fn segment_box(
     }
 }
 
+/// Separating-axis test: whether the boxes are farther apart than `margin` along one of the 15
+/// candidate axes (face normals of each, and the pairwise edge cross products).
+fn boxes_separated(a: &Shape, b: &Shape, margin: f64) -> bool {
+    let d = b.pos - a.pos;
+    let radius = |s: &Shape, axis: DVec3| {
+        (0..3)
+            .map(|k| s.size[k] * s.mat.col(k).dot(axis).abs())
+            .sum::<f64>()
+    };
+    let separated = |axis: DVec3| {
+        let len = axis.length();
+        if len < 1e-9 {
+            return false;
+        }
+        let axis = axis / len;
+        d.dot(axis).abs() > radius(a, axis) + radius(b, axis) + margin
+    };
+    for k in 0..3 {
+        if separated(a.mat.col(k)) || separated(b.mat.col(k)) {
+            return true;
+        }
+    }
+    for i in 0..3 {
+        for j in 0..3 {
+            if separated(a.mat.col(i).cross(b.mat.col(j))) {
+                return true;
+            }
+        }
+    }
+    false
+}
+
 fn box_box(a: &Shape, b: &Shape, margin: f64, emit: &mut Emit) {
+    if boxes_separated(a, b, margin) {
+        return;
+    }
     let corner = |s: &Shape, k: u32| {
         let sign = DVec3::new(
             if k & 1 == 0 { -1.0 } else { 1.0 },

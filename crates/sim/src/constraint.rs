@@ -358,8 +358,10 @@ fn warm_start(model: &Model, efc: &mut ConstraintRows, l: &[f64], d: &[f64]) {
 /// impulse, `w = v − A λ₀` is the velocity without this friction. Sticking needs
 /// `λ = −A⁻¹ w`; if that lies inside the disk ‖λ‖ ≤ r it is the answer. Otherwise the contact
 /// slides and friction opposes the resulting velocity (maximal dissipation):
-/// `λ = −r u`, `w − r A u = s u` with s > 0, i.e. `u = (r A + s I)⁻¹ w`, ‖u‖ = 1, a scalar
-/// equation in s solved by bisection (‖u‖ decreases with s; s = ‖w‖ is an upper bound).
+/// `λ = −r u`, `w − r A u = s u` with s > 0, i.e. `u = (r A + s I)⁻¹ w`, ‖u‖ = 1.
+/// In A's eigenbasis (A = Q diag(a₁, a₂) Qᵀ, w̃ = Qᵀ w), ‖u(s)‖² = Σ w̃ₖ² / (r aₖ + s)², and
+/// φ(s) = 1/‖u(s)‖ − 1 is increasing and concave, so Newton's method from s = 0 converges
+/// monotonically (the trust-region secular equation).
 fn friction_block(inv_a: [f64; 4], v: [f64; 2], old: [f64; 2], r: f64) -> [f64; 2] {
     if r <= 0.0 {
         return [0.0, 0.0];
@@ -385,28 +387,41 @@ fn friction_block(inv_a: [f64; 4], v: [f64; 2], old: [f64; 2], r: f64) -> [f64; 
     if stick[0] * stick[0] + stick[1] * stick[1] <= r * r {
         return stick;
     }
-    let u_of = |s: f64| {
-        let (m00, m01, m11) = (r * a[0] + s, r * a[1], r * a[3] + s);
-        let det = m00 * m11 - m01 * m01;
-        [
-            (m11 * w[0] - m01 * w[1]) / det,
-            (m00 * w[1] - m01 * w[0]) / det,
-        ]
+    // Eigen-decomposition of the symmetric A = [[p, q], [q, t]].
+    let (p, q, t) = (a[0], 0.5 * (a[1] + a[2]), a[3]);
+    let mean = 0.5 * (p + t);
+    let radius = (0.25 * (p - t) * (p - t) + q * q).sqrt();
+    let (a1, a2) = (mean + radius, mean - radius);
+    let (c, sn) = if q.abs() < 1e-300 && p >= t {
+        (1.0, 0.0)
+    } else if q.abs() < 1e-300 {
+        (0.0, 1.0)
+    } else {
+        let (x, y) = (q, a1 - p);
+        let n = (x * x + y * y).sqrt();
+        (x / n, y / n)
     };
-    let (mut lo, mut hi) = (0.0, (w[0] * w[0] + w[1] * w[1]).sqrt());
-    for _ in 0..50 {
-        let mid = 0.5 * (lo + hi);
-        let u = u_of(mid);
-        if u[0] * u[0] + u[1] * u[1] > 1.0 {
-            lo = mid;
-        } else {
-            hi = mid;
+    // Coordinates of w in the eigenbasis (q₁ = (c, s), q₂ = (−s, c)).
+    let w1 = c * w[0] + sn * w[1];
+    let w2 = -sn * w[0] + c * w[1];
+    let mut s = 0.0f64;
+    for _ in 0..30 {
+        let (d1, d2) = (r * a1 + s, r * a2 + s);
+        let n2 = w1 * w1 / (d1 * d1) + w2 * w2 / (d2 * d2);
+        let n = n2.sqrt();
+        let phi = 1.0 / n - 1.0;
+        if phi.abs() < 1e-13 {
+            break;
         }
+        let dn2 = w1 * w1 / (d1 * d1 * d1) + w2 * w2 / (d2 * d2 * d2);
+        let dphi = dn2 / (n2 * n);
+        s = (s - phi / dphi).max(0.0);
     }
-    let u = u_of(hi);
-    let n = (u[0] * u[0] + u[1] * u[1]).sqrt();
+    let (u1, u2) = (w1 / (r * a1 + s), w2 / (r * a2 + s));
+    let (ux, uy) = (c * u1 - sn * u2, sn * u1 + c * u2);
+    let n = (ux * ux + uy * uy).sqrt();
     if n > 0.0 {
-        [-r * u[0] / n, -r * u[1] / n]
+        [-r * ux / n, -r * uy / n]
     } else {
         [0.0, 0.0]
     }
@@ -464,7 +479,10 @@ fn pgs(model: &Model, efc: &mut ConstraintRows, recovery: bool) -> usize {
                 max_change = max_change.max(d1.abs()).max(d2.abs());
             }
         }
-        if max_change <= settings.tolerance {
+        let scale = efc.lambda[..efc.nrows]
+            .iter()
+            .fold(0.0f64, |m, l| m.max(l.abs()));
+        if max_change <= settings.tolerance * scale.max(1e-9) {
             break;
         }
     }

@@ -92,6 +92,10 @@ pub fn solve_with_factor(model: &Model, l: &[f64], d: &[f64], x: &mut [f64]) {
     // Lᵀ z = b, leaves to root.
     for k in (0..nv).rev() {
         let xk = x[k];
+        if xk == 0.0 {
+            // Sparse right-hand sides (Jacobian rows) skip whole branches here.
+            continue;
+        }
         let mut i = model.dof_parent[k];
         while let Some(ii) = i {
             x[ii] -= l[k * nv + ii] * xk;

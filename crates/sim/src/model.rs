@@ -201,7 +201,8 @@ pub struct SolverSettings {
     pub iterations: usize,
     /// Projected Gauss–Seidel sweeps of the penetration recovery at most.
     pub recovery_iterations: usize,
-    /// Early exit when no impulse changed by more than this (N·s).
+    /// Early exit when no impulse changed in a sweep by more than this fraction of the largest
+    /// impulse.
     pub tolerance: f64,
     /// Contacts kept per env and step (the deepest ones are kept).
     pub max_contacts: usize,
@@ -211,13 +212,13 @@ impl Default for SolverSettings {
     fn default() -> Self {
         Self {
             contact_margin: 0.01,
-            limit_margin: 0.05,
+            limit_margin: 0.01,
             baumgarte: 0.2,
             slop: 0.0005,
             max_correction_speed: 1.0,
-            iterations: 100,
+            iterations: 40,
             recovery_iterations: 30,
-            tolerance: 1e-9,
+            tolerance: 1e-4,
             max_contacts: 40,
         }
     }

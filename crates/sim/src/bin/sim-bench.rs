@@ -1,0 +1,169 @@
+//! `sim-bench`: times batched physics steps of a model, for the side-by-side benchmark script
+//! (bench/step_peers.py), which times MuJoCo in the same run.
+//!
+//! `sim-bench MODEL.xml --envs N --threads T --steps S [--mode torque|pd] [--seed K]
+//!  [--iterations N] [--tolerance X]` (the last two override the solver settings)
+//! Every env starts at `qpos0` with small random joint velocities (seeded) and zero controls,
+//! so a humanoid falls and lies on the ground; `dt` = 1/120 s, contacts on. Prints one JSON
+//! line: {"envs", "threads", "steps", "seconds", "steps_per_second", "mean_contacts",
+//! "bad_states", "mean_solver_sweeps"} (contacts and sweeps of env 0). Errors → exit 2 with a one-line message.
+
+use sim::{Batch, ControlMode};
+use std::process::ExitCode;
+use std::sync::Arc;
+use std::time::Instant;
+
+struct Args {
+    model: String,
+    envs: usize,
+    threads: usize,
+    steps: usize,
+    mode: ControlMode,
+    seed: u64,
+    iterations: Option<usize>,
+    tolerance: Option<f64>,
+}
+
+fn parse(args: &[String]) -> Result<Args, String> {
+    let mut out = Args {
+        model: String::new(),
+        envs: 1,
+        threads: 1,
+        steps: 480,
+        mode: ControlMode::Torque,
+        seed: 0,
+        iterations: None,
+        tolerance: None,
+    };
+    let mut it = args.iter();
+    while let Some(a) = it.next() {
+        let mut value = |name: &str| {
+            it.next()
+                .ok_or_else(|| format!("{name} needs a value"))
+                .cloned()
+        };
+        match a.as_str() {
+            "--envs" => {
+                out.envs = value("--envs")?
+                    .parse()
+                    .map_err(|e| format!("--envs: {e}"))?
+            }
+            "--threads" => {
+                out.threads = value("--threads")?
+                    .parse()
+                    .map_err(|e| format!("--threads: {e}"))?
+            }
+            "--steps" => {
+                out.steps = value("--steps")?
+                    .parse()
+                    .map_err(|e| format!("--steps: {e}"))?
+            }
+            "--iterations" => {
+                out.iterations = Some(
+                    value("--iterations")?
+                        .parse()
+                        .map_err(|e| format!("--iterations: {e}"))?,
+                )
+            }
+            "--tolerance" => {
+                out.tolerance = Some(
+                    value("--tolerance")?
+                        .parse()
+                        .map_err(|e| format!("--tolerance: {e}"))?,
+                )
+            }
+            "--seed" => {
+                out.seed = value("--seed")?
+                    .parse()
+                    .map_err(|e| format!("--seed: {e}"))?
+            }
+            "--mode" => {
+                out.mode = match value("--mode")?.as_str() {
+                    "torque" => ControlMode::Torque,
+                    "pd" => ControlMode::Native,
+                    m => return Err(format!("--mode must be torque or pd, got {m}")),
+                }
+            }
+            s if s.starts_with("--") => return Err(format!("unknown flag {s}")),
+            s => out.model = s.to_string(),
+        }
+    }
+    if out.model.is_empty() {
+        return Err(
+            "usage: sim-bench MODEL.xml --envs N --threads T --steps S [--mode torque|pd]".into(),
+        );
+    }
+    if out.envs == 0 || out.threads == 0 {
+        return Err("--envs and --threads must be at least 1".into());
+    }
+    Ok(out)
+}
+
+/// A small deterministic generator (SplitMix64) for the initial velocities.
+fn splitmix(state: &mut u64) -> f64 {
+    *state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    let mut z = *state;
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
+}
+
+fn run(args: Args) -> Result<String, String> {
+    let mut model = sim::mjcf::load_file(&args.model).map_err(|e| e.to_string())?;
+    model.opt.timestep = 1.0 / 120.0;
+    if let Some(n) = args.iterations {
+        model.opt.solver.iterations = n;
+    }
+    if let Some(t) = args.tolerance {
+        model.opt.solver.tolerance = t;
+    }
+    let model = Arc::new(model);
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(args.threads)
+        .build()
+        .map_err(|e| e.to_string())?;
+    let mut batch = Batch::new(model.clone(), args.envs);
+    let mut rng = args.seed.wrapping_add(1);
+    for d in &mut batch.envs {
+        for v in d.qd.iter_mut() {
+            *v = 0.6 * (splitmix(&mut rng) - 0.5);
+        }
+    }
+    let ctrl = vec![0.0; args.envs * model.nu()];
+    let mut contacts = 0usize;
+    let mut iterations = 0usize;
+    let start = Instant::now();
+    pool.install(|| {
+        for _ in 0..args.steps {
+            batch.step(&ctrl, args.mode, 1);
+            contacts += batch.envs[0].contacts.len();
+            iterations += batch.envs[0].efc.iterations_used;
+        }
+    });
+    let seconds = start.elapsed().as_secs_f64();
+    let total = (args.steps * args.envs) as f64;
+    let bad: u64 = batch.envs.iter().map(|d| d.bad_state_count).sum();
+    Ok(format!(
+        "{{\"envs\": {}, \"threads\": {}, \"steps\": {}, \"seconds\": {seconds}, \"steps_per_second\": {}, \"mean_contacts\": {}, \"bad_states\": {bad}, \"mean_solver_sweeps\": {}}}",
+        args.envs,
+        args.threads,
+        args.steps,
+        total / seconds,
+        contacts as f64 / args.steps.max(1) as f64,
+        iterations as f64 / args.steps.max(1) as f64
+    ))
+}
+
+fn main() -> ExitCode {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    match parse(&args).and_then(run) {
+        Ok(line) => {
+            println!("{line}");
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("sim-bench: {e}");
+            ExitCode::from(2)
+        }
+    }
+}
