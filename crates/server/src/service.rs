@@ -155,7 +155,15 @@ impl RolloutService {
                 let n = session.envs.len();
                 let nu = session.shared.actions.dim();
                 let actions = decode_f64(req.actions.as_ref(), "actions", &[n, nu])?;
+                let start = std::time::Instant::now();
                 let r = session.step(&actions, req.return_state);
+                debug!(
+                    session = %session.id,
+                    envs = n,
+                    step = session.step_count,
+                    physics_ms = start.elapsed().as_secs_f64() * 1e3,
+                    "step"
+                );
                 drop(session);
                 r
             })
