@@ -658,6 +658,7 @@ def main(argv: list[str] | None = None) -> int:
         run_dir = Path(cfg.run_dir) if cfg.run_dir else ckpt.run_dir_of(args.resume)
     else:
         run_dir = make_run_dir(cfg)
+    run_dir.mkdir(parents=True, exist_ok=True)
     import yaml
 
     (run_dir / "config.yaml").write_text(yaml.safe_dump(to_dict(cfg), sort_keys=False))

@@ -114,6 +114,7 @@ def test_smoke_training_reduces_pose_error(server, tmp_path, algo):
         + SMOKE
     )
     evals = [e["eval/pose_error"] for e in out["eval"]]
+    print(algo, "eval pose error", evals)
     assert [e["iteration"] for e in out["eval"]] == [0, 12, 24]
     assert evals[-1] < 0.85 * evals[0], f"{algo}: eval pose error {evals} did not fall"
     m = out["metrics"][-1]
