@@ -3,9 +3,13 @@ auto-reset, reference samples, queries, health, determinism across thread counts
 
 from __future__ import annotations
 
+import subprocess
+
 import numpy as np
 import pytest
 from test_server_support import (
+    REPO_ROOT,
+    SERVER_BINARY,
     Server,
     create,
     pb,
@@ -242,3 +246,26 @@ def test_same_seed_identical_bytes_across_thread_counts():
     assert len(one) == len(two)
     for k, (a, b) in enumerate(zip(one, two, strict=True)):
         assert a == b, f"message {k} differs between 1 and 2 threads"
+
+
+def test_model_and_dataset_flags():
+    model = REPO_ROOT / "models" / "amp_humanoid.xml"
+    manifest = REPO_ROOT / "datasets" / "default.yaml"
+    with Server("--model", str(model), "--dataset", str(manifest)) as s:
+        info = s.stub().GetServerInfo(pb.GetServerInfoRequest(), timeout=10)
+        assert list(info.models) == ["amp_humanoid"] and list(info.datasets) == ["default"]
+        spec = create(s.stub(), session_config(2, dataset="default"))
+        assert spec.config.dataset == "default" and len(spec.clip_names) == 1
+
+
+def test_a_bad_dataset_manifest_stops_the_server_with_a_message(tmp_path):
+    bad = tmp_path / "broken.yaml"
+    bad.write_text("clips:\n  - file: nowhere.txt\n")
+    proc = subprocess.run(
+        [str(SERVER_BINARY), "--addr", "127.0.0.1:0", "--dataset", str(bad)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert proc.returncode != 0
+    assert "broken.yaml" in proc.stderr
