@@ -240,7 +240,7 @@ def test_gradient_penalty_matches_finite_differences_for_an_mlp():
             grads[:, j] = (
                 (net.from_normalised(x + e) - net.from_normalised(x - e)) / (2 * eps)
             ).numpy()
-    assert float(gp) == pytest.approx(float((grads**2).sum(1).mean()), rel=1e-6)
+    assert float(gp.detach()) == pytest.approx(float((grads**2).sum(1).mean()), rel=1e-6)
 
 
 def test_disc_total_loss_combines_its_terms():
@@ -571,3 +571,26 @@ def test_plot_with_seed_bands(tmp_path):
     np.testing.assert_allclose(std, 0.5)
     out = plot(runs, tmp_path / "p.png")
     assert out.stat().st_size > 1000
+
+
+def test_reference_action_maps_reference_joint_positions_to_normalised_actions():
+    from py_client.client import pb
+    from py_client.vec_env import ReferenceAction
+
+    spec = pb.SessionSpec(
+        observation=pb.TensorSpec(column_names=["root_height", "ref1_q_b", "ref1_q_a", "x"]),
+        action=pb.TensorSpec(column_names=["a", "b"]),
+        action_target_mid=[0.5, -1.0],
+        action_target_half=[2.0, 0.5],
+    )
+    ref = ReferenceAction.build(spec)
+    obs = np.array([[0.9, -0.75, 1.5, 7.0], [0.9, 5.0, -9.0, 7.0]], np.float32)
+    # a: (1.5 - 0.5) / 2 = 0.5, b: (-0.75 + 1) / 0.5 = 0.5; second row clipped to [-1, 1]
+    np.testing.assert_allclose(ref(obs), [[0.5, 0.5], [-1.0, 1.0]])
+    no_ref = pb.SessionSpec(
+        observation=pb.TensorSpec(column_names=["root_height"]),
+        action=pb.TensorSpec(column_names=["a"]),
+        action_target_mid=[0.0],
+        action_target_half=[1.0],
+    )
+    assert ReferenceAction.build(no_ref) is None
