@@ -56,7 +56,8 @@ struct Cli {
     /// Log level: error, warn, info, debug or trace.
     #[arg(long, default_value = "info")]
     log_level: tracing::Level,
-    /// Logs as JSON-like key=value lines without colours (default: colours on a terminal).
+    /// Logs without colours (plain `time LEVEL message key=value ...` lines; default: colours
+    /// only on a terminal).
     #[arg(long)]
     no_ansi: bool,
 }
