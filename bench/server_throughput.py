@@ -168,6 +168,7 @@ def main() -> int:
         default=os.environ.get("ROLLOUT_SERVER_BINARY", str(REPO / "target/release/server")),
     )
     ap.add_argument("--bench", default=None, help="server-bench binary (default: beside --server)")
+    ap.add_argument("--rounds", type=int, default=3, help="alternating rounds, medians kept")
     ap.add_argument("--no-peers", action="store_true")
     ap.add_argument("--json", action="store_true", help="also print the raw numbers")
     args = ap.parse_args()
@@ -179,15 +180,33 @@ def main() -> int:
     results: dict = {
         "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores",
         "threads": args.threads,
+        "rounds": args.rounds,
+        "load_before": os.getloadavg()[0],
     }
-    results["in_process"] = in_process(bench_bin, envs, args.seconds, args.threads)
+    # In-process and gRPC alternate, round after round, and each reports its median, so that a
+    # change in the machine's load during the run hits both alike.
+    runs: dict = {"in_process": {}, "grpc_stream": {}, "grpc_unary": {}}
     with Server(threads=args.threads) as srv:
-        results["grpc_stream"] = {n: grpc_rate(srv, n, args.seconds, True) for n in envs}
-        results["grpc_unary"] = {n: grpc_rate(srv, n, args.seconds, False) for n in envs}
+        for _ in range(args.rounds):
+            for n, row in in_process(bench_bin, envs, args.seconds, args.threads).items():
+                runs["in_process"].setdefault(n, []).append(row)
+            for n in envs:
+                runs["grpc_stream"].setdefault(n, []).append(grpc_rate(srv, n, args.seconds, True))
+                runs["grpc_unary"].setdefault(n, []).append(grpc_rate(srv, n, args.seconds, False))
+    for kind, per_n in runs.items():
+        results[kind] = {
+            n: {
+                "envs": n,
+                "env_steps_per_s": float(np.median([r["env_steps_per_s"] for r in rows])),
+                "all": [r["env_steps_per_s"] for r in rows],
+            }
+            for n, rows in per_n.items()
+        }
     if not args.no_peers:
         results["gymnasium"] = gymnasium_rates(args.seconds)
         results["envpool"] = envpool_rates(envs, args.seconds, args.threads)
 
+    results["load_after"] = os.getloadavg()[0]
     print(markdown(results, envs))
     if args.json:
         print(json.dumps(results, indent=1, default=str))
@@ -196,7 +215,9 @@ def main() -> int:
 
 def markdown(r: dict, envs: list[int]) -> str:
     lines = [
-        f"Machine: {r['machine']}; server and envpool with {r['threads']} threads.",
+        f"Machine: {r['machine']}; server and envpool with {r['threads']} threads; "
+        f"medians of {r['rounds']} alternating rounds; 1-minute load average "
+        f"{r['load_before']:.1f} before, {r['load_after']:.1f} after.",
         "",
         "| envs | gRPC stream steps/s | gRPC unary steps/s | in-process steps/s | "
         "overhead (stream) | sim s / wall s (stream) |",
