@@ -313,3 +313,22 @@ def test_sigterm_shuts_down_gracefully():
         assert srv.proc.returncode == 0, srv.log()
         log = srv.log()
         assert "NOT_SERVING" in log and "server stopped" in log
+
+
+def test_extreme_but_finite_values_do_not_bring_the_server_down(server):
+    stub = server.stub()
+    q = np.full((2, 35), 1e300)
+    q[1] = 0.0  # a zero quaternion too
+    r = stub.QueryDynamics(
+        pb.QueryDynamicsRequest(q=tensor(q), qd=tensor(np.full((2, 34), -1e300))), timeout=30
+    )
+    assert to_numpy(r.mass_matrix).shape == (2, 34, 34)
+    spec = create(stub, session_config(2))
+    sid = spec.session_id
+    stub.Reset(pb.ResetRequest(session_id=sid), timeout=30)
+    a = tensor(np.full((2, 28), 3e38, np.float32))
+    for _ in range(3):
+        s = stub.Step(pb.StepRequest(session_id=sid, actions=a), timeout=30)
+        assert np.all(np.isfinite(to_numpy(s.observation)))
+    stub.CloseSession(pb.CloseSessionRequest(session_id=sid), timeout=10)
+    assert stub.GetServerInfo(pb.GetServerInfoRequest(), timeout=10).version
