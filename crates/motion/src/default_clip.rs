@@ -20,8 +20,8 @@
 //!   upper limbs in walking", *Physical Therapy* 47, 1967): the shoulder swings opposite to the
 //!   hip of the same side, about 24° peak to peak, the elbow flexes 20° ± 8°, most when the arm
 //!   is forward.
-//! - Cadence 109 steps/min (cycle T = 1.1 s) and stride 1.375 m: speed 1.25 m/s, in the range of
-//!   adults walking at natural speed.
+//! - Cadence 114 steps/min (cycle T = 1.05 s) and stride 1.26 m: speed 1.2 m/s, in the range of
+//!   adults walking at natural speed (Winter: 105–120 steps/min, 1.2–1.4 m/s).
 //!
 //! # Construction (feet on the ground by construction)
 //! Every leg is placed by **inverse kinematics from a foot trajectory** (ankle position and foot
@@ -30,15 +30,21 @@
 //!   toes are up (loading response, to 8%), flat, then about the toe (heel off from 35% to
 //!   toe-off); the contact edge never moves and never leaves z = 0;
 //! - **mid swing** (72 – 90%): the foot goes where the published hip, knee and ankle angles put
-//!   it (so the joint angles are exactly the published ones there);
-//! - **early and late swing** (62 – 72%, 90 – 100%): cubic Hermite curves of ankle position and
-//!   foot pitch that match position and velocity at both ends, so the foot leaves the ground
-//!   and lands with zero velocity.
+//!   it, raised where its sole would pass closer than 2.5 cm to the ground (this model's ankle
+//!   sits only 5 cm above its sole, lower than a human's), which flexes the knee up to about
+//!   0.27 rad (15°) more than published;
+//! - **early and late swing** (62 – 72%, 90 – 100%): cubic Hermite curves of the toe (early)
+//!   or heel (late) position and of the foot pitch that match position and velocity at both
+//!   ends, so the foot leaves the ground and lands with zero velocity; for the first and last
+//!   4% of the cycle the toe only rises and the heel only descends (1.5 cm), so no sole point
+//!   near the ground slides. (The price: the knee flexes abruptly when the toe is released,
+//!   up to ~8 rad/s in one frame, and the pelvis has moved 5 cm meanwhile.)
 //!
 //! The footprint of each heel strike is where the published angles put the heel at contact, and
-//! footprints follow each other by one step along x. The pelvis moves forward at constant speed,
-//! its height follows a two-per-cycle cosine (2 cm, lowest in double support) whose mean is
-//! chosen so that the stance knee never straightens beyond 5° of flexion (the published minimum).
+//! footprints follow each other by one step along x. The pelvis moves forward at constant speed;
+//! its height is where the stance knee has its published flexion (the lower of the two legs'
+//! heights in double support), smoothed to 3 harmonics of period ½ and lowered where a knee
+//! holding a footprint would straighten beyond 5° (the published minimum).
 //! The 2-link leg IK keeps the knee in the plane of hip, ankle and the lateral axis; the hip, knee
 //! and ankle angles are then read from the segment rotations (hinge-triple angles, intrinsic XYZ).
 //! The trunk counter-rotates against the pelvis, the head looks straight ahead, the arms swing.

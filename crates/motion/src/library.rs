@@ -8,7 +8,7 @@
 //! - **hinge triple** (a spherical joint written as three serial hinges): each frame's angles
 //!   give a rotation `R = Rot(a₁,θ₁)·Rot(a₂,θ₂)·Rot(a₃,θ₃)` (angles measured from `qpos0`); the
 //!   two rotations are slerped and the result converted back to the triple's angles (intrinsic
-//!   XYZ Euler in the triple's axis order, [`TripleAxes::to_angles_ranged`]): of the two Euler
+//!   XYZ Euler in the triple's axis order, [`crate::quat::TripleAxes::to_angles_ranged`]): of the two Euler
 //!   branches and 2π shifts, one inside the joint range, nearest to the linear blend of the two
 //!   frames' angles (so angles stay continuous), then clamped to the joint range widened to
 //!   include both frames' values (the data is never clamped, but an interpolated angle never
@@ -45,8 +45,6 @@
 //! `[0, D]`.
 
 use crate::clip::{Clip, JointGroup, JointLayout, MotionError};
-#[allow(unused_imports)]
-use crate::quat::TripleAxes;
 use crate::quat::{heading, log, rotate_z, slerp, wrap_angle, yaw_quat};
 use glam::DVec3;
 use sim::data::{quat_from_q, quat_to_q};

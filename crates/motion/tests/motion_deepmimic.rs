@@ -84,34 +84,34 @@ fn converted_clips_match_deepmimic_forward_kinematics() {
     assert!(worst < 1e-6, "FK disagreement {worst:e} m");
 }
 
+/// Loop flags, rates and cycle transforms of the converted clips: every clip but the kick
+/// loops; the straight walks advance along x only and none turns (their heading mismatch
+/// between first and last frame, up to 8°, is below the library's turn threshold).
 #[test]
-fn print_loop_properties() {
+fn deepmimic_loops_rates_and_cycles() {
     let m = model();
+    let mut rates = Vec::new();
     for path in all_clips() {
         let clip = deepmimic_convert::load(&path, &m).unwrap();
         let name = clip.name.clone();
-        let looping = clip.looping;
-        let f0 = clip.frame(0).to_vec();
-        let f1 = clip.frame(clip.num_frames() - 1).to_vec();
+        assert_eq!(clip.looping, name != "humanoid3d_kick", "{name}");
+        rates.push((name.clone(), clip.fps));
         let lib = MotionLibrary::new(m.clone(), vec![(clip, 1.0)]).unwrap();
-        let d = lib.clip(0).duration();
-        let h0 = motion::quat::heading(sim::data::quat_from_q(&f0, 3));
-        let h1 = motion::quat::heading(sim::data::quat_from_q(&f1, 3));
-        let mut qa = vec![0.0; m.nq];
-        let mut qb = vec![0.0; m.nq];
-        let mut va = vec![0.0; m.nv];
-        lib.state_at(0, d - 1e-9, &mut qa, &mut va);
-        lib.state_at(0, d + 1e-9, &mut qb, &mut va);
-        let jump: f64 = qa
-            .iter()
-            .zip(&qb)
-            .map(|(a, b)| (a - b).abs())
-            .fold(0.0, f64::max);
-        eprintln!(
-            "{name}: loop {looping} D {d:.3} dpsi {:.4} disp {:?} loop jump {jump:.4} cycle {:?}",
-            motion::quat::wrap_angle(h1 - h0),
-            [f1[0] - f0[0], f1[1] - f0[1]],
-            lib.cycle(0)
-        );
+        let cyc = lib.cycle(0);
+        assert_eq!(cyc.yaw, 0.0, "{name}");
+        if name.contains("walk") {
+            assert!(
+                cyc.displacement[0] > 1.0 && cyc.displacement[1] == 0.0,
+                "{name}: {cyc:?}"
+            );
+        }
     }
+    let rate = |n: &str| rates.iter().find(|(k, _)| k == n).unwrap().1;
+    assert_eq!(rate("humanoid3d_walk"), 30.0);
+    assert_eq!(rate("humanoid3d_zombie_walk"), 60.0);
+    assert_eq!(rate("humanoid3d_backflip"), 16.0);
+    // DeepMimic's walk advances 1.23859 m per 1.267 s cycle.
+    let walk = deepmimic_convert::load(&data_dir().join("deepmimic/humanoid3d_walk.txt"), &m);
+    let lib = MotionLibrary::new(m.clone(), vec![(walk.unwrap(), 1.0)]).unwrap();
+    assert!((lib.cycle(0).displacement[0] - 1.23859).abs() < 1e-12);
 }
