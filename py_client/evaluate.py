@@ -179,8 +179,8 @@ def render_gif(path: Path, sim: np.ndarray, ref: np.ndarray, parents: list[int],
         ax.set_ylim(-1.4, 1.4)
         ax.set_zlim(0, 1.8)
         ax.set_box_aspect((2, 2.8, 1.8))
-        ax.view_init(elev=10, azim=0)
-        ax.set_title(f"t = {t * dt:.2f} s")
+        ax.view_init(elev=12, azim=-55)  # oblique: walking direction (+x) across the view
+        ax.set_title(f"policy (blue) beside the reference (orange), t = {t * dt:.2f} s", fontsize=8)
         ax.legend(loc="upper left", fontsize=7)
         fig.canvas.draw()
         frames.append(np.asarray(fig.canvas.buffer_rgba())[..., :3].copy())

@@ -129,6 +129,11 @@ def make_run_dir(cfg: Config) -> Path:
     """Create the run directory (config.yaml and git.txt written by the caller)."""
     if cfg.run_dir:
         path = Path(cfg.run_dir)
+        if (path / "metrics.jsonl").exists() or ckpt.latest(path) is not None:
+            raise FileExistsError(
+                f"run directory {path} already holds a run: continue it with --resume {path}, "
+                "or remove it / choose another --run-dir"
+            )
     else:
         stamp = time.strftime("%Y%m%d-%H%M%S")
         path = REPO_ROOT / "runs" / f"{cfg.algo}_{cfg.env.dataset or 'default'}_s{cfg.seed}_{stamp}"
