@@ -199,18 +199,14 @@ impl TripleAxes {
     /// where a pose can be written inside the joint limits in more than one way.
     pub fn to_angles_ranged(&self, q: DQuat, near: [f64; 3], range: [[f64; 2]; 3]) -> [f64; 3] {
         let base = self.to_angles(q, near);
-        // The other branch, expressed in the listed axes: (a + π, π − b, c + π) in P's frame,
-        // where the third angle carries the handedness sign.
+        // The other branch, expressed in the listed axes: (a + π, π − b, c + π) in P's frame
+        // (Rx(a+π)·Ry(π−b)·Rz(c+π) = Rx(a)·Ry(b)·Rz(c) for all angles), where the third angle
+        // carries the handedness sign.
         let s = self.sign3;
         let other = [base[0] + PI, PI - base[1], base[2] + PI * s];
-        let other = if angle_between(self.to_quat(other), q) < 1e-6 {
-            Some(other)
-        } else {
-            None // gimbal lock: one family only
-        };
         let mut best = base;
         let mut best_key = (f64::INFINITY, f64::INFINITY);
-        for cand in std::iter::once(base).chain(other) {
+        for cand in [base, other] {
             let mut out = [0.0; 3];
             let mut viol = 0.0;
             for k in 0..3 {
