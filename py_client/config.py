@@ -401,7 +401,13 @@ def add_config_arguments(parser: argparse.ArgumentParser) -> None:
         help="override a field, e.g. --set ppo.actor_lr=1e-4 (value parsed as YAML)",
     )
     for alias, dotted in ALIASES.items():
-        parser.add_argument(f"--{alias}", dest=f"alias:{dotted}", default=None, help=f"= {dotted}")
+        parser.add_argument(
+            f"--{alias}",
+            dest=f"alias:{dotted}",
+            default=None,
+            metavar="VALUE",
+            help=f"= --{dotted}",
+        )
     group = parser.add_argument_group("config fields (type, default: meaning)")
     for name, tp, default, help_text in iter_fields():
         group.add_argument(
