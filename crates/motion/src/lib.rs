@@ -8,12 +8,14 @@ pub mod axes;
 pub mod clip;
 pub mod deepmimic_convert;
 pub mod default_clip;
+pub mod export;
 pub mod features;
 pub mod library;
 pub mod manifest;
 pub mod metrics;
 pub mod quat;
 pub mod readers;
+pub mod retarget;
 pub mod sampling;
 pub mod skeleton;
 

@@ -1,0 +1,137 @@
+//! `retarget INPUT [--skeleton FILE.asf] [--clip NAME] [--map FILE.toml] --model MODEL.xml
+//!  --out OUT.npz --report REPORT.json`
+//!
+//! Retargets a mocap file onto an MJCF model (see `motion::retarget`). OUT.npz holds `q`
+//! [T, nq], `qd` [T, nv] (MuJoCo layouts), `fps` and `joint_names`; REPORT.json the quality
+//! report. Any error prints one line and exits with status 2.
+
+use motion::export::npz::{self, NpyArray};
+use motion::retarget::{self, mapping::MappingFile, RetargetOptions};
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+const USAGE: &str = "usage: retarget INPUT [--skeleton FILE.asf] [--clip NAME] [--map FILE.toml] \
+--model MODEL.xml --out OUT.npz --report REPORT.json";
+
+#[derive(Default)]
+struct Args {
+    input: Option<PathBuf>,
+    skeleton: Option<PathBuf>,
+    clip: Option<String>,
+    map: Option<PathBuf>,
+    model: Option<PathBuf>,
+    out: Option<PathBuf>,
+    report: Option<PathBuf>,
+}
+
+fn parse_args() -> Result<Args, String> {
+    let mut a = Args::default();
+    let mut it = std::env::args().skip(1);
+    while let Some(arg) = it.next() {
+        let mut val = || {
+            it.next()
+                .ok_or_else(|| format!("{arg} needs a value; {USAGE}"))
+        };
+        match arg.as_str() {
+            "--skeleton" => a.skeleton = Some(val()?.into()),
+            "--clip" => a.clip = Some(val()?),
+            "--map" => a.map = Some(val()?.into()),
+            "--model" => a.model = Some(val()?.into()),
+            "--out" => a.out = Some(val()?.into()),
+            "--report" => a.report = Some(val()?.into()),
+            "-h" | "--help" => return Err(USAGE.into()),
+            s if s.starts_with("--") => return Err(format!("unknown option {s}; {USAGE}")),
+            _ if a.input.is_none() => a.input = Some(arg.into()),
+            _ => return Err(format!("unexpected argument {arg:?}; {USAGE}")),
+        }
+    }
+    Ok(a)
+}
+
+fn run() -> Result<(), String> {
+    let a = parse_args()?;
+    let input = a.input.ok_or_else(|| format!("missing INPUT; {USAGE}"))?;
+    let model_path = a.model.ok_or_else(|| format!("missing --model; {USAGE}"))?;
+    if a.out.is_none() && a.report.is_none() {
+        return Err(format!(
+            "nothing to write: give --out and/or --report; {USAGE}"
+        ));
+    }
+    let model = sim::mjcf::load_file(&model_path).map_err(|e| e.to_string())?;
+    let map = a
+        .map
+        .as_deref()
+        .map(MappingFile::load)
+        .transpose()
+        .map_err(|e| e.to_string())?;
+    let options = map
+        .as_ref()
+        .map(RetargetOptions::from_map)
+        .unwrap_or_default();
+    let source = retarget::source::load_source(&input, a.skeleton.as_deref(), a.clip.as_deref())
+        .map_err(|e| e.to_string())?;
+    let name = input
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let start = std::time::Instant::now();
+    let r = retarget::retarget(&source, &model, map.as_ref(), &options, &name)
+        .map_err(|e| e.to_string())?;
+    let secs = start.elapsed().as_secs_f64();
+    if let Some(out) = &a.out {
+        write_npz(out, &model, &r).map_err(|e| e.to_string())?;
+    }
+    if let Some(path) = &a.report {
+        let mut v = serde_json::to_value(&r.report).map_err(|e| e.to_string())?;
+        v["retarget_seconds"] = serde_json::json!(secs);
+        let text = serde_json::to_string_pretty(&v).map_err(|e| e.to_string())?;
+        std::fs::write(path, text + "\n").map_err(|e| format!("{}: {e}", path.display()))?;
+    }
+    Ok(())
+}
+
+fn write_npz(
+    out: &Path,
+    model: &sim::Model,
+    r: &retarget::Retargeted,
+) -> Result<(), motion::export::ExportError> {
+    let t = r.clip.num_frames();
+    let names: Vec<String> = model.joints.iter().map(|j| j.name.clone()).collect();
+    npz::write(
+        out,
+        &[
+            (
+                "q",
+                NpyArray::F64 {
+                    shape: vec![t, model.nq],
+                    data: &r.clip.frames,
+                },
+            ),
+            (
+                "qd",
+                NpyArray::F64 {
+                    shape: vec![t, model.nv],
+                    data: &r.qd,
+                },
+            ),
+            (
+                "fps",
+                NpyArray::F64 {
+                    shape: vec![],
+                    data: &[r.clip.fps],
+                },
+            ),
+            ("joint_names", NpyArray::Str(&names)),
+        ],
+    )
+}
+
+fn main() -> ExitCode {
+    match run() {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("retarget: {}", e.lines().next().unwrap_or(""));
+            ExitCode::from(2)
+        }
+    }
+}

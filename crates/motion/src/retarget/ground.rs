@@ -1,0 +1,112 @@
+//! Feet: contact points of the foot geoms, contact detection, ground alignment and foot
+//! pinning (foot-skate reduction).
+//!
+//! - **Foot points**: the 8 corners of a box geom, the lowest point of a sphere and of both
+//!   end spheres of a capsule (world, from our own forward kinematics).
+//! - **Contact**: a foot point is in contact when its height is below [`CONTACT_HEIGHT`].
+//! - **Ground alignment**: a smoothly varying vertical offset (see [`ground_offsets`]), so
+//!   stance feet rest on `z = 0` even where the mocap floor is not level.
+//! - **Pinning**: per foot, every point that touches down records an anchor (its horizontal
+//!   position plus the foot's current correction); while any point is in contact the foot's
+//!   horizontal correction is `c(t) = mean_k (anchor_k − x_k(t))` over the points in contact,
+//!   so the contact points stay where they landed; in the air `c` decays by
+//!   [`SWING_DECAY`] per frame. The corrected foot position is then an IK target.
+
+use glam::{DVec2, DVec3};
+use sim::model::GeomKind;
+use sim::{Data, Model};
+
+/// Height below which a foot point touches the ground (m).
+pub const CONTACT_HEIGHT: f64 = 0.02;
+/// Per-frame decay of the pinning correction while a foot is in the air.
+pub const SWING_DECAY: f64 = 0.9;
+
+/// World contact points of the geoms of `body` (see the module docs).
+pub fn foot_points(model: &Model, data: &Data, body: usize, out: &mut Vec<DVec3>) {
+    out.clear();
+    let (p, r) = (data.xpos[body], data.xquat[body]);
+    for g in model.geoms.iter().filter(|g| g.body == body) {
+        let c = p + r * g.pos;
+        let gr = r * g.quat;
+        match g.kind {
+            GeomKind::Box => {
+                for k in 0..8 {
+                    let s = DVec3::new(
+                        if k & 1 == 0 { -1.0 } else { 1.0 },
+                        if k & 2 == 0 { -1.0 } else { 1.0 },
+                        if k & 4 == 0 { -1.0 } else { 1.0 },
+                    );
+                    out.push(c + gr * (s * g.size));
+                }
+            }
+            GeomKind::Sphere => out.push(c - DVec3::Z * g.size.x),
+            GeomKind::Capsule | GeomKind::Cylinder => {
+                let half = gr * DVec3::new(0.0, 0.0, g.size.y);
+                out.push(c + half - DVec3::Z * g.size.x);
+                out.push(c - half - DVec3::Z * g.size.x);
+            }
+            GeomKind::Ellipsoid => out.push(c - DVec3::Z * g.size.z),
+            GeomKind::Plane => {}
+        }
+    }
+}
+
+/// Half-width of the ground-level window (s): at least one stance of a walk falls in it.
+pub const GROUND_WINDOW_S: f64 = 0.6;
+
+/// The vertical offset `Δz(t)` of every frame from the per-frame lowest foot point heights
+/// `lowest` (m) at `fps`: the running minimum over ±[`GROUND_WINDOW_S`], smoothed by a moving
+/// average over the same half-width, negated:
+///   g(t) = mean_{|s−t|≤w} min_{|u−s|≤w} lowest(u),   Δz(t) = −g(t).
+/// It follows a slowly varying floor height (mocap floors are not always level) while the
+/// stance feet rest on z = 0.
+pub fn ground_offsets(lowest: &[f64], fps: f64) -> Vec<f64> {
+    let n = lowest.len();
+    let w = ((GROUND_WINDOW_S * fps).round() as usize).max(1);
+    let win = |t: usize| (t.saturating_sub(w), (t + w + 1).min(n));
+    let runmin: Vec<f64> = (0..n)
+        .map(|t| {
+            let (a, b) = win(t);
+            lowest[a..b].iter().copied().fold(f64::INFINITY, f64::min)
+        })
+        .collect();
+    (0..n)
+        .map(|t| {
+            let (a, b) = win(t);
+            -runmin[a..b].iter().sum::<f64>() / (b - a) as f64
+        })
+        .collect()
+}
+
+/// Pinning state of one foot.
+#[derive(Debug, Clone, Default)]
+pub struct Pin {
+    anchors: Vec<Option<DVec2>>,
+    correction: DVec2,
+}
+
+impl Pin {
+    /// Advances one frame with the foot's points `points` (uncorrected, world) and returns the
+    /// horizontal correction for this frame (m).
+    pub fn step(&mut self, points: &[DVec3]) -> DVec2 {
+        self.anchors.resize(points.len(), None);
+        let mut sum = DVec2::ZERO;
+        let mut n = 0;
+        for (a, p) in self.anchors.iter_mut().zip(points) {
+            let xy = p.truncate();
+            if p.z < CONTACT_HEIGHT {
+                let anchor = *a.get_or_insert(xy + self.correction);
+                sum += anchor - xy;
+                n += 1;
+            } else {
+                *a = None;
+            }
+        }
+        self.correction = if n > 0 {
+            sum / n as f64
+        } else {
+            self.correction * SWING_DECAY
+        };
+        self.correction
+    }
+}

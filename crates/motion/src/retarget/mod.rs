@@ -1,0 +1,387 @@
+//! Retargeting a source clip (BVH, ASF/AMC, glTF) onto a `sim::Model`.
+//!
+//! # Pipeline (see docs/retargeting.md for the full description)
+//! 1. **Correspondence** source joint → target body, from a mapping file ([`mapping`]) or from
+//!    automatic name matching ([`names`]); each target body has a *role* (the canonical joint
+//!    at its origin), read from its name.
+//! 2. **Source frames**: world joint transforms after [`SourceClip::y_up_to_z_up`], positions
+//!    multiplied by the scale `s = target leg length / source leg length` (hip → knee → ankle,
+//!    mean of both legs, rest poses).
+//! 3. **Rotation transfer** per frame ([`transfer`]): root position from the hip midpoint, root
+//!    orientation from the hip line and the spine, limbs from the source joint rotations after a
+//!    rest-pose alignment, decomposed into each body's hinges in its axis order, continuous
+//!    with the previous frame, clamped to the joint ranges.
+//! 4. **IK refinement** ([`ik`]): a few Levenberg–Marquardt iterations on the keypoints
+//!    (pelvis, head, elbows, hands, knees, feet; body origins against the scaled source
+//!    joints) plus the feet orientations, inside the joint limits.
+//! 5. **Ground alignment and foot pinning** ([`ground`]): one vertical offset per clip, then
+//!    feet in contact held in place by a second IK pass.
+//! 6. **Velocities** by the motion library's one scheme (central differences, SO(3) log for
+//!    the root, angular velocity in the body frame; [`crate::library`]).
+//! 7. **Report** ([`report`]), measured with our forward kinematics on the target.
+
+pub mod ground;
+pub mod ik;
+pub mod mapping;
+pub mod names;
+pub mod report;
+pub mod rig;
+pub mod source;
+pub mod transfer;
+
+use crate::clip::Clip;
+use crate::readers::ReadError;
+use crate::skeleton::{JointTransform, SourceClip, SourcePose};
+use glam::{DQuat, DVec3};
+use mapping::{correspondence, MappingFile, RestPose};
+use names::{Canonical, Side};
+use report::Report;
+use rig::TargetRig;
+use sim::{Data, Model};
+use std::sync::Arc;
+
+/// Everything that can go wrong retargeting; messages name the file, joint or body.
+#[derive(Debug, thiserror::Error)]
+pub enum RetargetError {
+    /// The motion file could not be read or is unusable.
+    #[error("{0}")]
+    Input(String),
+    /// A reader rejected the motion file.
+    #[error(transparent)]
+    Read(#[from] ReadError),
+    /// A mapping file is malformed.
+    #[error("{file}: bad mapping file: {message}")]
+    Mapping { file: String, message: String },
+    /// Required joints have no correspondence.
+    #[error("{0}")]
+    Unmatched(String),
+    /// The model lacks what retargeting needs.
+    #[error("{0}")]
+    Model(String),
+}
+
+/// Options of [`retarget`]; [`RetargetOptions::from_map`] reads them from a mapping file.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RetargetOptions {
+    /// Source → target length factor; `None` = target leg length / source leg length.
+    pub scale: Option<f64>,
+    /// Which source pose is the rest pose for the alignment.
+    pub rest_pose: RestPose,
+    /// Foot-skate reduction (pinning stance feet).
+    pub pin_feet: bool,
+    /// LM iterations per frame and pass.
+    pub ik_iterations: usize,
+}
+
+impl Default for RetargetOptions {
+    fn default() -> Self {
+        RetargetOptions {
+            scale: None,
+            rest_pose: RestPose::Skeleton,
+            pin_feet: true,
+            ik_iterations: 10,
+        }
+    }
+}
+
+impl RetargetOptions {
+    /// Defaults overridden by the `[options]` of a mapping file.
+    pub fn from_map(map: &MappingFile) -> Self {
+        let d = RetargetOptions::default();
+        let o = &map.options;
+        RetargetOptions {
+            scale: o.scale.or(d.scale),
+            rest_pose: o.rest_pose.unwrap_or(d.rest_pose),
+            pin_feet: o.pin_feet.unwrap_or(d.pin_feet),
+            ik_iterations: o.ik_iterations.unwrap_or(d.ik_iterations),
+        }
+    }
+}
+
+/// A retargeted clip with its velocities and report.
+#[derive(Debug, Clone)]
+pub struct Retargeted {
+    pub clip: Clip,
+    /// `T × nv` velocities (MuJoCo `qvel` layout).
+    pub qd: Vec<f64>,
+    pub report: Report,
+}
+
+/// Weight of the feet orientation targets in the IK (m per rad).
+const FOOT_ORIENT_WEIGHT: f64 = 0.3;
+
+/// The keypoint roles, in report order.
+pub fn keypoint_roles() -> Vec<Canonical> {
+    let mut v = vec![Canonical::Hips, Canonical::Neck];
+    for s in [Side::Left, Side::Right] {
+        v.extend([
+            Canonical::ForeArm(s),
+            Canonical::Hand(s),
+            Canonical::Leg(s),
+            Canonical::Foot(s),
+        ]);
+    }
+    v
+}
+
+/// Retargets `source` onto `model` (see the module docs). `name` names the clip.
+pub fn retarget(
+    source: &SourceClip,
+    model: &Model,
+    map: Option<&MappingFile>,
+    options: &RetargetOptions,
+    name: &str,
+) -> Result<Retargeted, RetargetError> {
+    source.validate().map_err(RetargetError::Input)?;
+    if source.num_frames() == 0 {
+        return Err(RetargetError::Input("source clip has no frames".into()));
+    }
+    let src = source.y_up_to_z_up();
+    let corr = correspondence(model, &src.skeleton, map)?;
+    let rig = TargetRig::new(model);
+    if !matches!(rig.joints.get(1), Some(rig::BodyJoints::Free { .. })) {
+        return Err(RetargetError::Model(format!(
+            "model {:?}: body 1 must have a free joint (the root)",
+            model.name
+        )));
+    }
+    let rest_pose: SourcePose = match options.rest_pose {
+        RestPose::Skeleton => src.skeleton.rest_pose(),
+        RestPose::FirstFrame => src.animation.frames[0].clone(),
+    };
+    let rest = src.skeleton.global_transforms(&rest_pose);
+    let need = |r: Canonical| {
+        corr.body(r).ok_or_else(|| {
+            RetargetError::Model(format!(
+                "model {:?} has no body for {}",
+                model.name,
+                r.label()
+            ))
+        })
+    };
+    // Scale from leg length (hip → knee → ankle), both legs.
+    let leg = |pos: &dyn Fn(Canonical) -> Option<DVec3>| -> Option<f64> {
+        let mut total = 0.0;
+        for s in [Side::Left, Side::Right] {
+            let (h, k, a) = (
+                pos(Canonical::UpLeg(s))?,
+                pos(Canonical::Leg(s))?,
+                pos(Canonical::Foot(s))?,
+            );
+            total += (k - h).length() + (a - k).length();
+        }
+        Some(total / 2.0)
+    };
+    let tgt_leg = leg(&|r| corr.body(r).map(|b| rig.rest_pos[b]))
+        .ok_or_else(|| RetargetError::Model("model has no legs to scale by".into()))?;
+    let src_leg = leg(&|r| corr.source_of(r).map(|j| rest[j].position))
+        .filter(|l| *l > 1e-9)
+        .ok_or_else(|| RetargetError::Input("source legs have zero length".into()))?;
+    let scale = options.scale.unwrap_or(tgt_leg / src_leg);
+    if !(scale.is_finite() && scale > 0.0) {
+        return Err(RetargetError::Input(format!(
+            "scale {scale} is not positive"
+        )));
+    }
+    let scaled = |ts: Vec<JointTransform>| -> Vec<JointTransform> {
+        ts.into_iter()
+            .map(|t| JointTransform {
+                position: t.position * scale,
+                rotation: t.rotation,
+            })
+            .collect()
+    };
+    let rest = scaled(rest);
+    let transfer = transfer::Transfer::new(&rig, &corr, &rest, &src.skeleton).ok_or_else(|| {
+        RetargetError::Unmatched("hips, legs and neck must be mapped to retarget".into())
+    })?;
+
+    let roles = keypoint_roles();
+    let kp_bodies: Vec<usize> = roles.iter().map(|&r| need(r)).collect::<Result<_, _>>()?;
+    let kp_src: Vec<Option<usize>> = roles.iter().map(|&r| corr.source_of(r)).collect();
+    let feet: Vec<usize> = [Canonical::Foot(Side::Left), Canonical::Foot(Side::Right)]
+        .iter()
+        .map(|&r| need(r))
+        .collect::<Result<_, _>>()?;
+
+    // 3. Rotation transfer, 4. IK.
+    let nframes = src.num_frames();
+    let mut q = rig::rest_q(model);
+    let mut data = Data::new(model);
+    let mut solver = ik::Ik::new(model.nv);
+    let mut frames: Vec<Vec<f64>> = Vec::with_capacity(nframes);
+    let mut reference: Vec<Vec<DVec3>> = Vec::with_capacity(nframes);
+    let mut foot_rot: Vec<Vec<DQuat>> = Vec::with_capacity(nframes);
+    let mut prev = q.clone();
+    for pose in &src.animation.frames {
+        let g = scaled(src.skeleton.global_transforms(pose));
+        q.copy_from_slice(&prev);
+        transfer.apply(&rig, &g, &mut q);
+        let kp: Vec<DVec3> = roles
+            .iter()
+            .zip(&kp_src)
+            .map(|(&r, j)| {
+                if r == Canonical::Hips {
+                    transfer.hip_mid(&g)
+                } else {
+                    j.map_or(DVec3::ZERO, |j| g[j].position)
+                }
+            })
+            .collect();
+        data.q.copy_from_slice(&q);
+        sim::kinematics::forward_kinematics(model, &mut data);
+        let fr: Vec<DQuat> = feet.iter().map(|&b| data.xquat[b]).collect();
+        let points: Vec<ik::PointTarget> = kp_bodies
+            .iter()
+            .zip(&kp)
+            .map(|(&body, &target)| ik::PointTarget {
+                body,
+                target,
+                weight: 1.0,
+            })
+            .collect();
+        let orients: Vec<ik::OrientTarget> = feet
+            .iter()
+            .zip(&fr)
+            .map(|(&body, &target)| ik::OrientTarget {
+                body,
+                target,
+                weight: FOOT_ORIENT_WEIGHT,
+            })
+            .collect();
+        solver.solve(
+            &rig,
+            &mut data,
+            &mut q,
+            &points,
+            &orients,
+            options.ik_iterations,
+        );
+        prev.copy_from_slice(&q);
+        frames.push(q.clone());
+        reference.push(kp);
+        foot_rot.push(fr);
+    }
+
+    // 5. Ground alignment.
+    let mut pts = Vec::new();
+    let lowest: Vec<f64> = frames
+        .iter()
+        .map(|q| {
+            data.q.copy_from_slice(q);
+            sim::kinematics::forward_kinematics(model, &mut data);
+            let mut lo = f64::INFINITY;
+            for &b in &feet {
+                ground::foot_points(model, &data, b, &mut pts);
+                lo = pts.iter().fold(lo, |m, p| m.min(p.z));
+            }
+            lo
+        })
+        .collect();
+    let dz = ground::ground_offsets(&lowest, src.animation.fps);
+    for (q, d) in frames.iter_mut().zip(&dz) {
+        q[2] += d;
+    }
+    for (kp, d) in reference.iter_mut().zip(&dz) {
+        for p in kp.iter_mut() {
+            p.z += d;
+        }
+    }
+
+    // Foot pinning: a second IK pass with the feet held where they touched down.
+    if options.pin_feet {
+        let mut pins = vec![ground::Pin::default(); feet.len()];
+        for t in 0..frames.len() {
+            data.q.copy_from_slice(&frames[t]);
+            sim::kinematics::forward_kinematics(model, &mut data);
+            let mut moved = false;
+            let mut foot_targets = Vec::with_capacity(feet.len());
+            for (f, &b) in feet.iter().enumerate() {
+                ground::foot_points(model, &data, b, &mut pts);
+                let c = pins[f].step(&pts);
+                moved |= c.length() > 1e-5;
+                foot_targets.push(data.xpos[b] + c.extend(0.0));
+            }
+            if !moved {
+                continue;
+            }
+            let mut points: Vec<ik::PointTarget> = kp_bodies
+                .iter()
+                .zip(&reference[t])
+                .map(|(&body, &target)| ik::PointTarget {
+                    body,
+                    target,
+                    weight: 1.0,
+                })
+                .collect();
+            for p in points.iter_mut() {
+                if let Some(f) = feet.iter().position(|&b| b == p.body) {
+                    p.target = foot_targets[f];
+                    p.weight = 3.0;
+                }
+            }
+            let orients: Vec<ik::OrientTarget> = feet
+                .iter()
+                .zip(&foot_rot[t])
+                .map(|(&body, &target)| ik::OrientTarget {
+                    body,
+                    target,
+                    weight: FOOT_ORIENT_WEIGHT * 3.0,
+                })
+                .collect();
+            let mut q = frames[t].clone();
+            solver.solve(
+                &rig,
+                &mut data,
+                &mut q,
+                &points,
+                &orients,
+                options.ik_iterations,
+            );
+            frames[t] = q;
+        }
+    }
+
+    // 6. Velocities, 7. report.
+    let fps = src.animation.fps;
+    let clip = Clip {
+        name: name.to_string(),
+        fps,
+        nq: model.nq,
+        nv: model.nv,
+        frames: frames.concat(),
+        looping: false,
+    };
+    let qd = velocities(model, &clip)?;
+    let mut report = report::measure(
+        &rig,
+        &frames,
+        fps,
+        &report::Measure {
+            keypoint_bodies: &kp_bodies,
+            reference: &reference,
+            feet: &feet,
+        },
+    );
+    report.scale = scale;
+    report.ground_offset_m = dz.iter().sum::<f64>() / dz.len().max(1) as f64;
+    report.correspondence = (1..model.bodies.len())
+        .filter_map(|b| {
+            corr.source[b].map(|j| {
+                (
+                    model.bodies[b].name.clone(),
+                    src.skeleton.joints[j].name.clone(),
+                )
+            })
+        })
+        .collect();
+    Ok(Retargeted { clip, qd, report })
+}
+
+/// `T × nv` velocities of `clip` by the motion library's scheme ([`crate::library`]).
+pub fn velocities(model: &Model, clip: &Clip) -> Result<Vec<f64>, RetargetError> {
+    let lib =
+        crate::library::MotionLibrary::new(Arc::new(model.clone()), vec![(clip.clone(), 1.0)])
+            .map_err(|e| RetargetError::Input(e.to_string()))?;
+    Ok(lib.frame_velocities_of(0).to_vec())
+}

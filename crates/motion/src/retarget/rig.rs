@@ -1,0 +1,185 @@
+//! What the retargeter needs to know about the target model: its rest pose, the joints of each
+//! body, and joint-angle composition and limits.
+
+use crate::quat::{twist_angle, wrap_angle, TripleAxes};
+use glam::{DQuat, DVec3};
+use sim::model::JointKind;
+use sim::{Data, Model};
+
+/// How the joints of one body are decomposed from a desired local rotation.
+#[derive(Debug, Clone)]
+pub enum BodyJoints {
+    /// No joints (welded to its parent).
+    None,
+    /// The root free joint at `qadr`.
+    Free { qadr: usize },
+    /// Three hinges about orthonormal axes (an intrinsic Euler triple in the listed order).
+    Triple {
+        joints: [usize; 3],
+        axes: TripleAxes,
+    },
+    /// Any other list of hinges, solved one after the other by swing–twist.
+    Hinges { joints: Vec<usize> },
+}
+
+/// The target model with its rest pose (every joint at `qpos0`, root at the origin, identity
+/// orientation) evaluated once.
+pub struct TargetRig<'m> {
+    pub model: &'m Model,
+    pub joints: Vec<BodyJoints>,
+    /// World position of each body origin at rest (m).
+    pub rest_pos: Vec<DVec3>,
+    /// World orientation of each body at rest.
+    pub rest_rot: Vec<DQuat>,
+    /// First child body of each body (by index), if any.
+    pub children: Vec<Vec<usize>>,
+}
+
+impl<'m> TargetRig<'m> {
+    pub fn new(model: &'m Model) -> Self {
+        let mut data = Data::new(model);
+        let q = rest_q(model);
+        data.q.copy_from_slice(&q);
+        sim::kinematics::forward_kinematics(model, &mut data);
+        let mut children = vec![Vec::new(); model.bodies.len()];
+        for (b, body) in model.bodies.iter().enumerate().skip(1) {
+            children[body.parent].push(b);
+        }
+        let joints = model
+            .bodies
+            .iter()
+            .map(|body| {
+                let js: Vec<usize> = (body.joint_adr..body.joint_adr + body.joint_num).collect();
+                if js.is_empty() {
+                    return BodyJoints::None;
+                }
+                let j0 = &model.joints[js[0]];
+                if j0.kind == JointKind::Free {
+                    return BodyJoints::Free { qadr: j0.qpos_adr };
+                }
+                let hinges = js.iter().all(|&j| model.joints[j].kind == JointKind::Hinge);
+                if hinges && js.len() == 3 {
+                    let ax = |k: usize| model.joints[js[k]].axis;
+                    if let Some(axes) = TripleAxes::new(ax(0), ax(1), ax(2)) {
+                        return BodyJoints::Triple {
+                            joints: [js[0], js[1], js[2]],
+                            axes,
+                        };
+                    }
+                }
+                BodyJoints::Hinges {
+                    joints: js
+                        .into_iter()
+                        .filter(|&j| model.joints[j].kind == JointKind::Hinge)
+                        .collect(),
+                }
+            })
+            .collect();
+        TargetRig {
+            model,
+            joints,
+            rest_pos: data.xpos.clone(),
+            rest_rot: data.xquat.clone(),
+            children,
+        }
+    }
+
+    /// Joint range of hinge `j` (rad), ±∞ when unlimited.
+    pub fn range(&self, j: usize) -> [f64; 2] {
+        let joint = &self.model.joints[j];
+        if joint.limited {
+            joint.range
+        } else {
+            [f64::NEG_INFINITY, f64::INFINITY]
+        }
+    }
+
+    /// The rotation of body `b`'s joints in `q`: `Π_k Rot(axis_k, q_k − q0_k)` (hinges only;
+    /// the free joint is handled by the caller).
+    pub fn joint_rotation(&self, b: usize, q: &[f64]) -> DQuat {
+        let body = &self.model.bodies[b];
+        let mut r = DQuat::IDENTITY;
+        for j in body.joint_adr..body.joint_adr + body.joint_num {
+            let joint = &self.model.joints[j];
+            if joint.kind == JointKind::Hinge {
+                let a = q[joint.qpos_adr] - self.model.qpos0[joint.qpos_adr];
+                r *= DQuat::from_axis_angle(joint.axis, a);
+            }
+        }
+        r
+    }
+
+    /// Writes into `q` the angles of body `b`'s hinges that best give the local joint rotation
+    /// `local` (body frame after its fixed offset), continuous with the angles already in `q`
+    /// (the previous frame's) and clamped to the joint ranges.
+    pub fn set_joint_angles(&self, b: usize, local: DQuat, q: &mut [f64]) {
+        let m = self.model;
+        match &self.joints[b] {
+            BodyJoints::None | BodyJoints::Free { .. } => {}
+            BodyJoints::Triple { joints, axes } => {
+                let adr = joints.map(|j| m.joints[j].qpos_adr);
+                let q0 = adr.map(|a| m.qpos0[a]);
+                let near = [q[adr[0]] - q0[0], q[adr[1]] - q0[1], q[adr[2]] - q0[2]];
+                let range = [0, 1, 2].map(|k| {
+                    let r = self.range(joints[k]);
+                    [r[0] - q0[k], r[1] - q0[k]]
+                });
+                let th = axes.to_angles_ranged(local, near, range);
+                for k in 0..3 {
+                    q[adr[k]] = (q0[k] + th[k]).clamp(range[k][0] + q0[k], range[k][1] + q0[k]);
+                }
+            }
+            BodyJoints::Hinges { joints } => {
+                let mut rest = local;
+                for &j in joints {
+                    let joint = &m.joints[j];
+                    let a = joint.qpos_adr;
+                    let prev = q[a] - m.qpos0[a];
+                    let th = twist_angle(rest, joint.axis);
+                    let th = prev + wrap_angle(th - prev);
+                    let r = self.range(j);
+                    q[a] = (m.qpos0[a] + th).clamp(r[0], r[1]);
+                    rest = DQuat::from_axis_angle(joint.axis, q[a] - m.qpos0[a]).inverse() * rest;
+                }
+            }
+        }
+    }
+}
+
+/// `qpos0` with the free joint (if any) at the origin with identity orientation.
+pub fn rest_q(model: &Model) -> Vec<f64> {
+    let mut q = model.qpos0.clone();
+    for j in &model.joints {
+        if j.kind == JointKind::Free {
+            q[j.qpos_adr..j.qpos_adr + 3].fill(0.0);
+            sim::data::quat_to_q(DQuat::IDENTITY, &mut q, j.qpos_adr + 3);
+        }
+    }
+    q
+}
+
+/// The rotation taking unit `a` to unit `b` along the great circle (identity for parallel
+/// vectors; a half turn about an axis normal to `a` for opposite ones).
+pub fn arc(a: DVec3, b: DVec3) -> DQuat {
+    let (a, b) = (a.normalize_or_zero(), b.normalize_or_zero());
+    if a == DVec3::ZERO || b == DVec3::ZERO {
+        return DQuat::IDENTITY;
+    }
+    DQuat::from_rotation_arc(a, b)
+}
+
+/// The orthonormal frame (as a rotation, columns x, y, z) with its `primary` axis along `p`
+/// and its `secondary` axis in the plane of `p` and `s` (Gram–Schmidt):
+///   e_p = p/|p|,  e_s = (s − (s·e_p) e_p)/|…|,  third = right-handed completion.
+/// `primary`/`secondary` are 0, 1, 2 for x, y, z. `None` when `p` and `s` are parallel.
+pub fn frame_from(p: DVec3, s: DVec3, primary: usize, secondary: usize) -> Option<DQuat> {
+    let ep = p.try_normalize()?;
+    let es = (s - s.dot(ep) * ep).try_normalize()?;
+    let mut cols = [DVec3::ZERO; 3];
+    cols[primary] = ep;
+    cols[secondary] = es;
+    let third = 3 - primary - secondary;
+    // cols[k] = cols[k+1] × cols[k+2] (cyclic).
+    cols[third] = cols[(third + 1) % 3].cross(cols[(third + 2) % 3]);
+    Some(DQuat::from_mat3(&glam::DMat3::from_cols(cols[0], cols[1], cols[2])).normalize())
+}
