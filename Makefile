@@ -6,7 +6,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 CARGO ?= cargo
 
-.PHONY: train test venv build lint rust-test py-test bench clean
+.PHONY: train test venv build lint rust-test py-test stubs bench clean
 
 $(VENV)/.installed: requirements.txt
 	python3 -m venv $(VENV)
@@ -27,18 +27,32 @@ lint: venv
 rust-test:
 	$(CARGO) test --release --workspace
 
+stubs: venv
+	$(PY) py_client/gen_proto.py
+
 # pytest exits 5 when it collected no test: that is a failure here, as every other non-zero code.
-py-test: venv build
+py-test: venv build stubs
 	$(PY) -m pytest -q tests
 
 test: lint build rust-test py-test
 
-train: venv build
-	$(CARGO) run --release -p sim --bin sim-demo
+# The main job: train the hierarchical-discriminator algorithm on the default (generated) walk
+# for a short budget, then plot pose error against iteration and render the policy beside the
+# reference (runs/main/pose_error.png, runs/main/eval/rollout.gif, runs/main/eval/rollout.glb).
+RUN ?= runs/main
+ITERATIONS ?= 150
+train: venv build stubs
+	$(PY) py_client/train.py --algo hier --iterations $(ITERATIONS) --run-dir $(RUN)
+	$(PY) py_client/plot.py $(RUN) --source eval --out $(RUN)/pose_error.png
+	$(PY) py_client/evaluate.py $(RUN) --out $(RUN)/eval
 
-bench: venv build
+# Benchmarks (docs/benchmarks.md): not part of the tests.
+bench: venv build stubs
+	$(VENV)/bin/pip install --quiet --disable-pip-version-check -r requirements-bench.txt
 	$(CARGO) bench -p sim --bench dynamics
 	$(PY) bench/dynamics_peers.py
+	$(PY) bench/step_peers.py
+	$(PY) bench/server_throughput.py
 
 clean:
 	rm -rf target $(VENV)
