@@ -25,12 +25,10 @@ pub fn mass_matrix(model: &Model, data: &mut Data) {
     for i in 0..nv {
         let f = ic[i].mul_motion(&data.cdof[i]);
         data.qm[i * nv + i] = data.cdof[i].dot(&f) + model.dof_armature[i];
-        let mut j = model.dof_parent[i];
-        while let Some(jj) = j {
-            let mij = data.cdof[jj].dot(&f);
-            data.qm[i * nv + jj] = mij;
-            data.qm[jj * nv + i] = mij;
-            j = model.dof_parent[jj];
+        for &j in model.ancestors(i) {
+            let mij = data.cdof[j].dot(&f);
+            data.qm[i * nv + j] = mij;
+            data.qm[j * nv + i] = mij;
         }
     }
 }
@@ -63,16 +61,14 @@ fn factor_in_place(model: &Model, h: &mut [f64], diag: &mut [f64]) -> bool {
         if hkk.is_nan() || hkk <= 0.0 {
             return false;
         }
-        let mut i = model.dof_parent[k];
-        while let Some(ii) = i {
-            let a = h[k * nv + ii] / hkk;
-            let mut j = Some(ii);
-            while let Some(jj) = j {
-                h[ii * nv + jj] -= a * h[k * nv + jj];
-                j = model.dof_parent[jj];
+        let anc = model.ancestors(k);
+        for (idx, &i) in anc.iter().enumerate() {
+            let a = h[k * nv + i] / hkk;
+            // The ancestors of i (i included) are the rest of k's list.
+            for &j in &anc[idx..] {
+                h[i * nv + j] -= a * h[k * nv + j];
             }
-            h[k * nv + ii] = a;
-            i = model.dof_parent[ii];
+            h[k * nv + i] = a;
         }
     }
     for k in 0..nv {
@@ -96,10 +92,9 @@ pub fn solve_with_factor(model: &Model, l: &[f64], d: &[f64], x: &mut [f64]) {
             // Sparse right-hand sides (Jacobian rows) skip whole branches here.
             continue;
         }
-        let mut i = model.dof_parent[k];
-        while let Some(ii) = i {
-            x[ii] -= l[k * nv + ii] * xk;
-            i = model.dof_parent[ii];
+        let row = &l[k * nv..(k + 1) * nv];
+        for &i in model.ancestors(k) {
+            x[i] -= row[i] * xk;
         }
     }
     for k in 0..nv {
@@ -107,11 +102,10 @@ pub fn solve_with_factor(model: &Model, l: &[f64], d: &[f64], x: &mut [f64]) {
     }
     // L x = w, root to leaves.
     for k in 0..nv {
+        let row = &l[k * nv..(k + 1) * nv];
         let mut acc = x[k];
-        let mut i = model.dof_parent[k];
-        while let Some(ii) = i {
-            acc -= l[k * nv + ii] * x[ii];
-            i = model.dof_parent[ii];
+        for &i in model.ancestors(k) {
+            acc -= row[i] * x[i];
         }
         x[k] = acc;
     }
@@ -122,12 +116,13 @@ pub fn quadratic_form_with_factor(model: &Model, l: &[f64], d: &[f64], v: &[f64]
     let nv = model.nv;
     let mut e = 0.0;
     for k in 0..nv {
-        let mut y = v[k];
-        let mut i = model.dof_parent[k];
-        while let Some(ii) = i {
-            y += l[k * nv + ii] * v[ii];
-            i = model.dof_parent[ii];
-        }
+        let row = &l[k * nv..(k + 1) * nv];
+        let y = v[k]
+            + model
+                .ancestors(k)
+                .iter()
+                .map(|&i| row[i] * v[i])
+                .sum::<f64>();
         e += 0.5 * d[k] * y * y;
     }
     e

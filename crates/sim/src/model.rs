@@ -259,6 +259,11 @@ pub struct Model {
     pub qpos_spring: Vec<f64>,
     /// Per dof: parent dof in the kinematic tree (`None` at a root).
     pub dof_parent: Vec<Option<usize>>,
+    /// Ancestors of every dof, nearest first, flattened: those of dof k are
+    /// `dof_ancestors[dof_ancestor_start[k]..dof_ancestor_start[k + 1]]`. The ancestors of the
+    /// i-th ancestor of k are the rest of k's list, which the tree-sparse factorisation uses.
+    pub dof_ancestors: Vec<usize>,
+    pub dof_ancestor_start: Vec<usize>,
     pub dof_body: Vec<usize>,
     pub dof_joint: Vec<usize>,
     /// Rotor inertia added to the mass-matrix diagonal.
@@ -331,6 +336,27 @@ impl Model {
             }
         }
         self.collision_pairs = pairs;
+    }
+
+    /// Fills `dof_ancestors`/`dof_ancestor_start` from `dof_parent`.
+    pub fn finalize_dofs(&mut self) {
+        self.dof_ancestors.clear();
+        self.dof_ancestor_start.clear();
+        for k in 0..self.nv {
+            self.dof_ancestor_start.push(self.dof_ancestors.len());
+            let mut d = self.dof_parent[k];
+            while let Some(i) = d {
+                self.dof_ancestors.push(i);
+                d = self.dof_parent[i];
+            }
+        }
+        self.dof_ancestor_start.push(self.dof_ancestors.len());
+    }
+
+    /// Ancestors of dof `k`, nearest first.
+    #[inline]
+    pub fn ancestors(&self, k: usize) -> &[usize] {
+        &self.dof_ancestors[self.dof_ancestor_start[k]..self.dof_ancestor_start[k + 1]]
     }
 
     pub fn nbody(&self) -> usize {

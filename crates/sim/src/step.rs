@@ -149,9 +149,11 @@ fn unconstrained_velocity(model: &Model, data: &mut Data, h: f64) -> bool {
     let mut v = std::mem::take(&mut data.servo_v);
     v.copy_from_slice(&data.qd);
     let mut ok = true;
+    let mut factored_at_final = false;
     for _ in 0..MAX_NEWTON_ITERATIONS {
         if !factor_hessian(model, data, h, Some(&v)) {
             ok = false;
+            factored_at_final = true;
             break;
         }
         servo_gradient(model, data, h, &v);
@@ -162,7 +164,9 @@ fn unconstrained_velocity(model: &Model, data: &mut Data, h: f64) -> bool {
         crba::solve_with_factor(model, &data.qld, &data.qld_diag, &mut dir);
         let slope: f64 = dir.iter().zip(&data.servo_grad).map(|(a, b)| a * b).sum();
         if slope.is_nan() || slope >= 0.0 {
+            // Converged: the factor in data.qld is the Hessian at v.
             data.servo_dir = dir;
+            factored_at_final = true;
             break;
         }
         let phi0 = servo_objective(model, data, h, &v);
@@ -182,12 +186,16 @@ fn unconstrained_velocity(model: &Model, data: &mut Data, h: f64) -> bool {
         data.servo_dir = dir;
         let same_set = active_set_unchanged(model, data, &v, &data.servo_trial);
         v.copy_from_slice(&data.servo_trial);
+        factored_at_final = same_set;
         if alpha == 1.0 && same_set {
             break;
         }
     }
-    // M̃ for the constraint solve: the Hessian at the final velocity.
-    ok = ok && factor_hessian(model, data, h, Some(&v));
+    // M̃ for the constraint solve: the Hessian at the final velocity (already factored when the
+    // last step kept the active set).
+    if !factored_at_final {
+        ok = ok && factor_hessian(model, data, h, Some(&v));
+    }
     data.efc.velocity.copy_from_slice(&v);
     data.servo_v = v;
     ok

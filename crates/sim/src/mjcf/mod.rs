@@ -271,7 +271,10 @@ impl Loader {
             dof_damping: self.dof_damping,
             collision_pairs: Vec::new(),
             geom_rbound: Vec::new(),
+            dof_ancestors: Vec::new(),
+            dof_ancestor_start: Vec::new(),
         };
+        model.finalize_dofs();
         model.finalize_collisions();
         Ok(model)
     }
