@@ -54,20 +54,28 @@ pub fn foot_points(model: &Model, data: &Data, body: usize, out: &mut Vec<DVec3>
 /// Half-width of the ground-level window (s): at least one stance of a walk falls in it.
 pub const GROUND_WINDOW_S: f64 = 0.6;
 
+/// Percentile of the lowest-point heights in the window taken as the floor: low enough to be
+/// a stance foot, high enough to ignore brief dips (heel strikes, toe touches).
+pub const GROUND_PERCENTILE: f64 = 0.1;
+
 /// The vertical offset `Δz(t)` of every frame from the per-frame lowest foot point heights
-/// `lowest` (m) at `fps`: the running minimum over ±[`GROUND_WINDOW_S`], smoothed by a moving
-/// average over the same half-width, negated:
-///   g(t) = mean_{|s−t|≤w} min_{|u−s|≤w} lowest(u),   Δz(t) = −g(t).
+/// `lowest` (m) at `fps`: the running [`GROUND_PERCENTILE`] over ±[`GROUND_WINDOW_S`], smoothed
+/// by a moving average over the same half-width, negated:
+///   g(t) = mean_{|s−t|≤w} P25_{|u−s|≤w} lowest(u),   Δz(t) = −g(t).
 /// It follows a slowly varying floor height (mocap floors are not always level) while the
 /// stance feet rest on z = 0.
 pub fn ground_offsets(lowest: &[f64], fps: f64) -> Vec<f64> {
     let n = lowest.len();
     let w = ((GROUND_WINDOW_S * fps).round() as usize).max(1);
     let win = |t: usize| (t.saturating_sub(w), (t + w + 1).min(n));
+    let mut buf = Vec::with_capacity(2 * w + 1);
     let runmin: Vec<f64> = (0..n)
         .map(|t| {
             let (a, b) = win(t);
-            lowest[a..b].iter().copied().fold(f64::INFINITY, f64::min)
+            buf.clear();
+            buf.extend_from_slice(&lowest[a..b]);
+            buf.sort_by(|x, y| x.total_cmp(y));
+            buf[((buf.len() - 1) as f64 * GROUND_PERCENTILE).round() as usize]
         })
         .collect();
     (0..n)

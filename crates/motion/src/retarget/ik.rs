@@ -60,7 +60,8 @@ impl Ik {
         }
     }
 
-    /// Runs up to `iterations` LM steps from `q` (updated in place, always within limits).
+    /// Runs up to `iterations` LM steps from `q` (updated in place, always within limits);
+    /// dofs marked in `frozen` do not move.
     /// `data` is scratch; on return it holds the kinematics of `q`. Returns the final cost.
     pub fn solve(
         &mut self,
@@ -70,6 +71,7 @@ impl Ik {
         points: &[PointTarget],
         orients: &[OrientTarget],
         iterations: usize,
+        frozen: Option<&[bool]>,
     ) -> f64 {
         let m = rig.model;
         let nv = m.nv;
@@ -82,8 +84,23 @@ impl Ik {
             let mut a = self.a.clone();
             for i in 0..nv {
                 a[i * nv + i] += lambda;
+                if frozen.is_some_and(|f| f[i]) {
+                    // A frozen dof: its row and column are decoupled and its step is zero.
+                    for j in 0..nv {
+                        a[i * nv + j] = 0.0;
+                        a[j * nv + i] = 0.0;
+                    }
+                    a[i * nv + i] = 1.0;
+                }
             }
             let mut delta = self.g.clone();
+            if let Some(f) = frozen {
+                for i in 0..nv {
+                    if f[i] {
+                        delta[i] = 0.0;
+                    }
+                }
+            }
             if !cholesky_solve(&mut a, &mut delta, nv) {
                 lambda *= 10.0;
                 continue;

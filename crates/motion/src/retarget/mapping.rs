@@ -119,6 +119,8 @@ pub struct Correspondence {
     pub source: Vec<Option<usize>>,
     /// Source joint whose rotation gives the head orientation (the source `Head`, if any).
     pub head_source: Option<usize>,
+    /// Source toe joints (left, right), for the foot direction.
+    pub toe_source: [Option<usize>; 2],
 }
 
 impl Correspondence {
@@ -189,6 +191,10 @@ pub fn correspondence(
         role,
         source,
         head_source: matched.get(Canonical::Head),
+        toe_source: [
+            matched.get(Canonical::Toe(super::names::Side::Left)),
+            matched.get(Canonical::Toe(super::names::Side::Right)),
+        ],
     };
     let missing: Vec<String> = Canonical::required()
         .into_iter()

@@ -256,6 +256,7 @@ pub fn retarget(
             &points,
             &orients,
             options.ik_iterations,
+            None,
         );
         prev.copy_from_slice(&q);
         frames.push(q.clone());
@@ -291,6 +292,17 @@ pub fn retarget(
     // Foot pinning: a second IK pass with the feet held where they touched down.
     if options.pin_feet {
         let mut pins = vec![ground::Pin::default(); feet.len()];
+        // Only the legs move in this pass: every dof that does not move a foot is frozen.
+        let frozen: Vec<bool> = (0..model.nv)
+            .map(|d| {
+                let on_leg = feet.iter().any(|&f| {
+                    let mut hit = false;
+                    sim::jacobian::for_each_chain_dof(model, f, |i| hit |= i == d);
+                    hit
+                });
+                !on_leg || model.dof_body[d] == 1
+            })
+            .collect();
         for t in 0..frames.len() {
             data.q.copy_from_slice(&frames[t]);
             sim::kinematics::forward_kinematics(model, &mut data);
@@ -337,6 +349,7 @@ pub fn retarget(
                 &points,
                 &orients,
                 options.ik_iterations,
+                Some(&frozen),
             );
             frames[t] = q;
         }

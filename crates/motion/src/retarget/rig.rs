@@ -124,7 +124,9 @@ impl<'m> TargetRig<'m> {
                     let r = self.range(joints[k]);
                     [r[0] - q0[k], r[1] - q0[k]]
                 });
-                let th = axes.to_angles_ranged(local, near, range);
+                // The Euler branch nearest the previous frame's angles, then clamped: continuous in
+                // time (a branch chosen by range violation would jump where the limit binds).
+                let th = axes.to_angles(local, near);
                 for k in 0..3 {
                     q[adr[k]] = (q0[k] + th[k]).clamp(range[k][0] + q0[k], range[k][1] + q0[k]);
                 }

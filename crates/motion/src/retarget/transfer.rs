@@ -15,7 +15,11 @@
 //!   its child body) and `u_j⁰` the source rest bone direction; then a swing correction
 //!   `W ← arc(W·d_b → u(t)) · W` makes the bone point exactly along the source bone
 //!   `u(t) = p_child(t) − p_j(t)`, the twist coming from the source joint;
-//! - **head, feet** (no child keypoint): `W = R_j(t) · R_j⁰⁻¹ · F⁻¹ · T_b⁰` (both rests are
+//! - **feet** (with a source toe): forward along the source ankle → toe direction `u`, raised
+//!   by the rest elevation `e₀` of that direction (so a flat source foot gives a flat target
+//!   foot), without roll relative to the shin: with `l` = the shin's left axis (its knee axis),
+//!   `x = Rot(l, e₀)·u`, `W = frame(x, l) · M_tgt⁻¹ · T_b⁰`;
+//! - **head** (and feet without a toe): `W = R_j(t) · R_j⁰⁻¹ · F⁻¹ · T_b⁰` (both rests are
 //!   taken to have the head upright and the feet flat).
 //!
 //! The local joint rotation is `L_b = quat_b⁻¹ · Ŵ_parent⁻¹ · W_b` with `Ŵ_parent` the
@@ -41,6 +45,17 @@ enum Rule {
         /// `M_tgt⁻¹ · T⁰` of the target.
         offset: DQuat,
     },
+    /// Foot: forward along the source ankle → toe direction with its rest elevation `e0`
+    /// removed, no roll (the foot's side axis stays horizontal).
+    Foot {
+        ankle: usize,
+        toe: usize,
+        e0: f64,
+        /// `M_tgt⁻¹ · T⁰` for the target's flat, forward foot frame `M_tgt`.
+        offset: DQuat,
+        /// The target's left axis in the parent body's (shin's) frame.
+        left_in_parent: DVec3,
+    },
     /// Source rotation delta plus an optional swing onto the source bone.
     Delta {
         joint: usize,
@@ -57,6 +72,11 @@ pub struct Transfer {
     /// Scaled rest offset of the pelvis origin from the hip midpoint, pelvis frame.
     pelvis_offset: DVec3,
     hips: [usize; 2],
+}
+
+/// Elevation of `u` above the horizontal plane (rad).
+fn elevation(u: DVec3) -> f64 {
+    u.z.atan2(u.truncate().length())
 }
 
 fn src_rest(rest: &[JointTransform], j: usize) -> DVec3 {
@@ -140,6 +160,23 @@ impl Transfer {
                 }
                 _ => None,
             };
+            let rule = rule.or_else(|| {
+                let side = match role {
+                    Some(Canonical::Foot(s)) => s,
+                    _ => return None,
+                };
+                let toe = corr.toe_source[usize::from(side == Side::Right)]?;
+                let u0 = face * (src_rest(rest, toe) - src_rest(rest, j));
+                let mt = frame_from(f_tgt, DVec3::Z.cross(f_tgt), 0, 1)?;
+                Some(Rule::Foot {
+                    ankle: j,
+                    toe,
+                    e0: elevation(u0),
+                    offset: mt.inverse() * t0,
+                    left_in_parent: rig.rest_rot[m.bodies[b].parent].inverse()
+                        * DVec3::Z.cross(f_tgt),
+                })
+            });
             let rule = rule.unwrap_or_else(|| {
                 let orient_src = if role == Some(Canonical::Neck) {
                     corr.head_source.unwrap_or(j)
@@ -213,6 +250,23 @@ impl Transfer {
                     let p = src[*bb].position - src[*a].position;
                     let s = src[*d].position - src[*c].position;
                     frame_from(p, s, *primary, *secondary).map(|ms| ms * *offset)
+                }
+                Rule::Foot {
+                    ankle,
+                    toe,
+                    e0,
+                    offset,
+                    left_in_parent,
+                } => {
+                    let parent = if body.parent == 0 {
+                        DQuat::IDENTITY
+                    } else {
+                        world[body.parent]
+                    };
+                    let left = parent * *left_in_parent;
+                    let u = src[*toe].position - src[*ankle].position;
+                    let x = DQuat::from_axis_angle(left, *e0) * u;
+                    frame_from(x, left, 0, 1).map(|ms| ms * *offset)
                 }
                 Rule::Delta {
                     joint,
