@@ -183,14 +183,15 @@ def main() -> int:
         "rounds": args.rounds,
         "load_before": os.getloadavg()[0],
     }
-    # In-process and gRPC alternate, round after round, and each reports its median, so that a
-    # change in the machine's load during the run hits both alike.
+    # For each env count, in-process, gRPC stream and gRPC unary run back to back, round after
+    # round, and each reports its median, so that a change in the machine's load during the run
+    # hits all three alike.
     runs: dict = {"in_process": {}, "grpc_stream": {}, "grpc_unary": {}}
     with Server(threads=args.threads) as srv:
         for _ in range(args.rounds):
-            for n, row in in_process(bench_bin, envs, args.seconds, args.threads).items():
-                runs["in_process"].setdefault(n, []).append(row)
             for n in envs:
+                row = in_process(bench_bin, [n], args.seconds, args.threads)[n]
+                runs["in_process"].setdefault(n, []).append(row)
                 runs["grpc_stream"].setdefault(n, []).append(grpc_rate(srv, n, args.seconds, True))
                 runs["grpc_unary"].setdefault(n, []).append(grpc_rate(srv, n, args.seconds, False))
     for kind, per_n in runs.items():
