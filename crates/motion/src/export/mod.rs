@@ -34,6 +34,7 @@ impl ExportError {
 
 /// Per frame, per body `1..nbody`: the body's frame in its parent's frame (the world for
 /// children of the world body), converted to Y up: `(C⁻¹·t, C⁻¹·r·C)`.
+#[allow(dead_code)] // used by the glTF and BVH writers (not written yet)
 pub(crate) fn local_frames(
     model: &Model,
     clip: &Clip,

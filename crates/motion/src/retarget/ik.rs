@@ -9,6 +9,9 @@
 //! body-frame rotation `quat ← quat · exp(Δω)`; hinges: `q += Δ`, then clamped to the range),
 //! and keeps the step only if the cost `|e|²` drops; otherwise `λ` grows ×10.
 
+// Index loops over parallel per-body / per-dof arrays read like the equations.
+#![allow(clippy::needless_range_loop)]
+
 use super::rig::TargetRig;
 use crate::quat::{exp, log};
 use glam::{DQuat, DVec3};
@@ -63,6 +66,7 @@ impl Ik {
     /// Runs up to `iterations` LM steps from `q` (updated in place, always within limits);
     /// dofs marked in `frozen` do not move.
     /// `data` is scratch; on return it holds the kinematics of `q`. Returns the final cost.
+    #[allow(clippy::too_many_arguments)]
     pub fn solve(
         &mut self,
         rig: &TargetRig,
@@ -238,7 +242,7 @@ fn cholesky_solve(a: &mut [f64], b: &mut [f64], n: usize) -> bool {
         for k in 0..j {
             d -= a[j * n + k] * a[j * n + k];
         }
-        if !(d > 0.0) {
+        if d.is_nan() || d <= 0.0 {
             return false;
         }
         let d = d.sqrt();

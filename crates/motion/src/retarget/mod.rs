@@ -20,6 +20,9 @@
 //!    the root, angular velocity in the body frame; [`crate::library`]).
 //! 7. **Report** ([`report`]), measured with our forward kinematics on the target.
 
+// Index loops over parallel per-body / per-dof arrays read like the equations.
+#![allow(clippy::needless_range_loop)]
+
 pub mod ground;
 pub mod ik;
 pub mod mapping;

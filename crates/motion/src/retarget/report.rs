@@ -1,5 +1,8 @@
 //! Quality measures of a retargeted clip, from our own forward kinematics on the target.
 
+// Index loops over parallel per-body / per-dof arrays read like the equations.
+#![allow(clippy::needless_range_loop)]
+
 use super::ground::{foot_points, CONTACT_HEIGHT};
 use super::rig::TargetRig;
 use glam::DVec3;

@@ -1,6 +1,9 @@
 //! What the retargeter needs to know about the target model: its rest pose, the joints of each
 //! body, and joint-angle composition and limits.
 
+// Index loops over parallel per-body / per-dof arrays read like the equations.
+#![allow(clippy::needless_range_loop)]
+
 use crate::quat::{twist_angle, wrap_angle, TripleAxes};
 use glam::{DQuat, DVec3};
 use sim::model::JointKind;

@@ -26,6 +26,9 @@
 //! parent's rotation as actually reached (after clamping), decomposed into the body's hinges
 //! (see [`TargetRig::set_joint_angles`]).
 
+// Index loops over parallel per-body / per-dof arrays read like the equations.
+#![allow(clippy::needless_range_loop)]
+
 use super::mapping::Correspondence;
 use super::names::{Canonical, Side};
 use super::rig::{arc, frame_from, BodyJoints, TargetRig};
