@@ -1,0 +1,299 @@
+//! Export round trips: a clip on the default humanoid, written to `.glb` and `.bvh`, read back
+//! with this crate's readers, converted Y up → Z up, gives the model's forward-kinematics body
+//! positions in every frame within 1e-5 m. Plus the structure of the `.glb` and the
+//! `export-clip` CLI (good and malformed input).
+
+use motion::export::{self, npz::NpyArray};
+use motion::readers::{bvh, gltf as gltf_reader};
+use motion::skeleton::SourceClip;
+use motion::Clip;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::sync::Arc;
+
+/// Round-trip tolerance (metres), from issue 4 §6.
+const TOL: f64 = 1e-5;
+
+fn model_path() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../models/amp_humanoid.xml")
+}
+
+fn model() -> sim::Model {
+    sim::mjcf::load_file(model_path()).expect("default humanoid loads")
+}
+
+fn data_dir() -> PathBuf {
+    let dir = std::env::var_os("SHARED_DATA")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data"));
+    assert!(dir.is_dir(), "shared data not found at {}", dir.display());
+    dir
+}
+
+fn default_walk(model: &sim::Model) -> Clip {
+    let lib = motion::MotionLibrary::default_walk(Arc::new(model.clone())).expect("default walk");
+    lib.clip(0).clone()
+}
+
+fn deepmimic_walk(model: &sim::Model) -> Clip {
+    let path = data_dir().join("deepmimic/humanoid3d_walk.txt");
+    motion::deepmimic_convert::load(&path, model).expect("DeepMimic walk converts")
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("motion-export-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir.join(name)
+}
+
+/// Largest distance (m) between the read-back joints (Y up → Z up) and the model's FK body
+/// positions, over all frames and bodies; every body must be present by name.
+fn max_error(model: &sim::Model, clip: &Clip, read: &SourceClip) -> f64 {
+    assert_eq!(read.num_frames(), clip.num_frames(), "frame count");
+    let z = read.y_up_to_z_up();
+    let joint_of: Vec<usize> = (1..model.nbody())
+        .map(|b| {
+            z.skeleton
+                .joint_index(&model.bodies[b].name)
+                .unwrap_or_else(|| panic!("body {} missing", model.bodies[b].name))
+        })
+        .collect();
+    let mut data = sim::Data::new(model);
+    let mut worst: f64 = 0.0;
+    for t in 0..clip.num_frames() {
+        data.q.copy_from_slice(clip.frame(t));
+        sim::kinematics::forward_kinematics(model, &mut data);
+        let p = z.global_positions(t);
+        for b in 1..model.nbody() {
+            worst = worst.max((p[joint_of[b - 1]] - data.xpos[b]).length());
+        }
+    }
+    worst
+}
+
+fn glb_round_trip(model: &sim::Model, clip: &Clip) -> f64 {
+    let path = tmp(&format!("{}.glb", clip.name));
+    export::gltf::write_clip(model, clip, &path).expect("glb written");
+    let opts = gltf_reader::GltfOptions {
+        fps: Some(clip.fps),
+        scale: 1.0,
+        ..Default::default()
+    };
+    let m = gltf_reader::load(&path, &opts).expect("glb reads back");
+    max_error(model, clip, &m.clip)
+}
+
+fn bvh_round_trip(model: &sim::Model, clip: &Clip) -> f64 {
+    let path = tmp(&format!("{}.bvh", clip.name));
+    export::bvh::write_clip(model, clip, &path).expect("bvh written");
+    let opts = bvh::BvhOptions {
+        scale: 1.0,
+        skip_tpose: false,
+    };
+    let m = bvh::load(&path, &opts).expect("bvh reads back");
+    assert!((m.clip.animation.fps - clip.fps).abs() < 1e-6 * clip.fps);
+    max_error(model, clip, &m.clip)
+}
+
+#[test]
+fn default_walk_round_trips_through_glb_and_bvh() {
+    let model = model();
+    let clip = default_walk(&model);
+    let (g, b) = (glb_round_trip(&model, &clip), bvh_round_trip(&model, &clip));
+    eprintln!("default walk: glb {g:.3e} m, bvh {b:.3e} m");
+    assert!(g <= TOL, "glb round trip error {g} m");
+    assert!(b <= TOL, "bvh round trip error {b} m");
+}
+
+#[test]
+fn deepmimic_walk_round_trips_through_glb_and_bvh() {
+    let model = model();
+    let clip = deepmimic_walk(&model);
+    let (g, b) = (glb_round_trip(&model, &clip), bvh_round_trip(&model, &clip));
+    eprintln!("DeepMimic walk: glb {g:.3e} m, bvh {b:.3e} m");
+    assert!(g <= TOL, "glb round trip error {g} m");
+    assert!(b <= TOL, "bvh round trip error {b} m");
+}
+
+#[test]
+fn glb_has_the_required_structure() {
+    let model = model();
+    let clip = default_walk(&model);
+    let bytes = export::gltf::to_glb_bytes(&model, &clip).unwrap();
+    assert_eq!(&bytes[0..4], b"glTF");
+    assert_eq!(u32::from_le_bytes(bytes[4..8].try_into().unwrap()), 2);
+    assert_eq!(
+        u32::from_le_bytes(bytes[8..12].try_into().unwrap()) as usize,
+        bytes.len()
+    );
+    let json_len = u32::from_le_bytes(bytes[12..16].try_into().unwrap()) as usize;
+    assert_eq!(json_len % 4, 0);
+    assert_eq!(&bytes[16..20], b"JSON");
+    let doc: serde_json::Value = serde_json::from_slice(&bytes[20..20 + json_len]).unwrap();
+    assert_eq!(doc["asset"]["version"], "2.0");
+    assert_eq!(doc["scenes"].as_array().unwrap().len(), 1);
+    let nodes = doc["nodes"].as_array().unwrap();
+    assert_eq!(nodes.len(), model.nbody() - 1, "one node per body");
+    for (j, node) in nodes.iter().enumerate() {
+        assert_eq!(node["name"], model.bodies[j + 1].name.as_str());
+    }
+    // Hierarchy mirrors the model: node j+1's parent is body parent − 1.
+    for (j, node) in nodes.iter().enumerate() {
+        for c in node["children"].as_array().into_iter().flatten() {
+            let c = c.as_u64().unwrap() as usize;
+            assert_eq!(model.bodies[c + 1].parent, j + 1);
+        }
+    }
+    let anim = &doc["animations"][0];
+    assert_eq!(anim["channels"].as_array().unwrap().len(), 2 * nodes.len());
+    let time = &doc["accessors"][anim["samplers"][0]["input"].as_u64().unwrap() as usize];
+    assert_eq!(time["count"], clip.num_frames());
+    assert!(time["min"].is_array() && time["max"].is_array());
+
+    // The gltf crate (independent parser, with its accessor readers) accepts the file; rotations
+    // are unit and sign-continuous.
+    let g = gltf::Gltf::from_slice(&bytes).expect("gltf crate parses the .glb");
+    let blob = g.blob.clone().expect("BIN chunk");
+    let anim = g.animations().next().unwrap();
+    let mut rotations = 0;
+    for ch in anim.channels() {
+        assert_eq!(
+            ch.sampler().interpolation(),
+            gltf::animation::Interpolation::Linear
+        );
+        let reader = ch.reader(|_| Some(&blob));
+        if let Some(gltf::animation::util::ReadOutputs::Rotations(r)) = reader.read_outputs() {
+            rotations += 1;
+            let q: Vec<[f32; 4]> = r.into_f32().collect();
+            assert_eq!(q.len(), clip.num_frames());
+            for w in q.windows(2) {
+                let dot: f32 = (0..4).map(|k| w[0][k] * w[1][k]).sum();
+                assert!(dot > 0.0, "sign flip between keys");
+            }
+            for v in &q {
+                let n: f32 = v.iter().map(|x| x * x).sum::<f32>().sqrt();
+                assert!((n - 1.0).abs() < 1e-6, "rotation norm {n}");
+            }
+        }
+    }
+    assert_eq!(rotations, nodes.len());
+}
+
+#[test]
+fn bvh_has_the_stated_channels_and_frame_time() {
+    let model = model();
+    let clip = default_walk(&model);
+    let text = export::bvh::to_bvh_string(&model, &clip).unwrap();
+    assert!(text.starts_with("HIERARCHY\nROOT pelvis\n"));
+    assert!(text.contains("CHANNELS 6 Xposition Yposition Zposition Xrotation Zrotation Yrotation"));
+    assert!(text.contains("CHANNELS 3 Xrotation Zrotation Yrotation"));
+    assert!(text.contains("End Site"));
+    assert!(text.contains(&format!("Frames: {}\n", clip.num_frames())));
+    let m = bvh::parse(&text, "walk.bvh", &Default::default()).unwrap();
+    assert!((m.frame_time - 1.0 / clip.fps).abs() < 1e-9);
+    assert_eq!(m.clip.skeleton.len(), model.nbody() - 1);
+}
+
+fn write_npz(path: &Path, shape: Vec<usize>, q: &[f64], fps: Option<f64>) {
+    let fps_v = [fps.unwrap_or(0.0)];
+    let mut arrays = vec![("q", NpyArray::F64 { shape, data: q })];
+    if fps.is_some() {
+        arrays.push((
+            "fps",
+            NpyArray::F64 {
+                shape: vec![],
+                data: &fps_v,
+            },
+        ));
+    }
+    export::npz::write(path, &arrays).unwrap();
+}
+
+fn cli(args: &[&Path]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_export-clip"))
+        .args(args)
+        .output()
+        .expect("export-clip runs")
+}
+
+fn assert_fails_with(out: &std::process::Output, needle: &str) {
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "stderr: {err}");
+    assert_eq!(err.trim_end().lines().count(), 1, "one line: {err}");
+    assert!(err.contains(needle), "{err:?} should mention {needle:?}");
+}
+
+#[test]
+fn export_clip_cli_writes_glb_and_bvh_that_round_trip() {
+    let model = model();
+    let clip = default_walk(&model);
+    let npz = tmp("cli_walk.npz");
+    write_npz(
+        &npz,
+        vec![clip.num_frames(), model.nq],
+        &clip.frames,
+        Some(clip.fps),
+    );
+    let mp = model_path();
+    for ext in ["glb", "bvh"] {
+        let out_path = tmp(&format!("cli_walk.{ext}"));
+        let out = cli(&[&mp, &npz, &out_path]);
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let read = if ext == "glb" {
+            let o = gltf_reader::GltfOptions {
+                fps: Some(clip.fps),
+                ..Default::default()
+            };
+            gltf_reader::load(&out_path, &o).unwrap().clip
+        } else {
+            bvh::load(&out_path, &Default::default()).unwrap().clip
+        };
+        let e = max_error(&model, &clip, &read);
+        assert!(e <= TOL, "{ext} via CLI: {e} m");
+    }
+}
+
+#[test]
+fn export_clip_cli_rejects_malformed_input_with_one_line() {
+    let model = model();
+    let mp = model_path();
+    let out_glb = tmp("bad.glb");
+    // Missing input file.
+    let missing = tmp("does_not_exist.npz");
+    assert_fails_with(&cli(&[&mp, &missing, &out_glb]), "does_not_exist.npz");
+    // An .npz without q.
+    let no_q = tmp("no_q.npz");
+    export::npz::write(
+        &no_q,
+        &[(
+            "fps",
+            NpyArray::F64 {
+                shape: vec![],
+                data: &[30.0],
+            },
+        )],
+    )
+    .unwrap();
+    assert_fails_with(&cli(&[&mp, &no_q, &out_glb]), "no array \"q\"");
+    // Wrong nq for the model.
+    let wrong = tmp("wrong_nq.npz");
+    let nq = model.nq + 1;
+    write_npz(&wrong, vec![2, nq], &vec![0.0; 2 * nq], Some(30.0));
+    assert_fails_with(&cli(&[&mp, &wrong, &out_glb]), "the model needs");
+    // No fps.
+    let no_fps = tmp("no_fps.npz");
+    write_npz(&no_fps, vec![1, model.nq], &vec![0.0; model.nq], None);
+    assert_fails_with(&cli(&[&mp, &no_fps, &out_glb]), "fps");
+    // Not a zip file.
+    let text = tmp("text.npz");
+    std::fs::write(&text, "hello").unwrap();
+    assert_fails_with(&cli(&[&mp, &text, &out_glb]), "not an .npz");
+    // Unknown output extension, wrong argument count, missing model.
+    assert_fails_with(&cli(&[&mp, &wrong, &tmp("x.fbx")]), ".glb or .bvh");
+    assert_fails_with(&cli(&[&mp]), "expected 3 arguments");
+    assert_fails_with(&cli(&[&tmp("nope.xml"), &wrong, &out_glb]), "nope.xml");
+}
