@@ -26,6 +26,7 @@ import json
 import os
 import platform
 import queue
+import re
 import subprocess
 import sys
 import time
@@ -40,6 +41,17 @@ from test_server_support import Server, pb, tensor, to_numpy  # noqa: E402
 
 OUR_DT = 1.0 / 30.0
 HUMANOID_V5_DT = 5 * 0.003
+
+
+def server_step_ms(server: Server, sid: str, first: int, last: int) -> float:
+    """Total time (ms) the server spent inside Step for steps first..last of session `sid`:
+    decoding the actions, the physics and building the response tensors (its debug log)."""
+    pat = re.compile(rf"session={re.escape(sid)} envs=\d+ step=(\d+) physics_ms=([0-9.]+)")
+    total = 0.0
+    for m in pat.finditer(server.log()):
+        if first <= int(m.group(1)) <= last:
+            total += float(m.group(2))
+    return total
 
 
 def grpc_rate(server: Server, n: int, seconds: float, streaming: bool) -> dict:
@@ -94,7 +106,17 @@ def grpc_rate(server: Server, n: int, seconds: float, streaming: bool) -> dict:
             steps += 1
         wall = time.perf_counter() - start
     stub.CloseSession(pb.CloseSessionRequest(session_id=sid), timeout=60)
-    return {"envs": n, "steps": steps, "wall_s": wall, "env_steps_per_s": steps * n / wall}
+    time.sleep(0.2)  # let the log reach the file
+    inside = server_step_ms(server, sid, 3, 2 + steps) / 1e3
+    return {
+        "envs": n,
+        "steps": steps,
+        "wall_s": wall,
+        "env_steps_per_s": steps * n / wall,
+        # The same steps, timed inside the server: overhead of everything outside Step.
+        "server_s": inside,
+        "overhead_same_steps": 1.0 - inside / wall if inside > 0 else float("nan"),
+    }
 
 
 def in_process(binary: Path, envs: list[int], seconds: float, threads: int) -> dict[int, dict]:
@@ -187,7 +209,7 @@ def main() -> int:
     # round, and each reports its median, so that a change in the machine's load during the run
     # hits all three alike.
     runs: dict = {"in_process": {}, "grpc_stream": {}, "grpc_unary": {}}
-    with Server(threads=args.threads) as srv:
+    with Server("--log-level", "debug", threads=args.threads) as srv:
         for _ in range(args.rounds):
             for n in envs:
                 row = in_process(bench_bin, [n], args.seconds, args.threads)[n]
@@ -200,6 +222,9 @@ def main() -> int:
                 "envs": n,
                 "env_steps_per_s": float(np.median([r["env_steps_per_s"] for r in rows])),
                 "all": [r["env_steps_per_s"] for r in rows],
+                "overhead_same_steps": float(
+                    np.median([r.get("overhead_same_steps", np.nan) for r in rows])
+                ),
             }
             for n, rows in per_n.items()
         }
@@ -221,8 +246,9 @@ def markdown(r: dict, envs: list[int]) -> str:
         f"{r['load_before']:.1f} before, {r['load_after']:.1f} after.",
         "",
         "| envs | gRPC stream steps/s | gRPC unary steps/s | in-process steps/s | "
-        "overhead (stream) | sim s / wall s (stream) |",
-        "|---:|---:|---:|---:|---:|---:|",
+        "overhead 1 - stream / in-process | overhead, same steps timed in the server | "
+        "sim s / wall s (stream) |",
+        "|---:|---:|---:|---:|---:|---:|---:|",
     ]
     best = 0.0
     for n in envs:
@@ -230,9 +256,10 @@ def markdown(r: dict, envs: list[int]) -> str:
         u = r["grpc_unary"][n]["env_steps_per_s"]
         p = r["in_process"][n]["env_steps_per_s"]
         best = max(best, s * OUR_DT)
+        same = r["grpc_stream"][n]["overhead_same_steps"]
         lines.append(
             f"| {n} | {s:,.0f} | {u:,.0f} | {p:,.0f} | {100 * (1 - s / p):.1f}% | "
-            f"{s * OUR_DT:,.1f} |"
+            f"{100 * same:.1f}% | {s * OUR_DT:,.1f} |"
         )
     g = r.get("gymnasium", {})
     e = r.get("envpool", {})
