@@ -52,11 +52,10 @@ fn cmu_walks_meet_the_targets_on_both_amp_humanoids() {
             assert_eq!(rep.flips, 0, "flips {what}");
             // Continuity: at 120 Hz no hinge moves more than 1 rad between frames.
             assert!(rep.max_hinge_step_rad < 1.0, "continuity {what}");
-            // Not yet at the targets (penetration ≤ 1 cm, skating ≤ 5 cm/s) on every clip:
-            // these bounds pin the measured state (02_01: 0.8 cm, 7.3 cm/s; 07_05: 4.3 cm,
-            // 3.9–4.6 cm/s) so that regressions show.
-            assert!(rep.max_penetration_m <= 0.05, "penetration {what}");
-            assert!(rep.foot_skate_m_per_s <= 0.08, "skating {what}");
+            // Penetration ≤ 1 cm and foot skating ≤ 5 cm/s (issue 4 §2). Measured: 02_01 0.0 cm,
+            // 3.0–3.1 cm/s; 07_05 0.0 cm, 1.5 cm/s on both humanoids.
+            assert!(rep.max_penetration_m <= 0.01, "penetration {what}");
+            assert!(rep.foot_skate_m_per_s <= 0.05, "skating {what}");
             assert!(r.clip.frames.iter().all(|v| v.is_finite()), "{what}");
         }
     }

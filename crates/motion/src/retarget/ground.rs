@@ -86,6 +86,33 @@ pub fn ground_offsets(lowest: &[f64], fps: f64) -> Vec<f64> {
         .collect()
 }
 
+/// Half-width of the penetration-lift window (s), see [`lift_offsets`].
+pub const LIFT_WINDOW_S: f64 = 0.1;
+
+/// The upward offset `l(t) ≥ 0` (m) of every frame from the per-frame penetration depths
+/// `need(t) = max(0, −min_k z_k(t))` of the feet points (m) at `fps`: a running maximum over
+/// ±[`LIFT_WINDOW_S`], then a moving average over the same half-width:
+///   m(s) = max_{|u−s|≤w} need(u),   l(t) = mean_{|s−t|≤w} m(s).
+/// Every `s` in the average has `t` in its window, so `m(s) ≥ need(t)` and `l(t) ≥ need(t)`:
+/// no frame penetrates, and the lift ramps in and out smoothly over about 2w instead of jumping.
+pub fn lift_offsets(need: &[f64], fps: f64) -> Vec<f64> {
+    let n = need.len();
+    let w = ((LIFT_WINDOW_S * fps).round() as usize).max(1);
+    let win = |t: usize| (t.saturating_sub(w), (t + w + 1).min(n));
+    let runmax: Vec<f64> = (0..n)
+        .map(|t| {
+            let (a, b) = win(t);
+            need[a..b].iter().fold(0.0_f64, |m, &v| m.max(v))
+        })
+        .collect();
+    (0..n)
+        .map(|t| {
+            let (a, b) = win(t);
+            runmax[a..b].iter().sum::<f64>() / (b - a) as f64
+        })
+        .collect()
+}
+
 /// Pinning state of one foot.
 #[derive(Debug, Clone, Default)]
 pub struct Pin {

@@ -14,8 +14,9 @@
 //! 4. **IK refinement** ([`ik`]): a few Levenberg–Marquardt iterations on the keypoints
 //!    (pelvis, head, elbows, hands, knees, feet; body origins against the scaled source
 //!    joints) plus the feet orientations, inside the joint limits.
-//! 5. **Ground alignment and foot pinning** ([`ground`]): one vertical offset per clip, then
-//!    feet in contact held in place by a second IK pass.
+//! 5. **Ground alignment and foot pinning** ([`ground`]): a smoothly varying vertical offset,
+//!    then feet in contact held in place by [`PIN_PASSES`] leg-only IK passes, then a smooth
+//!    per-frame lift ([`ground::lift_offsets`]) wherever a foot point would still be below z = 0.
 //! 6. **Velocities** by the motion library's one scheme (central differences, SO(3) log for
 //!    the root, angular velocity in the body frame; [`crate::library`]).
 //! 7. **Report** ([`report`]), measured with our forward kinematics on the target.
@@ -112,6 +113,10 @@ pub struct Retargeted {
 
 /// Weight of the feet orientation targets in the IK (m per rad).
 const FOOT_ORIENT_WEIGHT: f64 = 0.3;
+
+/// Passes of the foot-pinning IK: each pass pins the feet of the previous pass's result, so the
+/// part of the correction one pass's IK could not reach is taken up by the next.
+pub const PIN_PASSES: usize = 5;
 
 /// The keypoint roles, in report order.
 pub fn keypoint_roles() -> Vec<Canonical> {
@@ -294,7 +299,7 @@ pub fn retarget(
 
     // Foot pinning: a second IK pass with the feet held where they touched down.
     if options.pin_feet {
-        let mut pins = vec![ground::Pin::default(); feet.len()];
+        let mut pins = Vec::new();
         // Only the legs move in this pass: every dof that does not move a foot is frozen.
         let frozen: Vec<bool> = (0..model.nv)
             .map(|d| {
@@ -306,7 +311,12 @@ pub fn retarget(
                 !on_leg || model.dof_body[d] == 1
             })
             .collect();
-        for t in 0..frames.len() {
+        for t in 0..frames.len() * PIN_PASSES {
+            // Each pass starts with fresh pins at frame 0 and corrects what the last one missed.
+            let t = t % frames.len();
+            if t == 0 {
+                pins = vec![ground::Pin::default(); feet.len()];
+            }
             data.q.copy_from_slice(&frames[t]);
             sim::kinematics::forward_kinematics(model, &mut data);
             let mut moved = false;
@@ -358,8 +368,35 @@ pub fn retarget(
         }
     }
 
-    // 6. Velocities, 7. report.
+    // 5b. Penetration lift: a smooth upward offset wherever a frame would still put a foot
+    // point below the floor (after pinning), applied to the root and the reference alike.
     let fps = src.animation.fps;
+    let need: Vec<f64> = frames
+        .iter()
+        .map(|q| {
+            data.q.copy_from_slice(q);
+            sim::kinematics::forward_kinematics(model, &mut data);
+            let mut lo = f64::INFINITY;
+            for &b in &feet {
+                ground::foot_points(model, &data, b, &mut pts);
+                lo = pts.iter().fold(lo, |m, p| m.min(p.z));
+            }
+            if lo.is_finite() {
+                (-lo).max(0.0)
+            } else {
+                0.0
+            }
+        })
+        .collect();
+    let lift = ground::lift_offsets(&need, fps);
+    for ((q, kp), l) in frames.iter_mut().zip(reference.iter_mut()).zip(&lift) {
+        q[2] += l;
+        for p in kp.iter_mut() {
+            p.z += l;
+        }
+    }
+
+    // 6. Velocities, 7. report.
     let clip = Clip {
         name: name.to_string(),
         fps,
@@ -380,7 +417,8 @@ pub fn retarget(
         },
     );
     report.scale = scale;
-    report.ground_offset_m = dz.iter().sum::<f64>() / dz.len().max(1) as f64;
+    report.ground_offset_m =
+        dz.iter().zip(&lift).map(|(d, l)| d + l).sum::<f64>() / dz.len().max(1) as f64;
     report.correspondence = (1..model.bodies.len())
         .filter_map(|b| {
             corr.source[b].map(|j| {
