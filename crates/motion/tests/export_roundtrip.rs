@@ -132,8 +132,19 @@ fn glb_has_the_required_structure() {
     let doc: serde_json::Value = serde_json::from_slice(&bytes[20..20 + json_len]).unwrap();
     assert_eq!(doc["asset"]["version"], "2.0");
     assert_eq!(doc["scenes"].as_array().unwrap().len(), 1);
-    let nodes = doc["nodes"].as_array().unwrap();
-    assert_eq!(nodes.len(), model.nbody() - 1, "one node per body");
+    let all_nodes = doc["nodes"].as_array().unwrap();
+    assert_eq!(
+        all_nodes.len(),
+        model.nbody(),
+        "one node per body, plus the mesh node"
+    );
+    let (nodes, mesh_node) = all_nodes.split_at(model.nbody() - 1);
+    assert_eq!(mesh_node[0]["mesh"], 0);
+    assert_eq!(mesh_node[0]["skin"], 0);
+    assert_eq!(
+        doc["scenes"][0]["nodes"],
+        serde_json::json!([0, model.nbody() - 1])
+    );
     for (j, node) in nodes.iter().enumerate() {
         assert_eq!(node["name"], model.bodies[j + 1].name.as_str());
     }
@@ -177,6 +188,41 @@ fn glb_has_the_required_structure() {
         }
     }
     assert_eq!(rotations, nodes.len());
+    // The bone mesh: indexed triangles, every vertex bound to a skeleton joint.
+    let mesh = g.meshes().next().expect("bone mesh");
+    let prim = mesh.primitives().next().unwrap();
+    let reader = prim.reader(|_| Some(&blob));
+    let npos = reader.read_positions().unwrap().count();
+    assert!(npos >= 8 * (model.nbody() - 2), "{npos} vertices");
+    let joints: Vec<[u16; 4]> = reader.read_joints(0).unwrap().into_u16().collect();
+    assert_eq!(joints.len(), npos);
+    assert!(joints.iter().all(|j| (j[0] as usize) < nodes.len()));
+    let idx: Vec<u32> = reader.read_indices().unwrap().into_u32().collect();
+    assert_eq!(idx.len() % 3, 0);
+    assert!(idx.iter().all(|&i| (i as usize) < npos));
+    // Triangles wind counter-clockwise seen from outside: each normal points away from the
+    // centre of its box (8 vertices per box, 36 indices per box).
+    let pos: Vec<[f32; 3]> = prim
+        .reader(|_| Some(&blob))
+        .read_positions()
+        .unwrap()
+        .collect();
+    for (b, tris) in idx.chunks(36).enumerate() {
+        let c = (0..3).map(|k| (0..8).map(|v| pos[8 * b + v][k]).sum::<f32>() / 8.0);
+        let c: Vec<f32> = c.collect();
+        for t in tris.chunks(3) {
+            let [p0, p1, p2] = [0, 1, 2].map(|i| pos[t[i] as usize]);
+            let e1 = [p1[0] - p0[0], p1[1] - p0[1], p1[2] - p0[2]];
+            let e2 = [p2[0] - p0[0], p2[1] - p0[1], p2[2] - p0[2]];
+            let nrm = [
+                e1[1] * e2[2] - e1[2] * e2[1],
+                e1[2] * e2[0] - e1[0] * e2[2],
+                e1[0] * e2[1] - e1[1] * e2[0],
+            ];
+            let out: f32 = (0..3).map(|k| nrm[k] * (p0[k] - c[k])).sum();
+            assert!(out > 0.0, "box {b}: inward-facing triangle {t:?}");
+        }
+    }
 }
 
 #[test]

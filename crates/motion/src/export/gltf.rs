@@ -4,10 +4,12 @@
 //! * One node per model body (the world excluded; a synthetic `world` root node only when several
 //!   bodies hang from the world), children mirroring `Model.bodies` parents, named after the
 //!   bodies. Each node's rest TRS is the body's local frame at the clip's first frame.
-//! * One skin whose joints are all the nodes (inverse bind matrices = inverse world transforms at
-//!   the first frame), so skin-based importers (Blender's armature import, this crate's
-//!   [`crate::readers::gltf`]) see the hierarchy as a skeleton. No mesh: a node hierarchy
-//!   animates in Blender and three.js as it is.
+//! * One skin whose joints are all the body nodes (inverse bind matrices = inverse world
+//!   transforms at the first frame), so skin-based importers (Blender's armature import, this
+//!   crate's [`crate::readers::gltf`]) see the hierarchy as a skeleton, and one skinned mesh
+//!   (node `bones`, a scene root beside the skeleton) with a thin box (half width
+//!   [`BONE_HALF_WIDTH`]) along every bone, each bound rigidly to its parent joint, so that the
+//!   motion is visible in Blender and three.js.
 //! * One animation: per node a `rotation` channel (VEC4 float, x y z w, unit length, sign chosen
 //!   continuous from frame to frame: `q_k ← −q_k` when `q_k · q_{k−1} < 0`) and a `translation`
 //!   channel (VEC3 float, metres), LINEAR samplers sharing one time accessor (`t_k = k / fps`
@@ -97,7 +99,44 @@ pub fn to_glb_bytes(model: &Model, clip: &Clip) -> Result<Vec<u8>, ExportError> 
     };
     let ibm_acc = bin.accessor(&ibm, "MAT4", None);
 
-    let nodes: Vec<Value> = (0..n)
+    // A skinned box per bone, so that the animation is visible in a viewer.
+    let com: Vec<glam::DVec3> = tree
+        .bodies
+        .iter()
+        .map(|b| {
+            b.map_or(glam::DVec3::ZERO, |b| {
+                crate::axes::z_up_to_y_up_vec(model.bodies[b].com)
+            })
+        })
+        .collect();
+    let (bpos, bjoints, bidx) = bone_boxes(&world0, &children, &com);
+    let mesh = (!bidx.is_empty() && n <= u16::MAX as usize).then(|| {
+        let (mut lo, mut hi) = ([f32::INFINITY; 3], [f32::NEG_INFINITY; 3]);
+        for p in bpos.chunks_exact(3) {
+            for k in 0..3 {
+                lo[k] = lo[k].min(p[k]);
+                hi[k] = hi[k].max(p[k]);
+            }
+        }
+        let position = bin.accessor(&bpos, "VEC3", Some((lo.to_vec(), hi.to_vec())));
+        let position = bin.set_target(position, 34962);
+        let jb: Vec<u8> = bjoints.iter().flat_map(|v| v.to_le_bytes()).collect();
+        let joints = bin.raw(&jb, 5123, bjoints.len(), "VEC4", None);
+        let joints = bin.set_target(joints, 34962);
+        let w: Vec<f32> = (0..bpos.len() / 3)
+            .flat_map(|_| [1.0, 0.0, 0.0, 0.0])
+            .collect();
+        let weights = bin.accessor(&w, "VEC4", None);
+        let weights = bin.set_target(weights, 34962);
+        let ib: Vec<u8> = bidx.iter().flat_map(|v| v.to_le_bytes()).collect();
+        let indices = bin.raw(&ib, 5125, bidx.len(), "SCALAR", None);
+        let indices = bin.set_target(indices, 34963);
+        json!({"name": "bones", "primitives": [{
+            "attributes": {"POSITION": position, "JOINTS_0": joints, "WEIGHTS_0": weights},
+            "indices": indices, "material": 0, "mode": 4}]})
+    });
+
+    let mut nodes: Vec<Value> = (0..n)
         .map(|j| {
             let (t, r) = tree.frames[0][j];
             let r = r.normalize();
@@ -112,10 +151,15 @@ pub fn to_glb_bytes(model: &Model, clip: &Clip) -> Result<Vec<u8>, ExportError> 
             node
         })
         .collect();
-    let doc = json!({
+    let mut scene_nodes = vec![0];
+    if mesh.is_some() {
+        scene_nodes.push(n);
+        nodes.push(json!({"name": "bones", "mesh": 0, "skin": 0}));
+    }
+    let mut doc = json!({
         "asset": {"version": "2.0", "generator": "amp motion export (crates/motion)"},
         "scene": 0,
-        "scenes": [{"name": clip.name, "nodes": [0]}],
+        "scenes": [{"name": clip.name, "nodes": scene_nodes}],
         "nodes": nodes,
         "skins": [{"name": "skeleton", "joints": (0..n).collect::<Vec<_>>(),
                    "skeleton": 0, "inverseBindMatrices": ibm_acc}],
@@ -124,6 +168,11 @@ pub fn to_glb_bytes(model: &Model, clip: &Clip) -> Result<Vec<u8>, ExportError> 
         "bufferViews": bin.views,
         "accessors": bin.accessors,
     });
+    if let Some(mesh) = mesh {
+        doc["meshes"] = json!([mesh]);
+        doc["materials"] = json!([{"name": "bone", "pbrMetallicRoughness": {
+            "baseColorFactor": [0.8, 0.8, 0.8, 1.0], "metallicFactor": 0.0, "roughnessFactor": 0.8}}]);
+    }
     let json = serde_json::to_vec(&doc).map_err(|e| ExportError::Clip(e.to_string()))?;
     if json.len() + bin.data.len() + 32 > u32::MAX as usize {
         return Err(ExportError::Clip(format!(
@@ -143,11 +192,25 @@ struct Bin {
 }
 
 impl Bin {
-    /// Appends `values` (f32, little-endian, 4-byte aligned) as one accessor of `kind`; returns
-    /// its index. `bounds` = (min, max) per component, when given.
+    /// Appends `values` (f32, little-endian) as one accessor of `kind`; returns its index.
+    /// `bounds` = (min, max) per component, when given.
     fn accessor(
         &mut self,
         values: &[f32],
+        kind: &str,
+        bounds: Option<(Vec<f32>, Vec<f32>)>,
+    ) -> usize {
+        let bytes: Vec<u8> = values.iter().flat_map(|v| v.to_le_bytes()).collect();
+        self.raw(&bytes, 5126, values.len(), kind, bounds)
+    }
+
+    /// Appends `bytes` (`scalars` values of component type `component`: 5126 f32, 5125 u32,
+    /// 5123 u16) as one accessor of `kind`, padded to 4 bytes; returns its index.
+    fn raw(
+        &mut self,
+        bytes: &[u8],
+        component: u32,
+        scalars: usize,
         kind: &str,
         bounds: Option<(Vec<f32>, Vec<f32>)>,
     ) -> usize {
@@ -158,15 +221,17 @@ impl Bin {
             _ => 16,
         };
         let offset = self.data.len();
-        self.data
-            .extend(values.iter().flat_map(|v| v.to_le_bytes()));
+        self.data.extend_from_slice(bytes);
+        while self.data.len() % 4 != 0 {
+            self.data.push(0);
+        }
         self.views.push(json!({
-            "buffer": 0, "byteOffset": offset, "byteLength": values.len() * 4
+            "buffer": 0, "byteOffset": offset, "byteLength": bytes.len()
         }));
         let mut acc = json!({
             "bufferView": self.views.len() - 1,
-            "componentType": 5126,
-            "count": values.len() / comps,
+            "componentType": component,
+            "count": scalars / comps,
             "type": kind,
         });
         if let Some((min, max)) = bounds {
@@ -176,6 +241,62 @@ impl Bin {
         self.accessors.push(acc);
         self.accessors.len() - 1
     }
+}
+
+impl Bin {
+    /// Marks the buffer view of `accessor` as vertex data (34962, ARRAY_BUFFER) or index data
+    /// (34963, ELEMENT_ARRAY_BUFFER).
+    fn set_target(&mut self, accessor: usize, target: u32) -> usize {
+        if let Some(view) = self.accessors[accessor]["bufferView"].as_u64() {
+            self.views[view as usize]["target"] = json!(target);
+        }
+        accessor
+    }
+}
+
+/// Half width of the boxes that show the bones (m).
+pub const BONE_HALF_WIDTH: f64 = 0.02;
+
+/// A box of half width [`BONE_HALF_WIDTH`] around every bone of the first frame's pose (Y up,
+/// metres): joint → each child joint, and leaf joint → its centre of mass (`com_y_up`, in the
+/// joint's frame; skipped when under 1 mm). Every vertex is bound with weight 1 to the bone's
+/// parent joint. Returns positions (xyz), joint indices (4 per vertex) and triangle indices,
+/// counter-clockwise seen from outside.
+fn bone_boxes(
+    world0: &[(glam::DVec3, DQuat)],
+    children: &[Vec<usize>],
+    com_y_up: &[glam::DVec3],
+) -> (Vec<f32>, Vec<u16>, Vec<u32>) {
+    let (mut pos, mut joints, mut idx) = (Vec::new(), Vec::new(), Vec::new());
+    for (j, &(a, r)) in world0.iter().enumerate() {
+        let mut ends: Vec<glam::DVec3> = children[j].iter().map(|&c| world0[c].0).collect();
+        if ends.is_empty() && com_y_up[j].length() > 1e-3 {
+            ends.push(a + r * com_y_up[j]);
+        }
+        for b in ends {
+            let Some(d) = (b - a).try_normalize() else {
+                continue;
+            };
+            // (u, v, d) right-handed: u ⟂ d, v = d × u.
+            let u = d.any_orthonormal_vector() * BONE_HALF_WIDTH;
+            let v = d.cross(u);
+            let base = (pos.len() / 3) as u32;
+            for end in [a, b] {
+                for c in [-u - v, u - v, u + v, -u + v] {
+                    let p = end + c;
+                    pos.extend([p.x as f32, p.y as f32, p.z as f32]);
+                    joints.extend([j as u16, 0, 0, 0]);
+                }
+            }
+            // Cap at a (normal −d), cap at b (normal +d), then the four sides.
+            idx.extend([0, 2, 1, 0, 3, 2, 4, 5, 6, 4, 6, 7].map(|k| base + k));
+            for i in 0..4u32 {
+                let i1 = (i + 1) % 4;
+                idx.extend([i, i1, 4 + i1, i, 4 + i1, 4 + i].map(|k| base + k));
+            }
+        }
+    }
+    (pos, joints, idx)
 }
 
 /// A GLB container: the 12-byte header (`glTF`, version 2, total length), the JSON chunk padded
