@@ -343,3 +343,102 @@ fn export_clip_cli_rejects_malformed_input_with_one_line() {
     assert_fails_with(&cli(&[&mp]), "expected 3 arguments");
     assert_fails_with(&cli(&[&tmp("nope.xml"), &wrong, &out_glb]), "nope.xml");
 }
+
+/// A clip of `frames` random poses on `model`: free joints at random positions (±1 m, z 0.5–1.5
+/// m) with random unit quaternions, hinges uniform in [−π, π], slides in ±0.1 m.
+fn random_clip(model: &sim::Model, frames: usize, seed: u64) -> Clip {
+    use rand::{Rng, SeedableRng};
+    use sim::model::JointKind;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let mut q = Vec::with_capacity(frames * model.nq);
+    for _ in 0..frames {
+        let mut f = vec![0.0; model.nq];
+        for j in &model.joints {
+            let a = j.qpos_adr;
+            match j.kind {
+                JointKind::Free => {
+                    f[a] = rng.random_range(-1.0..1.0);
+                    f[a + 1] = rng.random_range(-1.0..1.0);
+                    f[a + 2] = rng.random_range(0.5..1.5);
+                    let r = glam::DQuat::from_xyzw(
+                        rng.random_range(-1.0..1.0),
+                        rng.random_range(-1.0..1.0),
+                        rng.random_range(-1.0..1.0),
+                        rng.random_range(-1.0..1.0),
+                    )
+                    .normalize();
+                    f[a + 3..a + 7].copy_from_slice(&[r.w, r.x, r.y, r.z]);
+                }
+                JointKind::Ball => {
+                    let r = glam::DQuat::from_xyzw(
+                        rng.random_range(-1.0..1.0),
+                        rng.random_range(-1.0..1.0),
+                        rng.random_range(-1.0..1.0),
+                        rng.random_range(-1.0..1.0),
+                    )
+                    .normalize();
+                    f[a..a + 4].copy_from_slice(&[r.w, r.x, r.y, r.z]);
+                }
+                JointKind::Hinge => {
+                    f[a] = rng.random_range(-std::f64::consts::PI..std::f64::consts::PI)
+                }
+                JointKind::Slide => f[a] = rng.random_range(-0.1..0.1),
+            }
+        }
+        q.extend(f);
+    }
+    Clip {
+        name: format!("random_{}", model.name),
+        fps: 60.0,
+        nq: model.nq,
+        nv: model.nv,
+        frames: q,
+        looping: false,
+    }
+}
+
+#[test]
+fn random_poses_round_trip_on_other_humanoids() {
+    // Other rigs: MimicKit's and ProtoMotions' AMP humanoids and MuJoCo's humanoid (joints
+    // away from the body origins, so BVH needs position channels on those joints).
+    for rel in [
+        "mjcf/amp_humanoid_mimickit.xml",
+        "mjcf/amp_humanoid_protomotions.xml",
+        "mjcf/mujoco_humanoid.xml",
+    ] {
+        let model = sim::mjcf::load_file(data_dir().join(rel)).expect("model loads");
+        let clip = random_clip(&model, 20, 7);
+        let (g, b) = (glb_round_trip(&model, &clip), bvh_round_trip(&model, &clip));
+        eprintln!("{rel}: glb {g:.3e} m, bvh {b:.3e} m");
+        assert!(g <= TOL, "{rel}: glb round trip error {g} m");
+        assert!(b <= TOL, "{rel}: bvh round trip error {b} m");
+    }
+}
+
+#[test]
+fn several_bodies_on_the_world_get_a_synthetic_root() {
+    let xml = r#"<mujoco model="two">
+      <worldbody>
+        <body name="a" pos="0 0 1"><freejoint/><geom type="sphere" size="0.1"/>
+          <body name="a2" pos="0.3 0 0" quat="0.9238795 0 0.3826834 0">
+            <joint name="h" type="hinge" axis="0 1 0" pos="0 0 0.05"/>
+            <geom type="capsule" fromto="0 0 0 0.2 0 0" size="0.03"/>
+          </body>
+        </body>
+        <body name="b" pos="1 1 0.5"><joint type="slide" axis="1 0 0"/><geom type="box" size="0.1 0.1 0.1"/></body>
+      </worldbody>
+    </mujoco>"#;
+    let model = sim::mjcf::load_str(xml, "two.xml", None).expect("test model loads");
+    let clip = random_clip(&model, 10, 3);
+    let (g, b) = (glb_round_trip(&model, &clip), bvh_round_trip(&model, &clip));
+    assert!(g <= TOL && b <= TOL, "glb {g} m, bvh {b} m");
+    let text = export::bvh::to_bvh_string(&model, &clip).unwrap();
+    assert!(
+        text.starts_with("HIERARCHY\nROOT world\n"),
+        "{}",
+        &text[..40]
+    );
+    // Position channels on the root and on every joint whose translation varies: the free body,
+    // the hinge away from its body origin and the slide.
+    assert_eq!(text.matches("CHANNELS 6").count(), 4, "{text}");
+}
