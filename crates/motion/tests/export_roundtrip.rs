@@ -442,3 +442,50 @@ fn several_bodies_on_the_world_get_a_synthetic_root() {
     // the hinge away from its body origin and the slide.
     assert_eq!(text.matches("CHANNELS 6").count(), 4, "{text}");
 }
+
+/// `.npy` v1.0 bytes for raw little-endian `data` of dtype `descr` and shape literal `shape`.
+fn npy(descr: &str, shape: &str, data: &[u8]) -> Vec<u8> {
+    let mut h = format!("{{'descr': '{descr}', 'fortran_order': False, 'shape': {shape}, }}");
+    while (10 + h.len() + 1) % 64 != 0 {
+        h.push(' ');
+    }
+    h.push('\n');
+    let mut out = b"\x93NUMPY\x01\x00".to_vec();
+    out.extend((h.len() as u16).to_le_bytes());
+    out.extend(h.as_bytes());
+    out.extend(data);
+    out
+}
+
+#[test]
+fn npz_from_numpy_with_float32_q_and_integer_fps_exports() {
+    use std::io::Write;
+    // As `numpy.savez(path, q=q.astype(np.float32), fps=30)` writes it: q <f4, fps <i8 scalar.
+    let model = model();
+    let clip = default_walk(&model);
+    let t = clip.num_frames();
+    let q32: Vec<u8> = clip
+        .frames
+        .iter()
+        .flat_map(|&v| (v as f32).to_le_bytes())
+        .collect();
+    let path = tmp("numpy_style.npz");
+    let mut zip = zip::ZipWriter::new(std::fs::File::create(&path).unwrap());
+    let opts =
+        zip::write::SimpleFileOptions::default().compression_method(zip::CompressionMethod::Stored);
+    zip.start_file("q.npy", opts).unwrap();
+    zip.write_all(&npy("<f4", &format!("({t}, {})", model.nq), &q32))
+        .unwrap();
+    zip.start_file("fps.npy", opts).unwrap();
+    zip.write_all(&npy("<i8", "()", &(clip.fps.round() as i64).to_le_bytes()))
+        .unwrap();
+    zip.finish().unwrap();
+    let read = export::npz::read_clip(&path, &model).expect("numpy-style npz reads");
+    assert_eq!(read.fps, clip.fps.round());
+    assert_eq!(read.num_frames(), t);
+    let out = tmp("numpy_style.bvh");
+    let r = cli(&[&model_path(), &path, &out]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let back = bvh::load(&out, &Default::default()).unwrap();
+    assert_eq!(back.clip.num_frames(), t);
+}

@@ -84,14 +84,14 @@ pub fn write(path: &Path, arrays: &[(&str, NpyArray)]) -> Result<(), ExportError
     Ok(())
 }
 
-/// An f64 array read from an `.npz` (`<f8` or `<f4`, C order).
+/// An array read from an `.npz` as f64 (`<f8`, `<f4`, `<i8`, `<i4`, `<u8`, `<u4`; C order).
 #[derive(Debug, Clone, PartialEq)]
 pub struct F64Array {
     pub shape: Vec<usize>,
     pub data: Vec<f64>,
 }
 
-/// Reads array `name` (without `.npy`) from an `.npz` as f64.
+/// Reads array `name` (without `.npy`) from an `.npz` as f64 (integers converted).
 pub fn read_f64(path: &Path, name: &str) -> Result<F64Array, ExportError> {
     let file = std::fs::File::open(path).map_err(|e| ExportError::file(path, e))?;
     let mut zip = zip::ZipArchive::new(file)
@@ -124,15 +124,20 @@ fn parse_npy_f64(b: &[u8]) -> Result<F64Array, String> {
         Some(header[i..].trim_start())
     };
     let descr = field("descr").ok_or("no descr")?;
-    let width = if descr.starts_with("'<f8'") {
-        8
-    } else if descr.starts_with("'<f4'") {
-        4
-    } else {
-        return Err(format!(
-            "dtype {} is not <f8 or <f4",
-            descr.split(',').next().unwrap_or("")
-        ));
+    // Floats, and integers (numpy.savez(fps=30) stores an int64), little-endian or 1 byte.
+    let (kind, width) = match descr.get(..5).unwrap_or("") {
+        "'<f8'" => ('f', 8),
+        "'<f4'" => ('f', 4),
+        "'<i8'" => ('i', 8),
+        "'<i4'" => ('i', 4),
+        "'<u8'" => ('u', 8),
+        "'<u4'" => ('u', 4),
+        _ => {
+            return Err(format!(
+                "dtype {} is not <f8, <f4, <i8, <i4, <u8 or <u4",
+                descr.split(',').next().unwrap_or("")
+            ))
+        }
     };
     if field("fortran_order").is_some_and(|f| f.starts_with("True")) {
         return Err("Fortran order is not supported".into());
@@ -160,10 +165,15 @@ fn parse_npy_f64(b: &[u8]) -> Result<F64Array, String> {
     let values = (0..n)
         .map(|i| {
             let c = &data[i * width..(i + 1) * width];
-            if width == 8 {
-                f64::from_le_bytes(c.try_into().unwrap_or([0; 8]))
-            } else {
-                f32::from_le_bytes(c.try_into().unwrap_or([0; 4])) as f64
+            let b8 = || c.try_into().unwrap_or([0; 8]);
+            let b4 = || c.try_into().unwrap_or([0; 4]);
+            match (kind, width) {
+                ('f', 8) => f64::from_le_bytes(b8()),
+                ('f', _) => f32::from_le_bytes(b4()) as f64,
+                ('i', 8) => i64::from_le_bytes(b8()) as f64,
+                ('i', _) => i32::from_le_bytes(b4()) as f64,
+                (_, 8) => u64::from_le_bytes(b8()) as f64,
+                _ => u32::from_le_bytes(b4()) as f64,
             }
         })
         .collect();
