@@ -332,3 +332,12 @@ def test_extreme_but_finite_values_do_not_bring_the_server_down(server):
         assert np.all(np.isfinite(to_numpy(s.observation)))
     stub.CloseSession(pb.CloseSessionRequest(session_id=sid), timeout=10)
     assert stub.GetServerInfo(pb.GetServerInfoRequest(), timeout=10).version
+
+
+def test_a_session_whose_responses_exceed_the_message_limit_is_refused():
+    with Server("--max-message-mib", "1") as s:
+        stub = s.stub()
+        spec = create(stub, session_config(64))
+        assert 0 < spec.max_message_bytes <= 1 << 20
+        req = pb.CreateSessionRequest(config=session_config(512))
+        expect(EXHAUSTED, "message limit", stub.CreateSession, req)
