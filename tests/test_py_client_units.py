@@ -255,7 +255,7 @@ def test_disc_total_loss_combines_its_terms():
         + cfg.logit_reg * t["logit_reg"]
         + cfg.weight_decay * t["weight_decay"]
     )
-    assert float(total) == pytest.approx(float(want), rel=1e-6)
+    assert float(total.detach()) == pytest.approx(float(want.detach()), rel=1e-6)
     assert float(t["logit_reg"]) == pytest.approx(float(net.logit.weight.square().sum()))
     assert float(t["weight_decay"]) == pytest.approx(float(net.trunk[0].weight.square().sum()))
     cfg.loss = "bce"
