@@ -256,8 +256,11 @@ def test_disc_total_loss_combines_its_terms():
         + cfg.weight_decay * t["weight_decay"]
     )
     assert float(total.detach()) == pytest.approx(float(want.detach()), rel=1e-6)
-    assert float(t["logit_reg"]) == pytest.approx(float(net.logit.weight.square().sum()))
-    assert float(t["weight_decay"]) == pytest.approx(float(net.trunk[0].weight.square().sum()))
+    with torch.no_grad():
+        w_logit = float(net.logit.weight.square().sum())
+        w0 = float(net.trunk[0].weight.square().sum())
+    assert float(t["logit_reg"].detach()) == pytest.approx(w_logit)
+    assert float(t["weight_decay"].detach()) == pytest.approx(w0)
     cfg.loss = "bce"
     _, tb = disc_loss_terms(net, x_ref, x_pol, cfg)
     assert 0 <= float(tb["accuracy"]) <= 1
