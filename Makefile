@@ -39,10 +39,13 @@ test: lint build rust-test py-test
 # The main job: train the hierarchical-discriminator algorithm on the default (generated) walk
 # for a short budget, then plot pose error against iteration and render the policy beside the
 # reference (runs/main/pose_error.png, runs/main/eval/rollout.gif, runs/main/eval/rollout.glb).
+# Each `make train` starts a fresh run in $(RUN) (a previous one there is replaced).
 RUN ?= runs/main
 ITERATIONS ?= 150
+BUDGET_S ?= 480
 train: venv build stubs
-	$(PY) py_client/train.py --algo hier --iterations $(ITERATIONS) --run-dir $(RUN)
+	rm -rf $(RUN)
+	$(PY) py_client/train.py --algo hier --iterations $(ITERATIONS) --time-budget $(BUDGET_S) --run-dir $(RUN)
 	$(PY) py_client/plot.py $(RUN) --source eval --out $(RUN)/pose_error.png
 	$(PY) py_client/evaluate.py $(RUN) --out $(RUN)/eval
 
