@@ -35,6 +35,7 @@
 pub mod aba;
 pub mod actuation;
 pub mod batch;
+pub mod cli;
 pub mod collision;
 pub mod constraint;
 pub mod crba;

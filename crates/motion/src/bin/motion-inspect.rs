@@ -29,38 +29,12 @@ use glam::{DQuat, DVec3};
 use motion::features::{body_local_rotations, FeatureConfig};
 use motion::{metrics, MotionLibrary};
 use serde::{Deserialize, Serialize};
-use sim::{kinematics, velocity, Data, Model};
-use std::io::{Read, Write};
+use sim::cli::{check_rows, load_model, read_stdin};
+use sim::{kinematics, velocity, Data};
+use std::io::Write;
 use std::path::Path;
 use std::process::ExitCode;
 use std::sync::Arc;
-
-fn load_model(path: &str) -> Result<Model, String> {
-    sim::mjcf::load_file(path).map_err(|e| e.to_string())
-}
-
-fn read_stdin() -> Result<String, String> {
-    let mut s = String::new();
-    std::io::stdin()
-        .read_to_string(&mut s)
-        .map_err(|e| format!("cannot read stdin: {e}"))?;
-    Ok(s)
-}
-
-fn check_rows(name: &str, rows: &[Vec<f64>], len: usize, what: &str) -> Result<(), String> {
-    for (i, r) in rows.iter().enumerate() {
-        if r.len() != len {
-            return Err(format!(
-                "{name}[{i}] has {} values, the model has {what} = {len}",
-                r.len()
-            ));
-        }
-        if let Some(j) = r.iter().position(|v| !v.is_finite()) {
-            return Err(format!("{name}[{i}][{j}] is not finite"));
-        }
-    }
-    Ok(())
-}
 
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]

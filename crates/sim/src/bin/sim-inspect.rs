@@ -20,9 +20,10 @@
 //! Bad input → exit code 2 and one line on stderr.
 
 use serde::{Deserialize, Serialize};
+use sim::cli::{check_rows, load_model, read_stdin};
 use sim::model::{ActuatorKind, ImplicitTerms};
-use sim::{crba, forward, rnea, ControlMode, Data, Model};
-use std::io::{Read, Write};
+use sim::{crba, forward, rnea, ControlMode, Data};
+use std::io::Write;
 use std::process::ExitCode;
 
 #[derive(Deserialize)]
@@ -162,33 +163,6 @@ fn rollout(model_path: &str) -> Result<String, String> {
 
 fn usage() -> String {
     "usage: sim-inspect dynamics|rollout MODEL.xml < in.json > out.json".to_string()
-}
-
-fn load_model(path: &str) -> Result<Model, String> {
-    sim::mjcf::load_file(path).map_err(|e| e.to_string())
-}
-
-fn read_stdin() -> Result<String, String> {
-    let mut text = String::new();
-    std::io::stdin()
-        .read_to_string(&mut text)
-        .map_err(|e| format!("cannot read stdin: {e}"))?;
-    Ok(text)
-}
-
-fn check_rows(name: &str, rows: &[Vec<f64>], width: usize, width_name: &str) -> Result<(), String> {
-    for (i, row) in rows.iter().enumerate() {
-        if row.len() != width {
-            return Err(format!(
-                "{name}[{i}] has {} values, expected {width_name} = {width}",
-                row.len()
-            ));
-        }
-        if let Some(k) = row.iter().position(|v| !v.is_finite()) {
-            return Err(format!("{name}[{i}][{k}] is not finite"));
-        }
-    }
-    Ok(())
 }
 
 fn dynamics(model_path: &str) -> Result<String, String> {
