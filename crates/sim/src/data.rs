@@ -75,6 +75,8 @@ pub struct Data {
     pub servo_grad: Vec<f64>,
     pub servo_dir: Vec<f64>,
     pub servo_trial: Vec<f64>,
+    /// Newton iterations of the last step's servo solve (a diagnostic).
+    pub servo_newton_iterations: usize,
     /// Positions at the start of the current step (restored if the step goes bad).
     pub q_prev: Vec<f64>,
 
@@ -148,6 +150,7 @@ impl Data {
             servo_grad: vec![0.0; nv],
             servo_dir: vec![0.0; nv],
             servo_trial: vec![0.0; nv],
+            servo_newton_iterations: 0,
             q_prev: model.qpos0.clone(),
             rnea_acc: vec![SpatialVec::ZERO; nv],
             rnea_force: vec![SpatialVec::ZERO; nv],

@@ -96,6 +96,9 @@ fn state_is_healthy(data: &Data) -> bool {
             .all(|v| v.is_finite() && v.abs() < RUNAWAY_VELOCITY)
 }
 
+/// Relative Newton decrement below which the servo solve stops.
+const NEWTON_TOLERANCE: f64 = 1e-10;
+
 /// Largest number of Newton iterations of the servo solve.
 const MAX_NEWTON_ITERATIONS: usize = 12;
 
@@ -150,7 +153,9 @@ fn unconstrained_velocity(model: &Model, data: &mut Data, h: f64) -> bool {
     v.copy_from_slice(&data.qd);
     let mut ok = true;
     let mut factored_at_final = false;
+    data.servo_newton_iterations = 0;
     for _ in 0..MAX_NEWTON_ITERATIONS {
+        data.servo_newton_iterations += 1;
         if !factor_hessian(model, data, h, Some(&v)) {
             ok = false;
             factored_at_final = true;
@@ -170,6 +175,13 @@ fn unconstrained_velocity(model: &Model, data: &mut Data, h: f64) -> bool {
             break;
         }
         let phi0 = servo_objective(model, data, h, &v);
+        // Newton decrement λ² = −∇Φᵀ d: the predicted decrease; stop when it is negligible
+        // against the size of Φ (the step would change v by rounding only).
+        if -slope <= NEWTON_TOLERANCE * (1.0 + phi0.abs()) {
+            data.servo_dir = dir;
+            factored_at_final = true;
+            break;
+        }
         let mut alpha = 1.0;
         for _ in 0..30 {
             for i in 0..nv {

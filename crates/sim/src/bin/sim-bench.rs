@@ -2,7 +2,8 @@
 //! (bench/step_peers.py), which times MuJoCo in the same run.
 //!
 //! `sim-bench MODEL.xml --envs N --threads T --steps S [--mode torque|pd] [--seed K]
-//!  [--iterations N] [--tolerance X]` (the last two override the solver settings)
+//!  [--iterations N] [--tolerance X] [--random-targets]` (iterations and tolerance override
+//!  the solver settings; --random-targets draws new controls in range every 4 steps)
 //! Every env starts at `qpos0` with small random joint velocities (seeded) and zero controls,
 //! so a humanoid falls and lies on the ground; `dt` = 1/120 s, contacts on. Prints one JSON
 //! line: {"envs", "threads", "steps", "seconds", "steps_per_second", "mean_contacts",
@@ -22,6 +23,7 @@ struct Args {
     seed: u64,
     iterations: Option<usize>,
     tolerance: Option<f64>,
+    random_targets: bool,
 }
 
 fn parse(args: &[String]) -> Result<Args, String> {
@@ -34,6 +36,7 @@ fn parse(args: &[String]) -> Result<Args, String> {
         seed: 0,
         iterations: None,
         tolerance: None,
+        random_targets: false,
     };
     let mut it = args.iter();
     while let Some(a) = it.next() {
@@ -72,6 +75,7 @@ fn parse(args: &[String]) -> Result<Args, String> {
                         .map_err(|e| format!("--tolerance: {e}"))?,
                 )
             }
+            "--random-targets" => out.random_targets = true,
             "--seed" => {
                 out.seed = value("--seed")?
                     .parse()
@@ -129,13 +133,25 @@ fn run(args: Args) -> Result<String, String> {
             *v = 0.6 * (splitmix(&mut rng) - 0.5);
         }
     }
-    let ctrl = vec![0.0; args.envs * model.nu()];
+    // Controls: zero, or with --random-targets new uniform targets within the control ranges
+    // every 4 steps (30 Hz over 120 Hz physics), as a learner's random actions.
+    let mut ctrl = vec![0.0; args.envs * model.nu()];
     let mut contacts = 0usize;
     let mut iterations = 0usize;
+    let mut newton = 0usize;
     let start = Instant::now();
     pool.install(|| {
-        for _ in 0..args.steps {
+        for s in 0..args.steps {
+            if args.random_targets && s % 4 == 0 {
+                for (k, c) in ctrl.iter_mut().enumerate() {
+                    let [lo, hi] = model.actuators[k % model.nu()]
+                        .ctrl_range
+                        .unwrap_or([-1.0, 1.0]);
+                    *c = lo + (hi - lo) * splitmix(&mut rng);
+                }
+            }
             batch.step(&ctrl, args.mode, 1);
+            newton += batch.envs[0].servo_newton_iterations;
             contacts += batch.envs[0].contacts.len();
             iterations += batch.envs[0].efc.iterations_used;
         }
@@ -144,13 +160,14 @@ fn run(args: Args) -> Result<String, String> {
     let total = (args.steps * args.envs) as f64;
     let bad: u64 = batch.envs.iter().map(|d| d.bad_state_count).sum();
     Ok(format!(
-        "{{\"envs\": {}, \"threads\": {}, \"steps\": {}, \"seconds\": {seconds}, \"steps_per_second\": {}, \"mean_contacts\": {}, \"bad_states\": {bad}, \"mean_solver_sweeps\": {}}}",
+        "{{\"envs\": {}, \"threads\": {}, \"steps\": {}, \"seconds\": {seconds}, \"steps_per_second\": {}, \"mean_contacts\": {}, \"bad_states\": {bad}, \"mean_solver_sweeps\": {}, \"mean_newton_iterations\": {}}}",
         args.envs,
         args.threads,
         args.steps,
         total / seconds,
         contacts as f64 / args.steps.max(1) as f64,
-        iterations as f64 / args.steps.max(1) as f64
+        iterations as f64 / args.steps.max(1) as f64,
+        newton as f64 / args.steps.max(1) as f64
     ))
 }
 
