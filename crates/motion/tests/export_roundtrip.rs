@@ -3,6 +3,9 @@
 //! positions in every frame within 1e-5 m. Plus the structure of the `.glb` and the
 //! `export-clip` CLI (good and malformed input).
 
+mod common;
+
+use common::data_dir;
 use motion::export::{self, npz::NpyArray};
 use motion::readers::{bvh, gltf as gltf_reader};
 use motion::skeleton::SourceClip;
@@ -20,14 +23,6 @@ fn model_path() -> PathBuf {
 
 fn model() -> sim::Model {
     sim::mjcf::load_file(model_path()).expect("default humanoid loads")
-}
-
-fn data_dir() -> PathBuf {
-    let dir = std::env::var_os("SHARED_DATA")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data"));
-    assert!(dir.is_dir(), "shared data not found at {}", dir.display());
-    dir
 }
 
 fn default_walk(model: &sim::Model) -> Clip {

@@ -1,6 +1,9 @@
 //! DeepMimic clips converted onto the default humanoid: forward kinematics agreement with
 //! DeepMimic's own FK, loop flags and rates, and the `walk`/`all` dataset manifests.
 
+mod common;
+
+use common::data_dir;
 use glam::DVec3;
 use motion::axes::y_up_to_z_up_vec;
 use motion::deepmimic_convert::{self, BODY_FOR_JOINT};
@@ -12,19 +15,6 @@ use std::sync::Arc;
 
 fn repo() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
-
-fn data_dir() -> PathBuf {
-    let dir = match std::env::var_os("SHARED_DATA") {
-        Some(d) => PathBuf::from(d),
-        None => repo().join("../shared/data"),
-    };
-    assert!(
-        dir.is_dir(),
-        "shared data {} is missing (set SHARED_DATA)",
-        dir.display()
-    );
-    dir
 }
 
 fn model() -> Arc<Model> {

@@ -1,5 +1,8 @@
 //! Motion library: interpolation, velocities, loops, weights, resampling, manifests, errors.
 
+mod common;
+
+use common::data_dir;
 use glam::{DQuat, DVec3};
 use motion::clip::Clip;
 use motion::manifest;
@@ -12,19 +15,6 @@ use std::sync::Arc;
 
 fn repo() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
-
-fn data_dir() -> PathBuf {
-    let dir = match std::env::var_os("SHARED_DATA") {
-        Some(d) => PathBuf::from(d),
-        None => repo().join("../shared/data"),
-    };
-    assert!(
-        dir.is_dir(),
-        "shared data {} is missing (set SHARED_DATA)",
-        dir.display()
-    );
-    dir
 }
 
 fn model() -> Arc<Model> {

@@ -1,20 +1,11 @@
 //! Retargeting the CMU walks of ../shared/data onto the default humanoid and the MimicKit AMP
 //! humanoid: keypoint error, penetration, foot skating, joint limits, continuity.
 
+mod common;
+
+use common::data_dir;
 use motion::retarget::{self, source::load_source, RetargetOptions};
 use std::path::PathBuf;
-
-fn data_dir() -> PathBuf {
-    let dir = std::env::var_os("SHARED_DATA")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data"));
-    assert!(
-        dir.is_dir(),
-        "shared data not found at {} (set SHARED_DATA)",
-        dir.display()
-    );
-    dir
-}
 
 fn models() -> Vec<PathBuf> {
     vec![

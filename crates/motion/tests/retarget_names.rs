@@ -1,24 +1,15 @@
 //! Automatic joint matching on every humanoid rig in ../shared/data, a malformed mapping file,
 //! and the CLI's error path.
 
+mod common;
+
+use common::data_dir;
 use motion::readers::{asf_amc, bvh, gltf};
 use motion::retarget::mapping::{correspondence, MappingFile};
 use motion::retarget::names::{match_skeleton, Canonical};
 use motion::skeleton::SourceSkeleton;
 use std::path::PathBuf;
 use std::process::Command;
-
-fn data_dir() -> PathBuf {
-    let dir = std::env::var_os("SHARED_DATA")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data"));
-    assert!(
-        dir.is_dir(),
-        "shared data not found at {} (set SHARED_DATA)",
-        dir.display()
-    );
-    dir
-}
 
 fn default_model() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../models/amp_humanoid.xml")

@@ -2,7 +2,8 @@
 //! errors are one-line strings, which the tools print on stderr before exiting with code 2.
 
 use crate::model::Model;
-use std::io::Read;
+use std::io::{Read, Write};
+use std::process::ExitCode;
 
 /// Loads an MJCF model, the error as one line.
 pub fn load_model(path: &str) -> Result<Model, String> {
@@ -38,4 +39,22 @@ pub fn check_rows(
         }
     }
     Ok(())
+}
+
+/// Ends a tool: prints `result`'s text on stdout (exit 0), or `tool: message` as one line on
+/// stderr (exit 2, also when stdout cannot be written).
+pub fn finish(tool: &str, result: Result<String, String>) -> ExitCode {
+    match result {
+        Ok(text) => {
+            let mut stdout = std::io::stdout().lock();
+            if writeln!(stdout, "{text}").is_err() {
+                return ExitCode::from(2);
+            }
+            ExitCode::SUCCESS
+        }
+        Err(msg) => {
+            eprintln!("{tool}: {}", msg.replace('\n', " "));
+            ExitCode::from(2)
+        }
+    }
 }

@@ -29,9 +29,8 @@ use glam::{DQuat, DVec3};
 use motion::features::{body_local_rotations, FeatureConfig};
 use motion::{metrics, MotionLibrary};
 use serde::{Deserialize, Serialize};
-use sim::cli::{check_rows, load_model, read_stdin};
+use sim::cli::{check_rows, finish, load_model, read_stdin};
 use sim::{kinematics, velocity, Data};
-use std::io::Write;
 use std::path::Path;
 use std::process::ExitCode;
 use std::sync::Arc;
@@ -293,17 +292,5 @@ fn run(args: &[String]) -> Result<String, String> {
 
 fn main() -> ExitCode {
     let args: Vec<String> = std::env::args().skip(1).collect();
-    match run(&args) {
-        Ok(text) => {
-            let mut stdout = std::io::stdout().lock();
-            if writeln!(stdout, "{text}").is_err() {
-                return ExitCode::from(2);
-            }
-            ExitCode::SUCCESS
-        }
-        Err(msg) => {
-            eprintln!("motion-inspect: {}", msg.replace('\n', " "));
-            ExitCode::from(2)
-        }
-    }
+    finish("motion-inspect", run(&args))
 }

@@ -20,10 +20,9 @@
 //! Bad input → exit code 2 and one line on stderr.
 
 use serde::{Deserialize, Serialize};
-use sim::cli::{check_rows, load_model, read_stdin};
+use sim::cli::{check_rows, finish, load_model, read_stdin};
 use sim::model::{ActuatorKind, ImplicitTerms};
 use sim::{crba, forward, rnea, ControlMode, Data};
-use std::io::Write;
 use std::process::ExitCode;
 
 #[derive(Deserialize)]
@@ -232,17 +231,5 @@ fn run(args: &[String]) -> Result<String, String> {
 
 fn main() -> ExitCode {
     let args: Vec<String> = std::env::args().skip(1).collect();
-    match run(&args) {
-        Ok(text) => {
-            let mut stdout = std::io::stdout().lock();
-            if writeln!(stdout, "{text}").is_err() {
-                return ExitCode::from(2);
-            }
-            ExitCode::SUCCESS
-        }
-        Err(msg) => {
-            eprintln!("sim-inspect: {}", msg.replace('\n', " "));
-            ExitCode::from(2)
-        }
-    }
+    finish("sim-inspect", run(&args))
 }
