@@ -145,3 +145,22 @@ impl Pin {
         self.correction
     }
 }
+
+/// Height (m, world z) of the lowest foot point of `feet` in configuration `q`; `data` and `pts`
+/// are scratch. Infinite when there are no foot points.
+pub fn lowest_foot_point(
+    model: &sim::Model,
+    data: &mut sim::Data,
+    q: &[f64],
+    feet: &[usize],
+    pts: &mut Vec<glam::DVec3>,
+) -> f64 {
+    data.q.copy_from_slice(q);
+    sim::kinematics::forward_kinematics(model, data);
+    let mut lo = f64::INFINITY;
+    for &b in feet {
+        foot_points(model, data, b, pts);
+        lo = pts.iter().fold(lo, |m, p| m.min(p.z));
+    }
+    lo
+}

@@ -276,16 +276,7 @@ pub fn retarget(
     let mut pts = Vec::new();
     let lowest: Vec<f64> = frames
         .iter()
-        .map(|q| {
-            data.q.copy_from_slice(q);
-            sim::kinematics::forward_kinematics(model, &mut data);
-            let mut lo = f64::INFINITY;
-            for &b in &feet {
-                ground::foot_points(model, &data, b, &mut pts);
-                lo = pts.iter().fold(lo, |m, p| m.min(p.z));
-            }
-            lo
-        })
+        .map(|q| ground::lowest_foot_point(model, &mut data, q, &feet, &mut pts))
         .collect();
     let dz = ground::ground_offsets(&lowest, src.animation.fps);
     for (q, d) in frames.iter_mut().zip(&dz) {
@@ -374,13 +365,7 @@ pub fn retarget(
     let need: Vec<f64> = frames
         .iter()
         .map(|q| {
-            data.q.copy_from_slice(q);
-            sim::kinematics::forward_kinematics(model, &mut data);
-            let mut lo = f64::INFINITY;
-            for &b in &feet {
-                ground::foot_points(model, &data, b, &mut pts);
-                lo = pts.iter().fold(lo, |m, p| m.min(p.z));
-            }
+            let lo = ground::lowest_foot_point(model, &mut data, q, &feet, &mut pts);
             if lo.is_finite() {
                 (-lo).max(0.0)
             } else {
