@@ -131,7 +131,12 @@ fn expand(s: &str, vars: &BTreeMap<String, String>, dir: &Path) -> Result<String
         let value = match std::env::var(name) {
             Ok(v) if !v.is_empty() => v,
             _ => match vars.get(name) {
-                Some(v) => dir.join(v).display().to_string(),
+                // Absolute, so that the later resolution of relative file paths against `dir`
+                // does not apply `dir` a second time when the manifest path is relative.
+                Some(v) => std::path::absolute(dir.join(v))
+                    .unwrap_or_else(|_| dir.join(v))
+                    .display()
+                    .to_string(),
                 None => {
                     return Err(format!(
                         "unknown variable ${{{name}}} (set the environment variable or add it under vars:)"

@@ -468,3 +468,37 @@ fn default_walk_rejects_other_models() {
     let e = MotionLibrary::default_walk(m).unwrap_err().to_string();
     assert!(e.contains("has no"), "{e}");
 }
+
+#[test]
+fn manifest_with_a_relative_path_resolves_its_variables_once() {
+    // The repository's walk manifest, named relative to the working directory (the crate's
+    // folder under `cargo test`): its ${SHARED_DATA} default is relative to the manifest.
+    if std::env::var_os("SHARED_DATA").is_some() {
+        return; // the environment variable replaces the default under test
+    }
+    let cwd = std::env::current_dir().unwrap();
+    let absolute = repo().join("datasets/walk.yaml");
+    let relative = pathdiff(&absolute, &cwd);
+    assert!(relative.is_relative(), "{relative:?}");
+    let lib = manifest::load_library(&relative, model()).unwrap();
+    assert_eq!(lib.num_clips(), 3);
+}
+
+/// `path` relative to `base` (both absolute, `base` an ancestor chain apart).
+fn pathdiff(path: &Path, base: &Path) -> PathBuf {
+    let path = path.canonicalize().unwrap();
+    let base = base.canonicalize().unwrap();
+    let common = path
+        .components()
+        .zip(base.components())
+        .take_while(|(a, b)| a == b)
+        .count();
+    let mut out = PathBuf::new();
+    for _ in base.components().skip(common) {
+        out.push("..");
+    }
+    for c in path.components().skip(common) {
+        out.push(c);
+    }
+    out
+}

@@ -34,15 +34,26 @@
 //!
 //! # How
 //! PGS over blocks: a contact's normal row, then its two tangents as one 2×2 block solved
-//! exactly on the friction disk ([`friction_block`]); limits and friction loss as scalars. Warm-started from the previous step's impulses of the same constraints (unless that
-//! start would raise the energy), until no impulse changes by more than `tolerance`.
+//! exactly on the friction disk ([`friction_block`]); limits and friction loss as scalars.
+//! Warm-started from the previous step's impulses of the same constraints (unless that start
+//! would raise the energy), until no impulse changes by more than `tolerance`.
+//!
+//! The sweeps never touch `M̃⁻¹` densely. With `M̃ = Lᵀ D L` (tree-sparse, [`crate::crba`])
+//! and `Y_r = L⁻ᵀ J_rᵀ`, which is zero outside the dofs that move the row's bodies (a half
+//! solve along that chain),
+//! ```text
+//! q̇⁺ = v* + L⁻¹ w,   w = D⁻¹ Σ_r Y_r λ_r,   J_r q̇⁺ = J_r v* + Y_rᵀ w,   A_rs = Y_rᵀ D⁻¹ Y_s,
+//! ```
+//! so a row's velocity and the effect of its impulse cost one sparse dot and one sparse axpy
+//! over its chain (about 13 of the humanoid's 34 dofs for a foot), and `q̇⁺` is recovered with
+//! one `L⁻¹` pass at the end.
 
 use crate::collision::Contact;
-use crate::crba;
 use crate::data::Data;
 use crate::jacobian::for_each_chain_dof;
 use crate::model::{JointKind, Model};
 use crate::spatial::SpatialVec;
+use crate::{crba, vecops};
 use glam::DVec3;
 
 /// What a block of rows constrains.
@@ -64,10 +75,17 @@ pub struct Block {
     pub dim: usize,
     /// Identifies the same constraint in the next step (for warm starts).
     pub key: u64,
+    /// The dofs the rows act on: `ConstraintRows::dofs[dofs.0..dofs.1]`, closed under
+    /// ancestors, descending (leaves to root).
+    pub dofs: (usize, usize),
+    /// The same dofs as maximal runs of consecutive indices, `ConstraintRows::runs[runs.0..runs.1]`
+    /// (a foot's chain is two or three runs), for contiguous dense loops.
+    pub runs: (usize, usize),
     /// A_00, the Delassus diagonal of the first row, and its inverse (0 if degenerate).
     pub a00: f64,
     pub inv_a00: f64,
-    /// Inverse of the 2×2 tangent block of a frictional contact, row-major.
+    /// The 2×2 tangent block of a frictional contact (regularised), row-major, and its inverse.
+    pub att: [f64; 4],
     pub inv_att: [f64; 4],
 }
 
@@ -77,13 +95,22 @@ pub struct ConstraintRows {
     pub nv: usize,
     pub max_rows: usize,
     pub nrows: usize,
-    /// Row-major `J` (max_rows × nv) and `M̃⁻¹ Jᵀ` stored as rows (max_rows × nv).
-    pub j: Vec<f64>,
-    pub minv_jt: Vec<f64>,
+    /// Row-major rows (max_rows × nv), zero outside their block's dofs: `J` while the rows are
+    /// built, replaced in place by `Y = L⁻ᵀ Jᵀ` (see the module docs) when the solve starts.
+    pub rows: Vec<f64>,
+    /// Per row, its velocity at `v*`: `J_r v*`.
+    pub free_row_velocity: Vec<f64>,
     /// Lower bound `b` on the row velocity (unilateral rows) or 0.
     pub target: Vec<f64>,
     pub lambda: Vec<f64>,
     pub blocks: Vec<Block>,
+    /// The blocks' dof lists and dof runs `[lo, hi)`, back to back (see [`Block::dofs`]).
+    pub dofs: Vec<usize>,
+    pub runs: Vec<(usize, usize)>,
+    /// `w = D⁻¹ Σ_r Y_r λ_r` (nv), so that `q̇⁺ = v* + L⁻¹ w`.
+    pub dual: Vec<f64>,
+    /// `D⁻¹` of the factored `M̃` (nv).
+    pub inv_diag: Vec<f64>,
     /// Warm-start memory: keys and impulses of the previous step's blocks.
     pub prev_keys: Vec<u64>,
     pub prev_lambda: Vec<[f64; 3]>,
@@ -92,8 +119,6 @@ pub struct ConstraintRows {
     /// Pseudo-velocity of penetration recovery (nv), valid when `has_pseudo_velocity`.
     pub pseudo_velocity: Vec<f64>,
     pub has_pseudo_velocity: bool,
-    /// Scratch for the unconstrained velocity (nv).
-    pub free_velocity: Vec<f64>,
     /// Sweeps used by the last velocity solve.
     pub iterations_used: usize,
 }
@@ -119,42 +144,90 @@ impl ConstraintRows {
             nv,
             max_rows,
             nrows: 0,
-            j: vec![0.0; max_rows * nv],
-            minv_jt: vec![0.0; max_rows * nv],
+            rows: vec![0.0; max_rows * nv],
+            free_row_velocity: vec![0.0; max_rows],
             target: vec![0.0; max_rows],
             lambda: vec![0.0; max_rows],
             blocks: Vec::with_capacity(max_blocks),
+            // A block's dofs are at most nv; two chains are merged in place, so room for 2 nv.
+            dofs: Vec::with_capacity(max_blocks * nv + nv),
+            runs: Vec::with_capacity(max_blocks * nv),
+            dual: vec![0.0; nv],
+            inv_diag: vec![0.0; nv],
             prev_keys: Vec::with_capacity(max_blocks),
             prev_lambda: Vec::with_capacity(max_blocks),
             velocity: vec![0.0; nv],
             pseudo_velocity: vec![0.0; nv],
             has_pseudo_velocity: false,
-            free_velocity: vec![0.0; nv],
             iterations_used: 0,
         }
     }
 
-    fn row(&self, r: usize) -> &[f64] {
-        &self.j[r * self.nv..(r + 1) * self.nv]
-    }
-
-    fn push_block(&mut self, kind: BlockKind, dim: usize, key: u64) -> usize {
+    /// Appends a block of `dim` zeroed rows acting on the dofs pushed to `self.dofs` since
+    /// `dofs_start`; returns its first row.
+    fn push_block(&mut self, kind: BlockKind, dim: usize, key: u64, dofs_start: usize) -> usize {
         let start = self.nrows;
+        let runs_start = self.runs.len();
+        // The dof list is descending: a run continues while the index drops by one.
+        let mut hi = usize::MAX;
+        let mut lo = usize::MAX;
+        for &d in &self.dofs[dofs_start..] {
+            if lo != usize::MAX && d + 1 == lo {
+                lo = d;
+            } else {
+                if lo != usize::MAX {
+                    self.runs.push((lo, hi));
+                }
+                (lo, hi) = (d, d + 1);
+            }
+        }
+        if lo != usize::MAX {
+            self.runs.push((lo, hi));
+        }
         self.blocks.push(Block {
             kind,
             start,
             dim,
             key,
+            dofs: (dofs_start, self.dofs.len()),
+            runs: (runs_start, self.runs.len()),
             a00: 0.0,
             inv_a00: 0.0,
+            att: [0.0; 4],
             inv_att: [0.0; 4],
         });
         self.nrows += dim;
         for r in start..start + dim {
-            self.j[r * self.nv..(r + 1) * self.nv].fill(0.0);
+            self.rows[r * self.nv..(r + 1) * self.nv].fill(0.0);
             self.target[r] = 0.0;
         }
         start
+    }
+
+    /// Pushes the dofs that move `body` (descending) and, unless they are the same, those of
+    /// `other`, merged without repeats and kept descending.
+    fn push_chains(&mut self, model: &Model, body: usize, other: Option<usize>) {
+        let start = self.dofs.len();
+        for_each_chain_dof(model, body, |i| self.dofs.push(i));
+        if let Some(other) = other.filter(|&o| o != body) {
+            for_each_chain_dof(model, other, |i| self.dofs.push(i));
+            let chain = &mut self.dofs[start..];
+            chain.sort_unstable_by(|a, b| b.cmp(a));
+            let mut kept = 0;
+            for i in 0..chain.len() {
+                if kept == 0 || chain[i] != chain[kept - 1] {
+                    chain[kept] = chain[i];
+                    kept += 1;
+                }
+            }
+            self.dofs.truncate(start + kept);
+        }
+    }
+
+    /// Pushes dof `d` and its ancestors (descending).
+    fn push_dof_chain(&mut self, model: &Model, d: usize) {
+        self.dofs.push(d);
+        self.dofs.extend_from_slice(model.ancestors(d));
     }
 }
 
@@ -186,18 +259,31 @@ pub fn solve_constraints(model: &Model, data: &mut Data, h: f64, contacts_and_li
         return;
     }
     let nv = efc.nv;
-    for r in 0..efc.nrows {
-        let (src, dst) = (
-            &efc.j[r * nv..(r + 1) * nv],
-            &mut efc.minv_jt[r * nv..(r + 1) * nv],
-        );
-        dst.copy_from_slice(src);
-        crba::solve_with_factor(model, &data.qld, &data.qld_diag, dst);
+    for k in 0..nv {
+        efc.inv_diag[k] = 1.0 / data.qld_diag[k];
+    }
+    // Row velocities at v*, then J → Y = L⁻ᵀ Jᵀ along each block's chain.
+    for b in &efc.blocks {
+        let dofs = &efc.dofs[b.dofs.0..b.dofs.1];
+        let runs = &efc.runs[b.runs.0..b.runs.1];
+        for r in b.start..b.start + b.dim {
+            let row = &mut efc.rows[r * nv..(r + 1) * nv];
+            efc.free_row_velocity[r] = runs
+                .iter()
+                .map(|&(lo, hi)| vecops::dot(&row[lo..hi], &efc.velocity[lo..hi]))
+                .sum();
+            crba::solve_lt_on_chain(model, &data.qld, row, dofs);
+        }
     }
     prepare_blocks(efc);
-    efc.free_velocity.copy_from_slice(&efc.velocity);
-    warm_start(model, efc, &data.qld, &data.qld_diag);
+    warm_start(efc, &data.qld_diag);
     efc.iterations_used = pgs(model, efc, false);
+    // q̇⁺ = v* + L⁻¹ w (pseudo_velocity as scratch; recovery overwrites it).
+    efc.pseudo_velocity.copy_from_slice(&efc.dual);
+    crba::solve_l_in_place(model, &data.qld, &mut efc.pseudo_velocity);
+    for (v, dv) in efc.velocity.iter_mut().zip(&efc.pseudo_velocity) {
+        *v += dv;
+    }
     efc.prev_keys.clear();
     efc.prev_lambda.clear();
     for b in &efc.blocks {
@@ -206,7 +292,7 @@ pub fn solve_constraints(model: &Model, data: &mut Data, h: f64, contacts_and_li
         efc.prev_keys.push(b.key);
         efc.prev_lambda.push(l);
     }
-    recover_penetration(model, efc, h);
+    recover_penetration(model, efc, &data.qld, h);
 }
 
 fn build_rows(model: &Model, data: &mut Data, h: f64, contacts_and_limits: bool) {
@@ -214,6 +300,8 @@ fn build_rows(model: &Model, data: &mut Data, h: f64, contacts_and_limits: bool)
     let efc = &mut data.efc;
     efc.nrows = 0;
     efc.blocks.clear();
+    efc.dofs.clear();
+    efc.runs.clear();
     if contacts_and_limits {
         for c in &data.contacts {
             let frictional = c.condim > 1 && c.friction > 0.0;
@@ -222,6 +310,10 @@ fn build_rows(model: &Model, data: &mut Data, h: f64, contacts_and_limits: bool)
                 break;
             }
             let friction = if frictional { c.friction } else { 0.0 };
+            let dofs_start = efc.dofs.len();
+            let b1 = model.geoms[c.geom1].body;
+            let b2 = model.geoms[c.geom2].body;
+            efc.push_chains(model, b2, Some(b1));
             let start = efc.push_block(
                 BlockKind::Contact {
                     friction,
@@ -229,11 +321,18 @@ fn build_rows(model: &Model, data: &mut Data, h: f64, contacts_and_limits: bool)
                 },
                 dim,
                 c.key(),
+                dofs_start,
             );
             let (t1, t2) = tangent_frame(c.normal);
             for (k, dir) in [c.normal, t1, t2].iter().take(dim).enumerate() {
                 let r = start + k;
-                contact_row(model, &data.cdof, c, *dir, &mut efc.j[r * nv..(r + 1) * nv]);
+                contact_row(
+                    model,
+                    &data.cdof,
+                    c,
+                    *dir,
+                    &mut efc.rows[r * nv..(r + 1) * nv],
+                );
             }
             efc.target[start] = (-c.dist / h).min(0.0);
         }
@@ -247,8 +346,10 @@ fn build_rows(model: &Model, data: &mut Data, h: f64, contacts_and_limits: bool)
                 ] {
                     if dist < reach && efc.nrows < efc.max_rows {
                         let key = (1u64 << 62) | ((jid as u64) << 1) | side;
-                        let r = efc.push_block(BlockKind::Limit { dist }, 1, key);
-                        efc.j[r * nv + joint.dof_adr] = sign;
+                        let dofs_start = efc.dofs.len();
+                        efc.push_dof_chain(model, joint.dof_adr);
+                        let r = efc.push_block(BlockKind::Limit { dist }, 1, key, dofs_start);
+                        efc.rows[r * nv + joint.dof_adr] = sign;
                         efc.target[r] = (-dist / h).min(0.0);
                     }
                 }
@@ -259,14 +360,17 @@ fn build_rows(model: &Model, data: &mut Data, h: f64, contacts_and_limits: bool)
                         break;
                     }
                     let key = (2u64 << 62) | ((joint.dof_adr + k) as u64);
+                    let dofs_start = efc.dofs.len();
+                    efc.push_dof_chain(model, joint.dof_adr + k);
                     let r = efc.push_block(
                         BlockKind::FrictionLoss {
                             bound: joint.frictionloss * h,
                         },
                         1,
                         key,
+                        dofs_start,
                     );
-                    efc.j[r * nv + joint.dof_adr + k] = 1.0;
+                    efc.rows[r * nv + joint.dof_adr + k] = 1.0;
                 }
             }
         }
@@ -282,52 +386,92 @@ fn contact_row(model: &Model, cdof: &[SpatialVec], c: &Contact, dir: DVec3, row:
     for_each_chain_dof(model, b1, |i| row[i] -= dir.dot(cdof[i].velocity_at(c.pos)));
 }
 
-fn dot(a: &[f64], b: &[f64]) -> f64 {
-    a.iter().zip(b).map(|(x, y)| x * y).sum()
-}
-
-fn axpy(y: &mut [f64], a: f64, x: &[f64]) {
-    for (yi, xi) in y.iter_mut().zip(x) {
-        *yi += a * xi;
-    }
-}
-
-/// Diagonal blocks of the Delassus matrix `A = J M̃⁻¹ Jᵀ`, inverted.
-fn prepare_blocks(efc: &mut ConstraintRows) {
+/// `Y_rᵀ D⁻¹ Y_s` over the block's dof runs: an entry of the Delassus matrix `A = J M̃⁻¹ Jᵀ`.
+fn delassus(efc: &ConstraintRows, runs: (usize, usize), r: usize, s: usize) -> f64 {
     let nv = efc.nv;
+    let (yr, ys) = (
+        &efc.rows[r * nv..(r + 1) * nv],
+        &efc.rows[s * nv..(s + 1) * nv],
+    );
+    efc.runs[runs.0..runs.1]
+        .iter()
+        .map(|&(lo, hi)| {
+            yr[lo..hi]
+                .iter()
+                .zip(&ys[lo..hi])
+                .zip(&efc.inv_diag[lo..hi])
+                .map(|((a, b), d)| a * b * d)
+                .sum::<f64>()
+        })
+        .sum()
+}
+
+/// Diagonal blocks of the Delassus matrix, and their inverses.
+fn prepare_blocks(efc: &mut ConstraintRows) {
     for bi in 0..efc.blocks.len() {
-        let b = efc.blocks[bi];
-        let mrow = |r: usize| &efc.minv_jt[r * nv..(r + 1) * nv];
-        let a00 = dot(efc.row(b.start), mrow(b.start));
-        let mut block = b;
-        block.a00 = a00;
-        block.inv_a00 = if a00 > 1e-14 { 1.0 / a00 } else { 0.0 };
+        let mut b = efc.blocks[bi];
+        let a = |r, s| delassus(efc, b.runs, r, s);
+        b.a00 = a(b.start, b.start);
+        b.inv_a00 = if b.a00 > 1e-14 { 1.0 / b.a00 } else { 0.0 };
         if b.dim == 3 {
             let (r1, r2) = (b.start + 1, b.start + 2);
-            let a11 = dot(efc.row(r1), mrow(r1));
-            let a12 = dot(efc.row(r1), mrow(r2));
-            let a22 = dot(efc.row(r2), mrow(r2));
+            let (a11, a12, a22) = (a(r1, r1), a(r1, r2), a(r2, r2));
             let eps = 1e-12 * (a11 + a22).max(1e-12);
             let (a11, a22) = (a11 + eps, a22 + eps);
             let det = a11 * a22 - a12 * a12;
-            block.inv_att = if det > 0.0 {
+            b.att = [a11, a12, a12, a22];
+            b.inv_att = if det > 0.0 {
                 [a22 / det, -a12 / det, -a12 / det, a11 / det]
             } else {
                 [0.0; 4]
             };
         }
-        efc.blocks[bi] = block;
+        efc.blocks[bi] = b;
+    }
+}
+
+/// `J_r q̇ = J_r v* + Y_rᵀ w` of row `r` (without the `J_r v*` term in recovery, which starts
+/// from rest).
+#[inline]
+fn row_velocity(efc: &ConstraintRows, runs: (usize, usize), r: usize, recovery: bool) -> f64 {
+    let nv = efc.nv;
+    let y = &efc.rows[r * nv..(r + 1) * nv];
+    let base = if recovery {
+        0.0
+    } else {
+        efc.free_row_velocity[r]
+    };
+    base + efc.runs[runs.0..runs.1]
+        .iter()
+        .map(|&(lo, hi)| vecops::dot(&y[lo..hi], &efc.dual[lo..hi]))
+        .sum::<f64>()
+}
+
+/// `w += D⁻¹ Y_r δ`: the effect of an impulse change `δ` on row `r`.
+#[inline]
+fn apply_impulse(efc: &mut ConstraintRows, runs: (usize, usize), r: usize, delta: f64) {
+    let nv = efc.nv;
+    let y = &efc.rows[r * nv..(r + 1) * nv];
+    for &(lo, hi) in &efc.runs[runs.0..runs.1] {
+        for ((w, yk), dk) in efc.dual[lo..hi]
+            .iter_mut()
+            .zip(&y[lo..hi])
+            .zip(&efc.inv_diag[lo..hi])
+        {
+            *w += delta * yk * dk;
+        }
     }
 }
 
 /// Starts from the previous step's impulses of the same constraints, unless that start is worse
-/// than zero impulses for the solve's objective f(λ) = E(v) − E(v*) − λᵀb (E: kinetic energy
-/// in M̃), in which case it starts from zero; so warm starts never add energy.
-fn warm_start(model: &Model, efc: &mut ConstraintRows, l: &[f64], d: &[f64]) {
-    let nv = efc.nv;
+/// than zero impulses for the solve's objective
+/// `f(λ) = E(q̇) − E(v*) − λᵀb = λᵀ(J v* − b) + ½ λᵀAλ` (E: kinetic energy in M̃;
+/// `λᵀAλ = wᵀ D w`), in which case it starts from zero; so warm starts never add energy.
+fn warm_start(efc: &mut ConstraintRows, d: &[f64]) {
     efc.lambda[..efc.nrows].fill(0.0);
+    efc.dual.fill(0.0);
     let mut any = false;
-    let mut lambda_dot_b = 0.0;
+    let mut linear = 0.0;
     for bi in 0..efc.blocks.len() {
         let b = efc.blocks[bi];
         if let Some(p) = efc.prev_keys.iter().position(|k| *k == b.key) {
@@ -335,19 +479,17 @@ fn warm_start(model: &Model, efc: &mut ConstraintRows, l: &[f64], d: &[f64]) {
             for (k, &value) in prev.iter().enumerate().take(b.dim) {
                 let r = b.start + k;
                 efc.lambda[r] = value;
-                lambda_dot_b += value * efc.target[r];
-                let (v, m) = (&mut efc.velocity, &efc.minv_jt[r * nv..(r + 1) * nv]);
-                axpy(v, value, m);
+                linear += value * (efc.free_row_velocity[r] - efc.target[r]);
+                apply_impulse(efc, b.runs, r, value);
                 any = true;
             }
         }
     }
     if any {
-        let e_warm = crba::quadratic_form_with_factor(model, l, d, &efc.velocity);
-        let e_free = crba::quadratic_form_with_factor(model, l, d, &efc.free_velocity);
-        if e_warm - e_free - lambda_dot_b > 0.0 {
+        let quadratic: f64 = efc.dual.iter().zip(d).map(|(w, dk)| 0.5 * w * w * dk).sum();
+        if linear + quadratic > 0.0 {
             efc.lambda[..efc.nrows].fill(0.0);
-            efc.velocity.copy_from_slice(&efc.free_velocity);
+            efc.dual.fill(0.0);
         }
     }
 }
@@ -362,20 +504,10 @@ fn warm_start(model: &Model, efc: &mut ConstraintRows, l: &[f64], d: &[f64]) {
 /// In A's eigenbasis (A = Q diag(a₁, a₂) Qᵀ, w̃ = Qᵀ w), ‖u(s)‖² = Σ w̃ₖ² / (r aₖ + s)², and
 /// φ(s) = 1/‖u(s)‖ − 1 is increasing and concave, so Newton's method from s = 0 converges
 /// monotonically (the trust-region secular equation).
-fn friction_block(inv_a: [f64; 4], v: [f64; 2], old: [f64; 2], r: f64) -> [f64; 2] {
-    if r <= 0.0 {
+fn friction_block(a: [f64; 4], inv_a: [f64; 4], v: [f64; 2], old: [f64; 2], r: f64) -> [f64; 2] {
+    if r <= 0.0 || inv_a == [0.0; 4] {
         return [0.0, 0.0];
     }
-    let det_inv = inv_a[0] * inv_a[3] - inv_a[1] * inv_a[2];
-    if det_inv <= 0.0 {
-        return [0.0, 0.0];
-    }
-    let a = [
-        inv_a[3] / det_inv,
-        -inv_a[1] / det_inv,
-        -inv_a[2] / det_inv,
-        inv_a[0] / det_inv,
-    ];
     let w = [
         v[0] - (a[0] * old[0] + a[1] * old[1]),
         v[1] - (a[2] * old[0] + a[3] * old[1]),
@@ -427,10 +559,9 @@ fn friction_block(inv_a: [f64; 4], v: [f64; 2], old: [f64; 2], r: f64) -> [f64; 
     }
 }
 
-/// PGS sweeps on `efc.lambda`/`efc.velocity`; returns the sweeps used. With `recovery`, only
-/// the normal and limit rows take part, with the penetration targets already in `target`.
+/// PGS sweeps on `efc.lambda`/`efc.dual`; returns the sweeps used. With `recovery`, only the
+/// normal and limit rows take part, from rest, with the penetration targets in `target`.
 fn pgs(model: &Model, efc: &mut ConstraintRows, recovery: bool) -> usize {
-    let nv = efc.nv;
     let settings = &model.opt.solver;
     let max_sweeps = if recovery {
         settings.recovery_iterations
@@ -448,7 +579,7 @@ fn pgs(model: &Model, efc: &mut ConstraintRows, recovery: bool) -> usize {
             }
             let r0 = b.start;
             let old0 = efc.lambda[r0];
-            let v0 = dot(efc.row(r0), &efc.velocity);
+            let v0 = row_velocity(efc, b.runs, r0, recovery);
             let new0 = match b.kind {
                 BlockKind::Contact { .. } | BlockKind::Limit { .. } => {
                     (old0 + (efc.target[r0] - v0) * b.inv_a00).max(0.0)
@@ -458,7 +589,7 @@ fn pgs(model: &Model, efc: &mut ConstraintRows, recovery: bool) -> usize {
             let d0 = new0 - old0;
             if d0 != 0.0 {
                 efc.lambda[r0] = new0;
-                axpy(&mut efc.velocity, d0, &efc.minv_jt[r0 * nv..(r0 + 1) * nv]);
+                apply_impulse(efc, b.runs, r0, d0);
                 max_change = max_change.max(d0.abs());
             }
             if recovery {
@@ -466,16 +597,21 @@ fn pgs(model: &Model, efc: &mut ConstraintRows, recovery: bool) -> usize {
             }
             if let (BlockKind::Contact { friction, .. }, 3) = (b.kind, b.dim) {
                 let (r1, r2) = (r0 + 1, r0 + 2);
-                let v1 = dot(efc.row(r1), &efc.velocity);
-                let v2 = dot(efc.row(r2), &efc.velocity);
+                let v1 = row_velocity(efc, b.runs, r1, false);
+                let v2 = row_velocity(efc, b.runs, r2, false);
                 let (o1, o2) = (efc.lambda[r1], efc.lambda[r2]);
-                let [n1, n2] =
-                    friction_block(b.inv_att, [v1, v2], [o1, o2], friction * efc.lambda[r0]);
+                let [n1, n2] = friction_block(
+                    b.att,
+                    b.inv_att,
+                    [v1, v2],
+                    [o1, o2],
+                    friction * efc.lambda[r0],
+                );
                 let (d1, d2) = (n1 - o1, n2 - o2);
                 efc.lambda[r1] = n1;
                 efc.lambda[r2] = n2;
-                axpy(&mut efc.velocity, d1, &efc.minv_jt[r1 * nv..(r1 + 1) * nv]);
-                axpy(&mut efc.velocity, d2, &efc.minv_jt[r2 * nv..(r2 + 1) * nv]);
+                apply_impulse(efc, b.runs, r1, d1);
+                apply_impulse(efc, b.runs, r2, d2);
                 max_change = max_change.max(d1.abs()).max(d2.abs());
             }
         }
@@ -490,8 +626,9 @@ fn pgs(model: &Model, efc: &mut ConstraintRows, recovery: bool) -> usize {
 }
 
 /// Position-level recovery of penetrations deeper than `slop` (see the module docs). Reuses
-/// the rows, `M̃⁻¹ Jᵀ` and Delassus diagonals of the velocity solve; `velocity` is restored.
-fn recover_penetration(model: &Model, efc: &mut ConstraintRows, h: f64) {
+/// the rows `Y` and Delassus diagonals of the velocity solve; `w = M̃⁻¹ Jᵀ μ` goes to
+/// `pseudo_velocity` (`l`: the factor L of M̃).
+fn recover_penetration(model: &Model, efc: &mut ConstraintRows, l: &[f64], h: f64) {
     let s = &model.opt.solver;
     let mut any = false;
     for bi in 0..efc.blocks.len() {
@@ -511,14 +648,12 @@ fn recover_penetration(model: &Model, efc: &mut ConstraintRows, h: f64) {
     if !any {
         return;
     }
-    // Solve in the pseudo-velocity from zero; keep q̇⁺ aside in free_velocity.
-    std::mem::swap(&mut efc.velocity, &mut efc.free_velocity);
-    efc.velocity.fill(0.0);
+    efc.dual.fill(0.0);
     for b in &efc.blocks {
         efc.lambda[b.start] = 0.0;
     }
     pgs(model, efc, true);
-    std::mem::swap(&mut efc.velocity, &mut efc.pseudo_velocity);
-    std::mem::swap(&mut efc.velocity, &mut efc.free_velocity);
+    efc.pseudo_velocity.copy_from_slice(&efc.dual);
+    crba::solve_l_in_place(model, l, &mut efc.pseudo_velocity);
     efc.has_pseudo_velocity = true;
 }

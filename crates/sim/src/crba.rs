@@ -8,6 +8,7 @@
 
 use crate::data::Data;
 use crate::model::Model;
+use crate::vecops;
 
 /// Fills `data.qm` (full symmetric nv×nv, armature included). Needs kinematics.
 pub fn mass_matrix(model: &Model, data: &mut Data) {
@@ -53,7 +54,8 @@ pub fn factor_mass_matrix_plus_diagonal(model: &Model, data: &mut Data, extra: &
 
 /// In-place `Lᵀ D L` factorisation of the symmetric tree-sparse matrix `h` (RBDA §6.5):
 /// for k = n−1 … 0, for each ancestor i of k: a = H_ki / H_kk, H_ij −= a H_kj for the
-/// ancestors j of i (i included), H_ki = a.
+/// ancestors j of i (i included), H_ki = a. The ancestors of i (i included) are the rest of
+/// k's list, so with the list as runs of consecutive dofs the inner loop is contiguous.
 fn factor_in_place(model: &Model, h: &mut [f64], diag: &mut [f64]) -> bool {
     let nv = model.nv;
     for k in (0..nv).rev() {
@@ -61,14 +63,24 @@ fn factor_in_place(model: &Model, h: &mut [f64], diag: &mut [f64]) -> bool {
         if hkk.is_nan() || hkk <= 0.0 {
             return false;
         }
-        let anc = model.ancestors(k);
-        for (idx, &i) in anc.iter().enumerate() {
-            let a = h[k * nv + i] / hkk;
-            // The ancestors of i (i included) are the rest of k's list.
-            for &j in &anc[idx..] {
-                h[i * nv + j] -= a * h[k * nv + j];
+        let runs = model.ancestor_runs(k);
+        // Rows i < k above, row k below: disjoint borrows.
+        let (above, below) = h.split_at_mut(k * nv);
+        let row_k = &mut below[..nv];
+        for (ri, &(lo, hi)) in runs.iter().enumerate() {
+            for i in (lo..hi).rev() {
+                let a = row_k[i] / hkk;
+                let row_i = &mut above[i * nv..(i + 1) * nv];
+                for (x, y) in row_i[lo..=i].iter_mut().zip(&row_k[lo..=i]) {
+                    *x -= a * y;
+                }
+                for &(lo2, hi2) in &runs[ri + 1..] {
+                    for (x, y) in row_i[lo2..hi2].iter_mut().zip(&row_k[lo2..hi2]) {
+                        *x -= a * y;
+                    }
+                }
+                row_k[i] = a;
             }
-            h[k * nv + i] = a;
         }
     }
     for k in 0..nv {
@@ -89,23 +101,49 @@ pub fn solve_with_factor(model: &Model, l: &[f64], d: &[f64], x: &mut [f64]) {
     for k in (0..nv).rev() {
         let xk = x[k];
         if xk == 0.0 {
-            // Sparse right-hand sides (Jacobian rows) skip whole branches here.
+            // Sparse right-hand sides skip whole branches here.
             continue;
         }
         let row = &l[k * nv..(k + 1) * nv];
-        for &i in model.ancestors(k) {
-            x[i] -= row[i] * xk;
+        for &(lo, hi) in model.ancestor_runs(k) {
+            for (xi, li) in x[lo..hi].iter_mut().zip(&row[lo..hi]) {
+                *xi -= li * xk;
+            }
         }
     }
     for k in 0..nv {
         x[k] /= d[k];
     }
-    // L x = w, root to leaves.
+    solve_l_in_place(model, l, x);
+}
+
+/// `x ← L⁻ᵀ x` for an `x` that is zero outside `dofs`, a set of dofs closed under taking
+/// ancestors (e.g. the dofs that move a body) listed from leaves to root (descending): the
+/// result is zero outside `dofs` as well, so only those entries are touched.
+pub fn solve_lt_on_chain(model: &Model, l: &[f64], x: &mut [f64], dofs: &[usize]) {
+    let nv = model.nv;
+    for &k in dofs {
+        let xk = x[k];
+        if xk == 0.0 {
+            continue;
+        }
+        let row = &l[k * nv..(k + 1) * nv];
+        for &(lo, hi) in model.ancestor_runs(k) {
+            for (xi, li) in x[lo..hi].iter_mut().zip(&row[lo..hi]) {
+                *xi -= li * xk;
+            }
+        }
+    }
+}
+
+/// `x ← L⁻¹ x` (root to leaves), the last stage of [`solve_with_factor`].
+pub fn solve_l_in_place(model: &Model, l: &[f64], x: &mut [f64]) {
+    let nv = model.nv;
     for k in 0..nv {
         let row = &l[k * nv..(k + 1) * nv];
         let mut acc = x[k];
-        for &i in model.ancestors(k) {
-            acc -= row[i] * x[i];
+        for &(lo, hi) in model.ancestor_runs(k) {
+            acc -= vecops::dot(&row[lo..hi], &x[lo..hi]);
         }
         x[k] = acc;
     }

@@ -68,13 +68,16 @@ pub struct Data {
     pub actuator_implicit: Vec<f64>,
     /// Diagonal added to M in the velocity update of a step.
     pub implicit_diag: Vec<f64>,
-    /// Scratch of the servo Newton solve in a step (nv each): right-hand side, iterate,
-    /// gradient, direction, trial point.
+    /// Scratch of the servo Newton solve in a step ([`crate::servo_solve`]; nv each):
+    /// right-hand side r, iterate v, residual M̂ v − r, gradient, direction d, M̂ d; and the
+    /// line search's knees and curvature changes (capacity 2 nu).
     pub servo_rhs: Vec<f64>,
     pub servo_v: Vec<f64>,
+    pub servo_residual: Vec<f64>,
     pub servo_grad: Vec<f64>,
     pub servo_dir: Vec<f64>,
-    pub servo_trial: Vec<f64>,
+    pub servo_hd: Vec<f64>,
+    pub servo_knees: Vec<(f64, f64)>,
     /// Newton iterations of the last step's servo solve (a diagnostic).
     pub servo_newton_iterations: usize,
     /// Positions at the start of the current step (restored if the step goes bad).
@@ -149,7 +152,9 @@ impl Data {
             servo_v: vec![0.0; nv],
             servo_grad: vec![0.0; nv],
             servo_dir: vec![0.0; nv],
-            servo_trial: vec![0.0; nv],
+            servo_residual: vec![0.0; nv],
+            servo_hd: vec![0.0; nv],
+            servo_knees: Vec::with_capacity(2 * model.nu()),
             servo_newton_iterations: 0,
             q_prev: model.qpos0.clone(),
             rnea_acc: vec![SpatialVec::ZERO; nv],

@@ -48,8 +48,10 @@ pub mod mjcf;
 pub mod model;
 pub mod passive;
 pub mod rnea;
+pub mod servo_solve;
 pub mod spatial;
 pub mod step;
+pub mod vecops;
 pub mod velocity;
 
 pub use actuation::ControlMode;

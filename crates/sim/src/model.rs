@@ -264,6 +264,11 @@ pub struct Model {
     /// i-th ancestor of k are the rest of k's list, which the tree-sparse factorisation uses.
     pub dof_ancestors: Vec<usize>,
     pub dof_ancestor_start: Vec<usize>,
+    /// The same ancestor lists as maximal runs `[lo, hi)` of consecutive dofs, highest run
+    /// first: those of dof k are `dof_ancestor_runs[dof_ancestor_run_start[k]..][..]` (see
+    /// [`Model::ancestor_runs`]); contiguous loops for the factorisation and solves.
+    pub dof_ancestor_runs: Vec<(usize, usize)>,
+    pub dof_ancestor_run_start: Vec<usize>,
     pub dof_body: Vec<usize>,
     pub dof_joint: Vec<usize>,
     /// Rotor inertia added to the mass-matrix diagonal.
@@ -351,6 +356,36 @@ impl Model {
             }
         }
         self.dof_ancestor_start.push(self.dof_ancestors.len());
+        self.dof_ancestor_runs.clear();
+        self.dof_ancestor_run_start.clear();
+        for k in 0..self.nv {
+            self.dof_ancestor_run_start
+                .push(self.dof_ancestor_runs.len());
+            let anc =
+                &self.dof_ancestors[self.dof_ancestor_start[k]..self.dof_ancestor_start[k + 1]];
+            let mut run: Option<(usize, usize)> = None;
+            for &i in anc {
+                run = match run {
+                    Some((lo, hi)) if i + 1 == lo => Some((i, hi)),
+                    Some(done) => {
+                        self.dof_ancestor_runs.push(done);
+                        Some((i, i + 1))
+                    }
+                    None => Some((i, i + 1)),
+                };
+            }
+            if let Some(done) = run {
+                self.dof_ancestor_runs.push(done);
+            }
+        }
+        self.dof_ancestor_run_start
+            .push(self.dof_ancestor_runs.len());
+    }
+
+    /// Ancestors of dof `k` as runs `[lo, hi)` of consecutive dofs, highest first.
+    #[inline]
+    pub fn ancestor_runs(&self, k: usize) -> &[(usize, usize)] {
+        &self.dof_ancestor_runs[self.dof_ancestor_run_start[k]..self.dof_ancestor_run_start[k + 1]]
     }
 
     /// Ancestors of dof `k`, nearest first.

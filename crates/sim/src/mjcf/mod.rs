@@ -273,6 +273,8 @@ impl Loader {
             geom_rbound: Vec::new(),
             dof_ancestors: Vec::new(),
             dof_ancestor_start: Vec::new(),
+            dof_ancestor_runs: Vec::new(),
+            dof_ancestor_run_start: Vec::new(),
         };
         model.finalize_dofs();
         model.finalize_collisions();
