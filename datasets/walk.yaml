@@ -4,8 +4,9 @@
 # clip (runs, jumps, kicks, acrobatics) is in `all.yaml`. Equal weights (normalised by the
 # library). The files are read from the shared test data beside the checkout: ${SHARED_DATA}
 # is the environment variable of that name if set, else the default below (relative to this
-# file, i.e. <repo>/../shared/data). CMU BVH and ASF/AMC clips are not listed: they need
-# retargeting onto the model, which the project does not have yet.
+# file, i.e. <repo>/../shared/data). The root height of every clip is fitted to the model's
+# floor when loaded (our foot geoms sit differently from humanoid3d's; joint angles are kept
+# exactly). CMU motion-capture walks, retargeted on load, are in `cmu_walk.yaml`.
 #
 # Format: crates/motion/src/manifest.rs.
 vars:

@@ -254,6 +254,22 @@ pub fn load(path: &Path, model: &Model) -> Result<Clip, MotionError> {
     convert(&motion, model, &name)
 }
 
+/// [`load`], then the root height fitted to `model`'s floor
+/// ([`crate::retarget::ground::fit_clip_to_ground`] with the `left_foot`/`right_foot` bodies):
+/// humanoid3d's FK is kept exactly except for a smooth vertical offset, since our foot geoms
+/// sit differently from DeepMimic's (e.g. the stealthy walk would put a foot 7 cm into the
+/// floor). Motion libraries load DeepMimic clips this way. Returns the clip and the largest
+/// offset (m).
+pub fn load_on_ground(path: &Path, model: &Model) -> Result<(Clip, f64), MotionError> {
+    let mut clip = load(path, model)?;
+    let feet: Vec<usize> = ["left_foot", "right_foot"]
+        .iter()
+        .filter_map(|n| model.body_id(n))
+        .collect();
+    let offset = crate::retarget::ground::fit_clip_to_ground(model, &mut clip, &feet);
+    Ok((clip, offset))
+}
+
 /// Number of (frame, hinge) values of `clip` outside the model's joint ranges (by more than
 /// `tol` rad), and the largest excess (rad).
 pub fn count_out_of_range(clip: &Clip, model: &Model, tol: f64) -> (usize, f64) {

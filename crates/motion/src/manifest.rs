@@ -17,10 +17,12 @@
 //!
 //! `${NAME}` in a `file` is replaced by the environment variable `NAME` when it is set, else by
 //! `vars.NAME` resolved against the manifest's folder; an unknown variable is an error. Every
-//! clip is converted onto the library's model (DeepMimic clips with
-//! [`crate::deepmimic_convert`]). BVH, ASF/AMC and glTF clips need retargeting onto the model,
-//! which is not available yet, so a manifest that lists them is rejected with a message that says
-//! so. The project's own generated clip is named by `file: builtin:default_walk`.
+//! clip is converted onto the library's model: DeepMimic clips (`.txt`, `.json`) with
+//! [`crate::deepmimic_convert::load_on_ground`] (exact joint angles, root height fitted to the
+//! model's floor); BVH (`.bvh`), ASF/AMC (`.amc` with `skeleton: FILE.asf`) and glTF
+//! (`.glb`/`.gltf`, optional `animation: NAME`) are retargeted with [`crate::retarget`]
+//! (optional `map: FILE` for a mapping file). The project's own generated clip is named by
+//! `file: builtin:default_walk`.
 //!
 //! Errors name the manifest and the line of the offending entry.
 
@@ -65,6 +67,16 @@ pub struct ClipEntry {
     pub name: Option<String>,
     #[serde(default)]
     pub format: Option<String>,
+    /// ASF/AMC: the skeleton (`.asf`) of an `.amc` motion (relative to the manifest; `${VAR}`s
+    /// allowed).
+    #[serde(default)]
+    pub skeleton: Option<String>,
+    /// glTF: the animation's name (default: the first).
+    #[serde(default)]
+    pub animation: Option<String>,
+    /// BVH, ASF/AMC, glTF: a retargeting mapping file (see [`crate::retarget::mapping`]).
+    #[serde(default)]
+    pub map: Option<String>,
 }
 
 fn one() -> f64 {
@@ -178,6 +190,47 @@ pub fn load_library(path: &Path, model: Arc<Model>) -> Result<MotionLibrary, Mot
     MotionLibrary::new(model, clips)
 }
 
+/// A manifest path value (`${VAR}`s expanded), relative paths resolved against `dir`.
+fn entry_path(value: &str, manifest: &Manifest, dir: &Path) -> Result<PathBuf, MotionError> {
+    let p = PathBuf::from(expand(value, &manifest.vars, dir).map_err(MotionError::Config)?);
+    Ok(if p.is_relative() { dir.join(p) } else { p })
+}
+
+/// A BVH, ASF/AMC or glTF entry retargeted onto `model`.
+fn retargeted(
+    entry: &ClipEntry,
+    manifest: &Manifest,
+    dir: &Path,
+    file: &Path,
+    model: &Model,
+) -> Result<Clip, MotionError> {
+    use crate::retarget::{self, mapping::MappingFile, RetargetOptions};
+    let at = |e: &dyn std::fmt::Display| MotionError::Config(format!("{}: {e}", file.display()));
+    let skeleton = entry
+        .skeleton
+        .as_deref()
+        .map(|s| entry_path(s, manifest, dir))
+        .transpose()?;
+    let map = match entry.map.as_deref() {
+        Some(m) => Some(MappingFile::load(&entry_path(m, manifest, dir)?).map_err(|e| at(&e))?),
+        None => None,
+    };
+    let options = map
+        .as_ref()
+        .map(RetargetOptions::from_map)
+        .unwrap_or_default();
+    let source =
+        retarget::source::load_source(file, skeleton.as_deref(), entry.animation.as_deref())
+            .map_err(|e| at(&e))?;
+    let name = file
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let r =
+        retarget::retarget(&source, model, map.as_ref(), &options, &name).map_err(|e| at(&e))?;
+    Ok(r.clip)
+}
+
 /// One entry → one clip on the model (range cut, loop flag, resampling).
 fn load_entry(
     entry: &ClipEntry,
@@ -188,13 +241,7 @@ fn load_entry(
     let mut clip = if entry.file == BUILTIN_DEFAULT_WALK {
         crate::default_clip::generate(model)?
     } else {
-        let file = expand(&entry.file, &manifest.vars, dir).map_err(MotionError::Config)?;
-        let file = PathBuf::from(file);
-        let file = if file.is_relative() {
-            dir.join(file)
-        } else {
-            file
-        };
+        let file = entry_path(&entry.file, manifest, dir)?;
         let format = match &entry.format {
             Some(f) => f.to_ascii_lowercase(),
             None => match file.extension().and_then(|e| e.to_str()) {
@@ -204,16 +251,11 @@ fn load_entry(
             },
         };
         match format.as_str() {
-            "deepmimic" => crate::deepmimic_convert::load(&file, model)?,
-            "bvh" | "amc" | "asf" | "gltf" | "glb" => {
-                return Err(MotionError::Config(format!(
-                "{}: {format} clips need retargeting onto the model, which is not available yet",
-                file.display()
-            )))
-            }
+            "deepmimic" => crate::deepmimic_convert::load_on_ground(&file, model)?.0,
+            "bvh" | "amc" | "gltf" | "glb" => retargeted(entry, manifest, dir, &file, model)?,
             other => {
                 return Err(MotionError::Config(format!(
-                    "{}: unknown clip format {other:?} (known: deepmimic)",
+                    "{}: unknown clip format {other:?} (known: deepmimic, bvh, amc, gltf, glb)",
                     file.display()
                 )))
             }

@@ -21,9 +21,10 @@ fn model() -> Arc<Model> {
     Arc::new(sim::mjcf::load_file(repo().join("models/amp_humanoid.xml")).unwrap())
 }
 
+/// The DeepMimic walk as manifests load it (root height fitted to the floor).
 fn walk_lib(m: &Arc<Model>) -> MotionLibrary {
     let path = data_dir().join("deepmimic/humanoid3d_walk.txt");
-    let clip = motion::deepmimic_convert::load(&path, m).unwrap();
+    let (clip, _) = motion::deepmimic_convert::load_on_ground(&path, m).unwrap();
     MotionLibrary::new(m.clone(), vec![(clip, 1.0)]).unwrap()
 }
 
@@ -419,7 +420,7 @@ fn manifest_ranges_rates_and_variables() {
 fn manifest_errors_name_file_and_line() {
     let m = model();
     let dir = tmp_dir("bad");
-    let cases: [(&str, &str, &str); 7] = [
+    let cases: [(&str, &str, &str); 8] = [
         (
             "syntax.yaml",
             "clips:\n  - file: a.txt\n   weight: [\n",
@@ -440,7 +441,12 @@ fn manifest_errors_name_file_and_line() {
             "clips:\n  - file: ${NOPE_NOT_SET}/x.txt\n",
             "var.yaml:2: unknown variable ${NOPE_NOT_SET}",
         ),
-        ("bvh.yaml", "clips:\n  - file: x.bvh\n", "need retargeting"),
+        ("bvh.yaml", "clips:\n  - file: x.bvh\n", "x.bvh"),
+        (
+            "amc.yaml",
+            "clips:\n  - file: x.amc\n",
+            "needs its skeleton",
+        ),
         (
             "missing.yaml",
             "clips:\n  - file: does_not_exist.txt\n",
@@ -501,4 +507,45 @@ fn pathdiff(path: &Path, base: &Path) -> PathBuf {
         out.push(c);
     }
     out
+}
+
+#[test]
+fn manifest_retargets_mocap_clips_and_grounds_deepmimic_clips() {
+    let m = model();
+    let cmu =
+        MotionLibrary::from_manifest(&repo().join("datasets/cmu_walk.yaml"), m.clone()).unwrap();
+    assert_eq!(cmu.num_clips(), 2);
+    let walk = MotionLibrary::from_manifest(&repo().join("datasets/walk.yaml"), m.clone()).unwrap();
+    // Every DeepMimic walk frame keeps its feet out of the floor (to 1 mm) and touches it
+    // (lowest foot point within 3 cm of z = 0), as fitted by load_on_ground.
+    let mut data = sim::Data::new(&m);
+    let feet = [
+        m.body_id("left_foot").unwrap(),
+        m.body_id("right_foot").unwrap(),
+    ];
+    let mut pts = Vec::new();
+    for c in 0..walk.num_clips() {
+        let clip = walk.clip(c);
+        let mut lowest = f64::INFINITY;
+        for f in 0..clip.num_frames() {
+            let z = motion::retarget::ground::lowest_foot_point(
+                &m,
+                &mut data,
+                clip.frame(f),
+                &feet,
+                &mut pts,
+            );
+            assert!(
+                z > -1e-3,
+                "{}: frame {f} puts a foot {z} m into the floor",
+                clip.name
+            );
+            lowest = lowest.min(z);
+        }
+        assert!(
+            lowest < 0.03,
+            "{}: feet never reach the floor ({lowest})",
+            clip.name
+        );
+    }
 }

@@ -164,3 +164,54 @@ pub fn lowest_foot_point(
     }
     lo
 }
+
+/// Puts a clip's feet on the floor of `model` in place: the [`ground_offsets`] alignment, then
+/// the [`lift_offsets`] penetration lift, both on the root height only (`q[2]`, the free
+/// joint's z); joint angles and the horizontal root path are untouched. For clips made for
+/// another character with the same skeleton (DeepMimic's humanoid3d on our model), whose foot
+/// geoms sit differently. A looping clip is treated as periodic (its offsets are computed on
+/// three copies and the middle one kept), so the seam stays continuous. `feet`: foot bodies.
+/// Returns the largest |offset| applied (m).
+pub fn fit_clip_to_ground(model: &Model, clip: &mut crate::clip::Clip, feet: &[usize]) -> f64 {
+    let (nq, n) = (clip.nq, clip.num_frames());
+    if n == 0 || feet.is_empty() {
+        return 0.0;
+    }
+    let mut data = Data::new(model);
+    let mut pts = Vec::new();
+    let mut lowest_of = |frames: &[f64]| -> Vec<f64> {
+        frames
+            .chunks_exact(nq)
+            .map(|q| lowest_foot_point(model, &mut data, q, feet, &mut pts))
+            .collect()
+    };
+    // Offsets over the clip, or over three copies (periodic) keeping the middle.
+    let periodic = |values: &[f64], f: &dyn Fn(&[f64]) -> Vec<f64>| -> Vec<f64> {
+        if clip.looping {
+            let tiled: Vec<f64> = values.iter().chain(values).chain(values).copied().collect();
+            f(&tiled)[n..2 * n].to_vec()
+        } else {
+            f(values)
+        }
+    };
+    let fps = clip.fps;
+    let lowest = lowest_of(&clip.frames);
+    if lowest.iter().any(|z| !z.is_finite()) {
+        return 0.0;
+    }
+    let dz = periodic(&lowest, &|v| ground_offsets(v, fps));
+    for (q, d) in clip.frames.chunks_exact_mut(nq).zip(&dz) {
+        q[2] += d;
+    }
+    let need: Vec<f64> = lowest_of(&clip.frames)
+        .iter()
+        .map(|lo| (-lo).max(0.0))
+        .collect();
+    let lift = periodic(&need, &|v| lift_offsets(v, fps));
+    let mut worst: f64 = 0.0;
+    for ((q, d), l) in clip.frames.chunks_exact_mut(nq).zip(&dz).zip(&lift) {
+        q[2] += l;
+        worst = worst.max((d + l).abs());
+    }
+    worst
+}
