@@ -121,6 +121,8 @@ pub struct ConstraintRows {
     pub has_pseudo_velocity: bool,
     /// Sweeps used by the last velocity solve.
     pub iterations_used: usize,
+    /// Whether the last velocity solve started from the previous step's impulses (a diagnostic).
+    pub warm_started: bool,
 }
 
 impl ConstraintRows {
@@ -160,6 +162,7 @@ impl ConstraintRows {
             pseudo_velocity: vec![0.0; nv],
             has_pseudo_velocity: false,
             iterations_used: 0,
+            warm_started: false,
         }
     }
 
@@ -485,11 +488,13 @@ fn warm_start(efc: &mut ConstraintRows, d: &[f64]) {
             }
         }
     }
+    efc.warm_started = any;
     if any {
         let quadratic: f64 = efc.dual.iter().zip(d).map(|(w, dk)| 0.5 * w * w * dk).sum();
         if linear + quadratic > 0.0 {
             efc.lambda[..efc.nrows].fill(0.0);
             efc.dual.fill(0.0);
+            efc.warm_started = false;
         }
     }
 }

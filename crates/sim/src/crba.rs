@@ -99,17 +99,7 @@ pub fn solve_with_factor(model: &Model, l: &[f64], d: &[f64], x: &mut [f64]) {
     let nv = model.nv;
     // Lᵀ z = b, leaves to root.
     for k in (0..nv).rev() {
-        let xk = x[k];
-        if xk == 0.0 {
-            // Sparse right-hand sides skip whole branches here.
-            continue;
-        }
-        let row = &l[k * nv..(k + 1) * nv];
-        for &(lo, hi) in model.ancestor_runs(k) {
-            for (xi, li) in x[lo..hi].iter_mut().zip(&row[lo..hi]) {
-                *xi -= li * xk;
-            }
-        }
+        eliminate_toward_root(model, l, x, k);
     }
     for k in 0..nv {
         x[k] /= d[k];
@@ -121,17 +111,24 @@ pub fn solve_with_factor(model: &Model, l: &[f64], d: &[f64], x: &mut [f64]) {
 /// ancestors (e.g. the dofs that move a body) listed from leaves to root (descending): the
 /// result is zero outside `dofs` as well, so only those entries are touched.
 pub fn solve_lt_on_chain(model: &Model, l: &[f64], x: &mut [f64], dofs: &[usize]) {
-    let nv = model.nv;
     for &k in dofs {
-        let xk = x[k];
-        if xk == 0.0 {
-            continue;
-        }
-        let row = &l[k * nv..(k + 1) * nv];
-        for &(lo, hi) in model.ancestor_runs(k) {
-            for (xi, li) in x[lo..hi].iter_mut().zip(&row[lo..hi]) {
-                *xi -= li * xk;
-            }
+        eliminate_toward_root(model, l, x, k);
+    }
+}
+
+/// One step of `Lᵀ z = b` (leaves to root): `x_i −= L_ki x_k` for the ancestors i of k.
+#[inline]
+fn eliminate_toward_root(model: &Model, l: &[f64], x: &mut [f64], k: usize) {
+    let xk = x[k];
+    if xk == 0.0 {
+        // Sparse right-hand sides skip whole branches here.
+        return;
+    }
+    let nv = model.nv;
+    let row = &l[k * nv..(k + 1) * nv];
+    for &(lo, hi) in model.ancestor_runs(k) {
+        for (xi, li) in x[lo..hi].iter_mut().zip(&row[lo..hi]) {
+            *xi -= li * xk;
         }
     }
 }
@@ -147,21 +144,4 @@ pub fn solve_l_in_place(model: &Model, l: &[f64], x: &mut [f64]) {
         }
         x[k] = acc;
     }
-}
-
-/// `½ vᵀ (Lᵀ D L) v`: the quadratic form of a factored matrix (e.g. kinetic energy in M̃).
-pub fn quadratic_form_with_factor(model: &Model, l: &[f64], d: &[f64], v: &[f64]) -> f64 {
-    let nv = model.nv;
-    let mut e = 0.0;
-    for k in 0..nv {
-        let row = &l[k * nv..(k + 1) * nv];
-        let y = v[k]
-            + model
-                .ancestors(k)
-                .iter()
-                .map(|&i| row[i] * v[i])
-                .sum::<f64>();
-        e += 0.5 * d[k] * y * y;
-    }
-    e
 }

@@ -7,7 +7,9 @@
 //! Every env starts at `qpos0` with small random joint velocities (seeded) and zero controls,
 //! so a humanoid falls and lies on the ground; `dt` = 1/120 s, contacts on. Prints one JSON
 //! line: {"envs", "threads", "steps", "seconds", "steps_per_second", "mean_contacts",
-//! "bad_states", "mean_solver_sweeps"} (contacts and sweeps of env 0). Errors → exit 2 with a one-line message.
+//! "bad_states", "mean_solver_sweeps", "mean_newton_iterations", "capped_solves",
+//! "warm_started"} (contacts, sweeps, servo Newton iterations, and the fractions of solves
+//! stopped at the sweep cap and started from the previous impulses, of env 0). Errors → exit 2 with a one-line message.
 
 use sim::{Batch, ControlMode};
 use std::process::ExitCode;
@@ -139,6 +141,9 @@ fn run(args: Args) -> Result<String, String> {
     let mut contacts = 0usize;
     let mut iterations = 0usize;
     let mut newton = 0usize;
+    let mut capped = 0usize;
+    let mut warm = 0usize;
+    let cap = model.opt.solver.iterations;
     let start = Instant::now();
     pool.install(|| {
         for s in 0..args.steps {
@@ -154,20 +159,24 @@ fn run(args: Args) -> Result<String, String> {
             newton += batch.envs[0].servo_newton_iterations;
             contacts += batch.envs[0].contacts.len();
             iterations += batch.envs[0].efc.iterations_used;
+            capped += usize::from(batch.envs[0].efc.iterations_used >= cap);
+            warm += usize::from(batch.envs[0].efc.warm_started);
         }
     });
     let seconds = start.elapsed().as_secs_f64();
     let total = (args.steps * args.envs) as f64;
     let bad: u64 = batch.envs.iter().map(|d| d.bad_state_count).sum();
     Ok(format!(
-        "{{\"envs\": {}, \"threads\": {}, \"steps\": {}, \"seconds\": {seconds}, \"steps_per_second\": {}, \"mean_contacts\": {}, \"bad_states\": {bad}, \"mean_solver_sweeps\": {}, \"mean_newton_iterations\": {}}}",
+        "{{\"envs\": {}, \"threads\": {}, \"steps\": {}, \"seconds\": {seconds}, \"steps_per_second\": {}, \"mean_contacts\": {}, \"bad_states\": {bad}, \"mean_solver_sweeps\": {}, \"mean_newton_iterations\": {}, \"capped_solves\": {}, \"warm_started\": {}}}",
         args.envs,
         args.threads,
         args.steps,
         total / seconds,
         contacts as f64 / args.steps.max(1) as f64,
         iterations as f64 / args.steps.max(1) as f64,
-        newton as f64 / args.steps.max(1) as f64
+        newton as f64 / args.steps.max(1) as f64,
+        capped as f64 / args.steps.max(1) as f64,
+        warm as f64 / args.steps.max(1) as f64
     ))
 }
 
