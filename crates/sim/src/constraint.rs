@@ -662,3 +662,110 @@ fn recover_penetration(model: &Model, efc: &mut ConstraintRows, l: &[f64], h: f6
     crba::solve_l_in_place(model, l, &mut efc.pseudo_velocity);
     efc.has_pseudo_velocity = true;
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::actuation::{compute_actuation, ControlMode};
+    use crate::{collision, forward, rnea};
+
+    /// The default humanoid lowered into the floor with random velocities, up to `v*` and the
+    /// factored `M̃` (what [`solve_constraints`] expects).
+    fn humanoid_in_contact(seed: u64) -> (Model, Data) {
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../models/amp_humanoid.xml");
+        let model = crate::mjcf::load_file(path).expect("default humanoid");
+        let mut data = Data::new(&model);
+        data.q.copy_from_slice(&model.qpos0);
+        data.q[2] -= 0.02;
+        let mut s = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
+        for v in data.qd.iter_mut() {
+            s ^= s << 13;
+            s ^= s >> 7;
+            s ^= s << 17;
+            *v = (s % 1000) as f64 / 1000.0 - 0.5;
+        }
+        let h = model.opt.timestep;
+        forward::position_velocity(&model, &mut data);
+        crba::mass_matrix(&model, &mut data);
+        rnea::compute_bias(&model, &mut data);
+        compute_actuation(&model, &mut data, ControlMode::Torque, h);
+        crate::step::velocity_system(&model, &mut data, h);
+        let diag = data.implicit_diag.clone();
+        assert!(crba::factor_mass_matrix_plus_diagonal(
+            &model, &mut data, &diag
+        ));
+        data.efc.velocity.copy_from_slice(&data.servo_rhs);
+        let mut v = data.efc.velocity.clone();
+        crba::solve_with_factor(&model, &data.qld, &data.qld_diag, &mut v);
+        data.efc.velocity.copy_from_slice(&v);
+        collision::detect_contacts(&model, &mut data);
+        (model, data)
+    }
+
+    /// The chain-sparse solve agrees with the dense formulas: every row is zero outside its
+    /// block's dofs, the Delassus diagonals are `J_r M̃⁻¹ J_rᵀ`, and the result is
+    /// `q̇⁺ = v* + M̃⁻¹ Jᵀ λ`.
+    #[test]
+    fn sparse_rows_match_dense_delassus_and_velocity() {
+        for seed in 1..4 {
+            let (model, mut data) = humanoid_in_contact(seed);
+            let (nv, h) = (model.nv, model.opt.timestep);
+            let v_star = data.efc.velocity.clone();
+            build_rows(&model, &mut data, h, true);
+            let efc = &data.efc;
+            assert!(efc.nrows >= 6, "seed {seed}: only {} rows", efc.nrows);
+            let j: Vec<f64> = efc.rows[..efc.nrows * nv].to_vec();
+            for b in &efc.blocks {
+                let dofs = &efc.dofs[b.dofs.0..b.dofs.1];
+                let covered: usize = efc.runs[b.runs.0..b.runs.1]
+                    .iter()
+                    .map(|(lo, hi)| hi - lo)
+                    .sum();
+                assert_eq!(covered, dofs.len());
+                for r in b.start..b.start + b.dim {
+                    for k in 0..nv {
+                        if !dofs.contains(&k) {
+                            assert_eq!(j[r * nv + k], 0.0, "row {r} has dof {k} off its chain");
+                        }
+                    }
+                }
+            }
+            solve_constraints(&model, &mut data, h, true);
+            let efc = &data.efc;
+            // The velocity solve's impulses (penetration recovery reuses `lambda` afterwards).
+            let mut lambda = vec![0.0; efc.nrows];
+            for (b, l) in efc.blocks.iter().zip(&efc.prev_lambda) {
+                lambda[b.start..b.start + b.dim].copy_from_slice(&l[..b.dim]);
+            }
+            let mut expected = v_star.clone();
+            for r in 0..efc.nrows {
+                let mut col = j[r * nv..(r + 1) * nv].to_vec();
+                crba::solve_with_factor(&model, &data.qld, &data.qld_diag, &mut col);
+                let a_rr: f64 = j[r * nv..(r + 1) * nv]
+                    .iter()
+                    .zip(&col)
+                    .map(|(a, b)| a * b)
+                    .sum();
+                if let Some(b) = efc.blocks.iter().find(|b| b.start == r) {
+                    assert!(
+                        (b.a00 - a_rr).abs() <= 1e-10 * a_rr.max(1e-12),
+                        "A_rr of row {r}"
+                    );
+                }
+                for k in 0..nv {
+                    expected[k] += col[k] * lambda[r];
+                }
+            }
+            let scale = expected.iter().fold(1.0f64, |m, v| m.max(v.abs()));
+            for k in 0..nv {
+                assert!(
+                    (efc.velocity[k] - expected[k]).abs() <= 1e-10 * scale,
+                    "seed {seed}: q̇⁺[{k}] = {} but v* + M̃⁻¹Jᵀλ = {}",
+                    efc.velocity[k],
+                    expected[k]
+                );
+            }
+            assert!(lambda.iter().any(|l| *l > 0.0));
+        }
+    }
+}
