@@ -86,6 +86,8 @@ pub struct Block {
     pub inv_a00: f64,
     /// The 2×2 tangent block of a frictional contact (regularised), row-major, and its inverse.
     pub att: [f64; 4],
+    /// `A_10`, `A_20`: how the normal impulse moves the two tangent velocities.
+    pub atn: [f64; 2],
     pub inv_att: [f64; 4],
 }
 
@@ -197,6 +199,7 @@ impl ConstraintRows {
             a00: 0.0,
             inv_a00: 0.0,
             att: [0.0; 4],
+            atn: [0.0; 2],
             inv_att: [0.0; 4],
         });
         self.nrows += dim;
@@ -419,6 +422,7 @@ fn prepare_blocks(efc: &mut ConstraintRows) {
         if b.dim == 3 {
             let (r1, r2) = (b.start + 1, b.start + 2);
             let (a11, a12, a22) = (a(r1, r1), a(r1, r2), a(r2, r2));
+            b.atn = [a(r1, b.start), a(r2, b.start)];
             let eps = 1e-12 * (a11 + a22).max(1e-12);
             let (a11, a22) = (a11 + eps, a22 + eps);
             let det = a11 * a22 - a12 * a12;
@@ -462,6 +466,45 @@ fn apply_impulse(efc: &mut ConstraintRows, runs: (usize, usize), r: usize, delta
             .zip(&efc.inv_diag[lo..hi])
         {
             *w += delta * yk * dk;
+        }
+    }
+}
+
+/// The three row velocities of a frictional contact block starting at row `r0`, in one pass.
+#[inline]
+fn contact_velocities(efc: &ConstraintRows, runs: (usize, usize), r0: usize) -> [f64; 3] {
+    let nv = efc.nv;
+    let y0 = &efc.rows[r0 * nv..(r0 + 1) * nv];
+    let y1 = &efc.rows[(r0 + 1) * nv..(r0 + 2) * nv];
+    let y2 = &efc.rows[(r0 + 2) * nv..(r0 + 3) * nv];
+    let mut acc = [0.0f64; 3];
+    for &(lo, hi) in &efc.runs[runs.0..runs.1] {
+        let w = &efc.dual[lo..hi];
+        for (((a, b), c), wk) in y0[lo..hi].iter().zip(&y1[lo..hi]).zip(&y2[lo..hi]).zip(w) {
+            acc[0] += a * wk;
+            acc[1] += b * wk;
+            acc[2] += c * wk;
+        }
+    }
+    let f = &efc.free_row_velocity;
+    [f[r0] + acc[0], f[r0 + 1] + acc[1], f[r0 + 2] + acc[2]]
+}
+
+/// `w += D⁻¹ (Y_0 δ_0 + Y_1 δ_1 + Y_2 δ_2)` for the contact block starting at row `r0`.
+#[inline]
+fn apply_contact_impulse(efc: &mut ConstraintRows, runs: (usize, usize), r0: usize, d: [f64; 3]) {
+    let nv = efc.nv;
+    let y0 = &efc.rows[r0 * nv..(r0 + 1) * nv];
+    let y1 = &efc.rows[(r0 + 1) * nv..(r0 + 2) * nv];
+    let y2 = &efc.rows[(r0 + 2) * nv..(r0 + 3) * nv];
+    for &(lo, hi) in &efc.runs[runs.0..runs.1] {
+        let rows = y0[lo..hi].iter().zip(&y1[lo..hi]).zip(&y2[lo..hi]);
+        for ((w, dk), ((a, b), c)) in efc.dual[lo..hi]
+            .iter_mut()
+            .zip(&efc.inv_diag[lo..hi])
+            .zip(rows)
+        {
+            *w += dk * (a * d[0] + b * d[1] + c * d[2]);
         }
     }
 }
@@ -583,6 +626,26 @@ fn pgs(model: &Model, efc: &mut ConstraintRows, recovery: bool) -> usize {
                 continue;
             }
             let r0 = b.start;
+            if let (false, BlockKind::Contact { friction, .. }, 3) = (recovery, b.kind, b.dim) {
+                // Normal, then the friction disk, with the tangent velocities updated through
+                // A_t0 instead of a second pass; one fused pass to apply all three.
+                let [v0, v1, v2] = contact_velocities(efc, b.runs, r0);
+                let old = [efc.lambda[r0], efc.lambda[r0 + 1], efc.lambda[r0 + 2]];
+                let n0 = (old[0] + (efc.target[r0] - v0) * b.inv_a00).max(0.0);
+                let d0 = n0 - old[0];
+                let (v1, v2) = (v1 + b.atn[0] * d0, v2 + b.atn[1] * d0);
+                let [n1, n2] =
+                    friction_block(b.att, b.inv_att, [v1, v2], [old[1], old[2]], friction * n0);
+                let d = [d0, n1 - old[1], n2 - old[2]];
+                if d != [0.0; 3] {
+                    efc.lambda[r0] = n0;
+                    efc.lambda[r0 + 1] = n1;
+                    efc.lambda[r0 + 2] = n2;
+                    apply_contact_impulse(efc, b.runs, r0, d);
+                    max_change = max_change.max(d[0].abs()).max(d[1].abs()).max(d[2].abs());
+                }
+                continue;
+            }
             let old0 = efc.lambda[r0];
             let v0 = row_velocity(efc, b.runs, r0, recovery);
             let new0 = match b.kind {
@@ -596,28 +659,6 @@ fn pgs(model: &Model, efc: &mut ConstraintRows, recovery: bool) -> usize {
                 efc.lambda[r0] = new0;
                 apply_impulse(efc, b.runs, r0, d0);
                 max_change = max_change.max(d0.abs());
-            }
-            if recovery {
-                continue;
-            }
-            if let (BlockKind::Contact { friction, .. }, 3) = (b.kind, b.dim) {
-                let (r1, r2) = (r0 + 1, r0 + 2);
-                let v1 = row_velocity(efc, b.runs, r1, false);
-                let v2 = row_velocity(efc, b.runs, r2, false);
-                let (o1, o2) = (efc.lambda[r1], efc.lambda[r2]);
-                let [n1, n2] = friction_block(
-                    b.att,
-                    b.inv_att,
-                    [v1, v2],
-                    [o1, o2],
-                    friction * efc.lambda[r0],
-                );
-                let (d1, d2) = (n1 - o1, n2 - o2);
-                efc.lambda[r1] = n1;
-                efc.lambda[r2] = n2;
-                apply_impulse(efc, b.runs, r1, d1);
-                apply_impulse(efc, b.runs, r2, d2);
-                max_change = max_change.max(d1.abs()).max(d2.abs());
             }
         }
         let scale = efc.lambda[..efc.nrows]
