@@ -36,7 +36,10 @@
 //! PGS over blocks: a contact's normal row, then its two tangents as one 2×2 block solved
 //! exactly on the friction disk ([`friction_block`]); limits and friction loss as scalars.
 //! Warm-started from the previous step's impulses of the same constraints (unless that start
-//! would raise the energy), until no impulse changes by more than `tolerance`.
+//! would raise the energy), until no impulse changes by more than `tolerance` or the sweeps
+//! stall (`stall_sweeps`). A frictional contact is one fused pass: its three row velocities
+//! together, the tangent velocities moved by `A_t0` after the normal update, one combined
+//! impulse pass.
 //!
 //! The sweeps never touch `M̃⁻¹` densely. With `M̃ = Lᵀ D L` (tree-sparse, [`crate::crba`])
 //! and `Y_r = L⁻ᵀ J_rᵀ`, which is zero outside the dofs that move the row's bodies (a half
@@ -617,6 +620,9 @@ fn pgs(model: &Model, efc: &mut ConstraintRows, recovery: bool) -> usize {
         settings.iterations
     };
     let mut used = 0;
+    // Stall detection (see `SolverSettings::stall_sweeps`).
+    let mut best_relative = f64::INFINITY;
+    let mut stalled = 0usize;
     for _ in 0..max_sweeps {
         used += 1;
         let mut max_change: f64 = 0.0;
@@ -664,8 +670,18 @@ fn pgs(model: &Model, efc: &mut ConstraintRows, recovery: bool) -> usize {
         let scale = efc.lambda[..efc.nrows]
             .iter()
             .fold(0.0f64, |m, l| m.max(l.abs()));
-        if max_change <= settings.tolerance * scale.max(1e-9) {
+        let relative = max_change / scale.max(1e-9);
+        if relative <= settings.tolerance {
             break;
+        }
+        if relative < 0.9 * best_relative {
+            best_relative = relative;
+            stalled = 0;
+        } else {
+            stalled += 1;
+            if settings.stall_sweeps > 0 && stalled >= settings.stall_sweeps {
+                break;
+            }
         }
     }
     used

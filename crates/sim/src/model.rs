@@ -204,6 +204,10 @@ pub struct SolverSettings {
     /// Early exit when no impulse changed in a sweep by more than this fraction of the largest
     /// impulse.
     pub tolerance: f64,
+    /// Early exit when the sweeps stall: the largest relative impulse change of a sweep has not
+    /// fallen below 0.9 of its best for this many sweeps (PGS with friction can settle into a
+    /// cycle, e.g. of a lying humanoid's contacts, that further sweeps only repeat). 0 disables.
+    pub stall_sweeps: usize,
     /// Contacts kept per env and step (the deepest ones are kept).
     pub max_contacts: usize,
 }
@@ -219,6 +223,7 @@ impl Default for SolverSettings {
             iterations: 40,
             recovery_iterations: 30,
             tolerance: 1e-4,
+            stall_sweeps: 6,
             max_contacts: 40,
         }
     }
