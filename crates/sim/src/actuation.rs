@@ -13,8 +13,8 @@
 //! `f(v) = clamp(E − D v, lo, hi)` (E explicit part, D implicit coefficient), the new velocity
 //! minimises the convex function
 //!   Φ(v) = ½ vᵀ M̂ v − rᵀ v + h Σ_servos ψ(v_d),   ψ′ = −f,
-//! which [`crate::step`] does by Newton's method with a line search (exact on each piece,
-//! never increasing Φ). Deciding the saturation beforehand from the old velocity instead turns
+//! which [`crate::servo_solve`] does by Newton's method with an exact line search (never
+//! increasing Φ). Deciding the saturation beforehand from the old velocity instead turns
 //! saturated servos into bang-bang torques that pump energy into fast motions; it is used only
 //! with `ImplicitTerms::Damping`, which reproduces MuJoCo's scheme step by step. Motors are
 //! clamped directly. The joint-level `actuatorfrcrange` clamps the summed force explicitly.

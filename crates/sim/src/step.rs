@@ -6,7 +6,8 @@
 //!    with `M̃ = M + h diag(b + h k + D_act)` (b damping, k hinge/slide stiffness, D_act servo),
 //!    which treats damping, joint springs and servo gains implicitly (MuJoCo's Euler does the
 //!    same for damping only; `ImplicitTerms::Damping` reproduces that scheme, with k = 0 and
-//!    the servo's kp explicit); servos with torque limits by a Newton solve (below);
+//!    the servo's kp explicit); servos with torque limits by a Newton solve
+//!    ([`crate::servo_solve`]);
 //! 3. collision detection and constraint impulses ([`crate::constraint`]): q̇⁺ = v* + M̃⁻¹ Jᵀ λ
 //!    (contacts, limits, friction loss, servo torque limits);
 //! 4. q⁺ = q ⊕ h q̇⁺ ([`crate::integrate`]), then q⁺ ← q⁺ ⊕ h w with the penetration-recovery
