@@ -50,6 +50,7 @@ pub fn detect_contacts(model: &Model, data: &mut Data) {
         let b = geom.body;
         data.geom_xpos[g] = data.xpos[b] + data.xmat[b] * geom.pos;
         data.geom_xmat[g] = data.xmat[b] * DMat3::from_quat(geom.quat);
+        data.geom_speed[g] = geom_speed_bound(model, data, g);
     }
     data.contacts.clear();
     data.contacts_dropped = 0;
@@ -58,8 +59,8 @@ pub fn detect_contacts(model: &Model, data: &mut Data) {
     for pair in &model.collision_pairs {
         let (g1, g2) = (pair.geom1, pair.geom2);
         // Look ahead by how far the two geoms can approach within one step.
-        let margin = model.opt.solver.contact_margin
-            + h * (geom_speed_bound(model, data, g1) + geom_speed_bound(model, data, g2));
+        let margin =
+            model.opt.solver.contact_margin + h * (data.geom_speed[g1] + data.geom_speed[g2]);
         let r1 = model.geom_rbound[g1];
         let r2 = model.geom_rbound[g2];
         let s1 = Shape {

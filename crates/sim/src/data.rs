@@ -102,6 +102,9 @@ pub struct Data {
     /// World poses of the geoms.
     pub geom_xpos: Vec<DVec3>,
     pub geom_xmat: Vec<DMat3>,
+    /// Per geom: an upper bound of the speed of its points this step (m/s), for the
+    /// speculative contact margin.
+    pub geom_speed: Vec<f64>,
     /// Contacts of the current step (capacity `max_contacts`, never grown).
     pub contacts: Vec<Contact>,
     /// Contacts found beyond capacity in the last step (the deepest were kept).
@@ -168,6 +171,7 @@ impl Data {
             scratch_nv: vec![0.0; nv],
             geom_xpos: vec![DVec3::ZERO; model.geoms.len()],
             geom_xmat: vec![DMat3::IDENTITY; model.geoms.len()],
+            geom_speed: vec![0.0; model.geoms.len()],
             contacts: Vec::with_capacity(model.opt.solver.max_contacts),
             contacts_dropped: 0,
             efc: ConstraintRows::new(model),
