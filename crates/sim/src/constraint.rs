@@ -276,13 +276,14 @@ pub fn solve_constraints(model: &Model, data: &mut Data, h: f64, contacts_and_li
         let dofs = &efc.dofs[b.dofs.0..b.dofs.1];
         let runs = &efc.runs[b.runs.0..b.runs.1];
         for r in b.start..b.start + b.dim {
-            let row = &mut efc.rows[r * nv..(r + 1) * nv];
+            let row = &efc.rows[r * nv..(r + 1) * nv];
             efc.free_row_velocity[r] = runs
                 .iter()
                 .map(|&(lo, hi)| vecops::dot(&row[lo..hi], &efc.velocity[lo..hi]))
                 .sum();
-            crba::solve_lt_on_chain(model, &data.qld, row, dofs);
         }
+        let rows = &mut efc.rows[b.start * nv..(b.start + b.dim) * nv];
+        crba::solve_lt_on_chain_rows(model, &data.qld, rows, dofs);
     }
     prepare_blocks(efc);
     warm_start(efc, &data.qld_diag);
@@ -333,16 +334,14 @@ fn build_rows(model: &Model, data: &mut Data, h: f64, contacts_and_limits: bool)
                 dofs_start,
             );
             let (t1, t2) = tangent_frame(c.normal);
-            for (k, dir) in [c.normal, t1, t2].iter().take(dim).enumerate() {
-                let r = start + k;
-                contact_row(
-                    model,
-                    &data.cdof,
-                    c,
-                    *dir,
-                    &mut efc.rows[r * nv..(r + 1) * nv],
-                );
-            }
+            let dirs = [c.normal, t1, t2];
+            contact_rows(
+                model,
+                &data.cdof,
+                c,
+                &dirs[..dim],
+                &mut efc.rows[start * nv..(start + dim) * nv],
+            );
             efc.target[start] = (-c.dist / h).min(0.0);
         }
         for (jid, joint) in model.joints.iter().enumerate() {
@@ -386,13 +385,21 @@ fn build_rows(model: &Model, data: &mut Data, h: f64, contacts_and_limits: bool)
     }
 }
 
-/// `row = dirᵀ (J_p,2(p) − J_p,1(p))`: relative velocity of geom2's body over geom1's at the
-/// contact point along `dir`.
-fn contact_row(model: &Model, cdof: &[SpatialVec], c: &Contact, dir: DVec3, row: &mut [f64]) {
+/// `row_k = dir_kᵀ (J_p,2(p) − J_p,1(p))` for each direction, rows back to back in `rows`:
+/// the relative velocity of geom2's body over geom1's at the contact point along `dir_k`
+/// (each dof's point velocity computed once for all directions).
+fn contact_rows(model: &Model, cdof: &[SpatialVec], c: &Contact, dirs: &[DVec3], rows: &mut [f64]) {
+    let nv = model.nv;
     let b1 = model.geoms[c.geom1].body;
     let b2 = model.geoms[c.geom2].body;
-    for_each_chain_dof(model, b2, |i| row[i] += dir.dot(cdof[i].velocity_at(c.pos)));
-    for_each_chain_dof(model, b1, |i| row[i] -= dir.dot(cdof[i].velocity_at(c.pos)));
+    for (body, sign) in [(b2, 1.0), (b1, -1.0)] {
+        for_each_chain_dof(model, body, |i| {
+            let vp = cdof[i].velocity_at(c.pos) * sign;
+            for (k, dir) in dirs.iter().enumerate() {
+                rows[k * nv + i] += dir.dot(vp);
+            }
+        });
+    }
 }
 
 /// `Y_rᵀ D⁻¹ Y_s` over the block's dof runs: an entry of the Delassus matrix `A = J M̃⁻¹ Jᵀ`.

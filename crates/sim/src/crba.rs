@@ -116,6 +116,30 @@ pub fn solve_lt_on_chain(model: &Model, l: &[f64], x: &mut [f64], dofs: &[usize]
     }
 }
 
+/// [`solve_lt_on_chain`] for the `rows.len() / nv` vectors stored back to back in `rows`, all
+/// zero outside `dofs` (a constraint block's rows), in one pass over `L`.
+pub fn solve_lt_on_chain_rows(model: &Model, l: &[f64], rows: &mut [f64], dofs: &[usize]) {
+    let nv = model.nv;
+    let n = rows.len() / nv;
+    if n == 1 {
+        return solve_lt_on_chain(model, l, rows, dofs);
+    }
+    for &k in dofs {
+        let lk = &l[k * nv..(k + 1) * nv];
+        for &(lo, hi) in model.ancestor_runs(k) {
+            for r in 0..n {
+                let x = &mut rows[r * nv..(r + 1) * nv];
+                let xk = x[k];
+                if xk != 0.0 {
+                    for (xi, li) in x[lo..hi].iter_mut().zip(&lk[lo..hi]) {
+                        *xi -= li * xk;
+                    }
+                }
+            }
+        }
+    }
+}
+
 /// One step of `Lᵀ z = b` (leaves to root): `x_i −= L_ki x_k` for the ancestors i of k.
 #[inline]
 fn eliminate_toward_root(model: &Model, l: &[f64], x: &mut [f64], k: usize) {
