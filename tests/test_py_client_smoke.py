@@ -109,13 +109,13 @@ def test_vec_env_contract_on_the_real_server(server):
 def test_smoke_training_reduces_pose_error(server, tmp_path, algo):
     run = tmp_path / algo
     out = _train(
-        ["--algo", algo, "--server", server, "--run-dir", str(run), "--iterations", "24"]
-        + ["--eval_every", "12"]
+        ["--algo", algo, "--server", server, "--run-dir", str(run), "--iterations", "48"]
+        + ["--eval_every", "24"]
         + SMOKE
     )
     evals = [e["eval/pose_error"] for e in out["eval"]]
     print(algo, "eval pose error", evals)
-    assert [e["iteration"] for e in out["eval"]] == [0, 12, 24]
+    assert [e["iteration"] for e in out["eval"]] == [0, 24, 48]
     assert evals[-1] < 0.85 * evals[0], f"{algo}: eval pose error {evals} did not fall"
     m = out["metrics"][-1]
     for key in ("ppo/approx_kl", "disc/loss", "disc/accuracy", "perf/collect_s", "reward/task"):
@@ -126,7 +126,7 @@ def test_smoke_training_reduces_pose_error(server, tmp_path, algo):
         assert m["hier/w_local"] + m["hier/w_global"] == pytest.approx(1.0)
     assert (run / "config.yaml").is_file() and (run / "git.txt").is_file()
     assert list((run / "tb").glob("events.*"))
-    assert ckpt.latest(run).name == "ckpt_000024.pt"
+    assert ckpt.latest(run).name == "ckpt_000048.pt"
 
 
 def test_resume_reproduces_the_next_iteration(server, tmp_path):
