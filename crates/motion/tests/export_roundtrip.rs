@@ -90,24 +90,24 @@ fn bvh_round_trip(model: &sim::Model, clip: &Clip) -> f64 {
     max_error(model, clip, &m.clip)
 }
 
-#[test]
-fn default_walk_round_trips_through_glb_and_bvh() {
-    let model = model();
-    let clip = default_walk(&model);
-    let (g, b) = (glb_round_trip(&model, &clip), bvh_round_trip(&model, &clip));
-    eprintln!("default walk: glb {g:.3e} m, bvh {b:.3e} m");
+/// `clip` exported to .glb and to BVH and read back: body positions within [`TOL`].
+fn assert_round_trips(name: &str, model: &sim::Model, clip: &Clip) {
+    let (g, b) = (glb_round_trip(model, clip), bvh_round_trip(model, clip));
+    eprintln!("{name}: glb {g:.3e} m, bvh {b:.3e} m");
     assert!(g <= TOL, "glb round trip error {g} m");
     assert!(b <= TOL, "bvh round trip error {b} m");
 }
 
 #[test]
+fn default_walk_round_trips_through_glb_and_bvh() {
+    let model = model();
+    assert_round_trips("default walk", &model, &default_walk(&model));
+}
+
+#[test]
 fn deepmimic_walk_round_trips_through_glb_and_bvh() {
     let model = model();
-    let clip = deepmimic_walk(&model);
-    let (g, b) = (glb_round_trip(&model, &clip), bvh_round_trip(&model, &clip));
-    eprintln!("DeepMimic walk: glb {g:.3e} m, bvh {b:.3e} m");
-    assert!(g <= TOL, "glb round trip error {g} m");
-    assert!(b <= TOL, "bvh round trip error {b} m");
+    assert_round_trips("DeepMimic walk", &model, &deepmimic_walk(&model));
 }
 
 #[test]

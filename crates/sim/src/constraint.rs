@@ -54,7 +54,7 @@
 use crate::collision::Contact;
 use crate::data::Data;
 use crate::jacobian::for_each_chain_dof;
-use crate::model::{JointKind, Model};
+use crate::model::{push_runs, JointKind, Model};
 use crate::spatial::SpatialVec;
 use crate::{crba, vecops};
 use glam::DVec3;
@@ -176,22 +176,7 @@ impl ConstraintRows {
     fn push_block(&mut self, kind: BlockKind, dim: usize, key: u64, dofs_start: usize) -> usize {
         let start = self.nrows;
         let runs_start = self.runs.len();
-        // The dof list is descending: a run continues while the index drops by one.
-        let mut hi = usize::MAX;
-        let mut lo = usize::MAX;
-        for &d in &self.dofs[dofs_start..] {
-            if lo != usize::MAX && d + 1 == lo {
-                lo = d;
-            } else {
-                if lo != usize::MAX {
-                    self.runs.push((lo, hi));
-                }
-                (lo, hi) = (d, d + 1);
-            }
-        }
-        if lo != usize::MAX {
-            self.runs.push((lo, hi));
-        }
+        push_runs(&self.dofs[dofs_start..], &mut self.runs);
         self.blocks.push(Block {
             kind,
             start,
@@ -730,8 +715,8 @@ fn recover_penetration(model: &Model, efc: &mut ConstraintRows, l: &[f64], h: f6
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::actuation::{compute_actuation, ControlMode};
-    use crate::{collision, forward, rnea};
+    use crate::actuation::ControlMode;
+    use crate::collision;
 
     /// The default humanoid lowered into the floor with random velocities, up to `v*` and the
     /// factored `M̃` (what [`solve_constraints`] expects).
@@ -749,19 +734,8 @@ mod tests {
             *v = (s % 1000) as f64 / 1000.0 - 0.5;
         }
         let h = model.opt.timestep;
-        forward::position_velocity(&model, &mut data);
-        crba::mass_matrix(&model, &mut data);
-        rnea::compute_bias(&model, &mut data);
-        compute_actuation(&model, &mut data, ControlMode::Torque, h);
-        crate::step::velocity_system(&model, &mut data, h);
-        let diag = data.implicit_diag.clone();
-        assert!(crba::factor_mass_matrix_plus_diagonal(
-            &model, &mut data, &diag
-        ));
-        data.efc.velocity.copy_from_slice(&data.servo_rhs);
-        let mut v = data.efc.velocity.clone();
-        crba::solve_with_factor(&model, &data.qld, &data.qld_diag, &mut v);
-        data.efc.velocity.copy_from_slice(&v);
+        crate::step::dynamics_and_actuation(&model, &mut data, ControlMode::Torque, h);
+        assert!(crate::step::unconstrained_velocity(&model, &mut data, h));
         collision::detect_contacts(&model, &mut data);
         (model, data)
     }

@@ -107,35 +107,15 @@ pub fn solve_with_factor(model: &Model, l: &[f64], d: &[f64], x: &mut [f64]) {
     solve_l_in_place(model, l, x);
 }
 
-/// `x ← L⁻ᵀ x` for an `x` that is zero outside `dofs`, a set of dofs closed under taking
-/// ancestors (e.g. the dofs that move a body) listed from leaves to root (descending): the
-/// result is zero outside `dofs` as well, so only those entries are touched.
-pub fn solve_lt_on_chain(model: &Model, l: &[f64], x: &mut [f64], dofs: &[usize]) {
-    for &k in dofs {
-        eliminate_toward_root(model, l, x, k);
-    }
-}
-
-/// [`solve_lt_on_chain`] for the `rows.len() / nv` vectors stored back to back in `rows`, all
-/// zero outside `dofs` (a constraint block's rows), in one pass over `L`.
+/// `x ← L⁻ᵀ x` for each of the `rows.len() / nv` vectors `x` stored back to back in `rows`
+/// (e.g. a constraint block's rows), all zero outside `dofs`, a set of dofs closed under
+/// taking ancestors (e.g. the dofs that move a body) listed from leaves to root (descending).
+/// The results are zero outside `dofs` as well, so only those entries are touched; the
+/// vectors share each row of `L` while it is in cache.
 pub fn solve_lt_on_chain_rows(model: &Model, l: &[f64], rows: &mut [f64], dofs: &[usize]) {
-    let nv = model.nv;
-    let n = rows.len() / nv;
-    if n == 1 {
-        return solve_lt_on_chain(model, l, rows, dofs);
-    }
     for &k in dofs {
-        let lk = &l[k * nv..(k + 1) * nv];
-        for &(lo, hi) in model.ancestor_runs(k) {
-            for r in 0..n {
-                let x = &mut rows[r * nv..(r + 1) * nv];
-                let xk = x[k];
-                if xk != 0.0 {
-                    for (xi, li) in x[lo..hi].iter_mut().zip(&lk[lo..hi]) {
-                        *xi -= li * xk;
-                    }
-                }
-            }
+        for x in rows.chunks_exact_mut(model.nv) {
+            eliminate_toward_root(model, l, x, k);
         }
     }
 }

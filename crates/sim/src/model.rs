@@ -229,6 +229,25 @@ impl Default for SolverSettings {
     }
 }
 
+/// Appends the maximal runs `[lo, hi)` of consecutive indices of `descending` (a strictly
+/// decreasing dof list, e.g. a chain from a leaf toward the root) to `out`, highest run first.
+pub(crate) fn push_runs(descending: &[usize], out: &mut Vec<(usize, usize)>) {
+    let mut run: Option<(usize, usize)> = None;
+    for &i in descending {
+        run = match run {
+            Some((lo, hi)) if i + 1 == lo => Some((i, hi)),
+            Some(done) => {
+                out.push(done);
+                Some((i, i + 1))
+            }
+            None => Some((i, i + 1)),
+        };
+    }
+    if let Some(done) = run {
+        out.push(done);
+    }
+}
+
 /// A geom pair that may collide (passes contype/conaffinity, the parent–child filter and the
 /// excludes). `geom1` has the lower shape order (plane < sphere < capsule < ...).
 #[derive(Clone, Copy, Debug)]
@@ -368,20 +387,7 @@ impl Model {
                 .push(self.dof_ancestor_runs.len());
             let anc =
                 &self.dof_ancestors[self.dof_ancestor_start[k]..self.dof_ancestor_start[k + 1]];
-            let mut run: Option<(usize, usize)> = None;
-            for &i in anc {
-                run = match run {
-                    Some((lo, hi)) if i + 1 == lo => Some((i, hi)),
-                    Some(done) => {
-                        self.dof_ancestor_runs.push(done);
-                        Some((i, i + 1))
-                    }
-                    None => Some((i, i + 1)),
-                };
-            }
-            if let Some(done) = run {
-                self.dof_ancestor_runs.push(done);
-            }
+            push_runs(anc, &mut self.dof_ancestor_runs);
         }
         self.dof_ancestor_run_start
             .push(self.dof_ancestor_runs.len());

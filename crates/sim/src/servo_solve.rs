@@ -102,9 +102,9 @@ pub fn solve_bounded_servos(model: &Model, data: &mut Data, h: f64) -> bool {
     ok
 }
 
-/// Factors `H = M + implicit_diag + h diag(D of the bounded servos unsaturated at v)` (or
-/// without the servo terms when `v` is None) into `data.qld`.
-pub fn factor_hessian(model: &Model, data: &mut Data, h: f64, v: &[f64]) -> bool {
+/// Factors `H = M + implicit_diag + h diag(D of the bounded servos unsaturated at v)` into
+/// `data.qld`.
+fn factor_hessian(model: &Model, data: &mut Data, h: f64, v: &[f64]) -> bool {
     let mut extra = std::mem::take(&mut data.scratch_nv);
     extra.copy_from_slice(&data.implicit_diag);
     for (a, act) in model.actuators.iter().enumerate() {
@@ -139,7 +139,7 @@ fn gradient(model: &Model, data: &Data, h: f64, v: &[f64], y: &[f64], g: &mut [f
 }
 
 /// `Φ(v) = ½ vᵀ M̂ v − rᵀ v + h Σ ψ(v_a)`, from `y = M̂ v − r`.
-pub fn objective(model: &Model, data: &Data, h: f64, v: &[f64], y: &[f64]) -> f64 {
+fn objective(model: &Model, data: &Data, h: f64, v: &[f64], y: &[f64]) -> f64 {
     // ½ vᵀM̂v − rᵀv = ½ vᵀ(y + r) − rᵀv = ½ vᵀ(y − r).
     let mut phi: f64 = v
         .iter()
@@ -229,8 +229,7 @@ fn exact_step(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::actuation::{compute_actuation, ControlMode};
-    use crate::{forward, rnea};
+    use crate::actuation::ControlMode;
 
     /// Three-link arm with torque-limited servos, far from its targets so that some saturate.
     fn arm() -> (Model, Data) {
@@ -267,10 +266,7 @@ mod tests {
             data.q.copy_from_slice(&q);
             data.qd.copy_from_slice(&qd);
             data.ctrl.copy_from_slice(&ctrl);
-            forward::position_velocity(&model, &mut data);
-            crba::mass_matrix(&model, &mut data);
-            rnea::compute_bias(&model, &mut data);
-            compute_actuation(&model, &mut data, ControlMode::Native, h);
+            crate::step::dynamics_and_actuation(&model, &mut data, ControlMode::Native, h);
             crate::step::velocity_system(&model, &mut data, h);
             assert!(solve_bounded_servos(&model, &mut data, h));
             let v = data.efc.velocity.clone();

@@ -43,10 +43,7 @@ pub fn step(model: &Model, data: &mut Data, ctrl: &[f64], mode: ControlMode, con
         *c = ctrl.get(i).copied().unwrap_or(0.0);
     }
 
-    forward::position_velocity(model, data);
-    crba::mass_matrix(model, data);
-    rnea::compute_bias(model, data);
-    compute_actuation(model, data, mode, h);
+    dynamics_and_actuation(model, data, mode, h);
 
     if !unconstrained_velocity(model, data, h) {
         mark_bad(data);
@@ -84,6 +81,15 @@ pub fn step(model: &Model, data: &mut Data, ctrl: &[f64], mode: ControlMode, con
     }
 }
 
+/// Stage 1 of a step: kinematics, velocities, passive forces, `M` (CRBA), `C` (RNEA) and the
+/// actuator terms for controls `data.ctrl`.
+pub(crate) fn dynamics_and_actuation(model: &Model, data: &mut Data, mode: ControlMode, h: f64) {
+    forward::position_velocity(model, data);
+    crba::mass_matrix(model, data);
+    rnea::compute_bias(model, data);
+    compute_actuation(model, data, mode, h);
+}
+
 /// Finite, and within the runaway bounds.
 fn state_is_healthy(data: &Data) -> bool {
     data.q
@@ -106,7 +112,7 @@ fn state_is_healthy(data: &Data) -> bool {
 /// With bounded servos, `v*` minimises `Φ(v) = ½ vᵀ M̂ v − rᵀ v + h Σ ψ(v_d)` (see
 /// [`crate::actuation`]), by Newton's method ([`crate::servo_solve`]). Returns false if a
 /// matrix is not positive definite.
-fn unconstrained_velocity(model: &Model, data: &mut Data, h: f64) -> bool {
+pub(crate) fn unconstrained_velocity(model: &Model, data: &mut Data, h: f64) -> bool {
     velocity_system(model, data, h);
     let any_bounded = data.servo.clamped_servo.iter().any(|c| *c);
     if any_bounded {

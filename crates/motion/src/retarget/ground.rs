@@ -165,6 +165,29 @@ pub fn lowest_foot_point(
     lo
 }
 
+/// [`lowest_foot_point`] of every frame (m).
+pub fn lowest_foot_points<'a>(
+    model: &sim::Model,
+    data: &mut sim::Data,
+    frames: impl IntoIterator<Item = &'a [f64]>,
+    feet: &[usize],
+    pts: &mut Vec<glam::DVec3>,
+) -> Vec<f64> {
+    frames
+        .into_iter()
+        .map(|q| lowest_foot_point(model, data, q, feet, pts))
+        .collect()
+}
+
+/// Per frame, how far the lowest foot point is below the floor: `max(0, −lowest)` (m; 0 where
+/// the height is not finite, e.g. no foot points), the input of [`lift_offsets`].
+pub fn penetration_depths(lowest: &[f64]) -> Vec<f64> {
+    lowest
+        .iter()
+        .map(|lo| if lo.is_finite() { (-lo).max(0.0) } else { 0.0 })
+        .collect()
+}
+
 /// Puts a clip's feet on the floor of `model` in place: the [`ground_offsets`] alignment, then
 /// the [`lift_offsets`] penetration lift, both on the root height only (`q[2]`, the free
 /// joint's z); joint angles and the horizontal root path are untouched. For clips made for
@@ -179,11 +202,8 @@ pub fn fit_clip_to_ground(model: &Model, clip: &mut crate::clip::Clip, feet: &[u
     }
     let mut data = Data::new(model);
     let mut pts = Vec::new();
-    let mut lowest_of = |frames: &[f64]| -> Vec<f64> {
-        frames
-            .chunks_exact(nq)
-            .map(|q| lowest_foot_point(model, &mut data, q, feet, &mut pts))
-            .collect()
+    let mut lowest_of = |frames: &[f64]| {
+        lowest_foot_points(model, &mut data, frames.chunks_exact(nq), feet, &mut pts)
     };
     // Offsets over the clip, or over three copies (periodic) keeping the middle.
     let periodic = |values: &[f64], f: &dyn Fn(&[f64]) -> Vec<f64>| -> Vec<f64> {
@@ -203,10 +223,7 @@ pub fn fit_clip_to_ground(model: &Model, clip: &mut crate::clip::Clip, feet: &[u
     for (q, d) in clip.frames.chunks_exact_mut(nq).zip(&dz) {
         q[2] += d;
     }
-    let need: Vec<f64> = lowest_of(&clip.frames)
-        .iter()
-        .map(|lo| (-lo).max(0.0))
-        .collect();
+    let need = penetration_depths(&lowest_of(&clip.frames));
     let lift = periodic(&need, &|v| lift_offsets(v, fps));
     let mut worst: f64 = 0.0;
     for ((q, d), l) in clip.frames.chunks_exact_mut(nq).zip(&dz).zip(&lift) {

@@ -35,6 +35,36 @@ pub struct OrientTarget {
     pub weight: f64,
 }
 
+impl PointTarget {
+    /// One target per (body, position) pair, all with `weight`.
+    pub fn list(bodies: &[usize], targets: &[DVec3], weight: f64) -> Vec<Self> {
+        bodies
+            .iter()
+            .zip(targets)
+            .map(|(&body, &target)| Self {
+                body,
+                target,
+                weight,
+            })
+            .collect()
+    }
+}
+
+impl OrientTarget {
+    /// One target per (body, orientation) pair, all with `weight`.
+    pub fn list(bodies: &[usize], targets: &[DQuat], weight: f64) -> Vec<Self> {
+        bodies
+            .iter()
+            .zip(targets)
+            .map(|(&body, &target)| Self {
+                body,
+                target,
+                weight,
+            })
+            .collect()
+    }
+}
+
 /// Weight of the prior that keeps hinge angles near the rotation-transfer solution (m per
 /// rad): it makes each frame's problem well posed, so the solution is continuous in time.
 pub const PRIOR_WEIGHT: f64 = 0.03;

@@ -239,24 +239,8 @@ pub fn retarget(
         data.q.copy_from_slice(&q);
         sim::kinematics::forward_kinematics(model, &mut data);
         let fr: Vec<DQuat> = feet.iter().map(|&b| data.xquat[b]).collect();
-        let points: Vec<ik::PointTarget> = kp_bodies
-            .iter()
-            .zip(&kp)
-            .map(|(&body, &target)| ik::PointTarget {
-                body,
-                target,
-                weight: 1.0,
-            })
-            .collect();
-        let orients: Vec<ik::OrientTarget> = feet
-            .iter()
-            .zip(&fr)
-            .map(|(&body, &target)| ik::OrientTarget {
-                body,
-                target,
-                weight: FOOT_ORIENT_WEIGHT,
-            })
-            .collect();
+        let points = ik::PointTarget::list(&kp_bodies, &kp, 1.0);
+        let orients = ik::OrientTarget::list(&feet, &fr, FOOT_ORIENT_WEIGHT);
         solver.solve(
             &rig,
             &mut data,
@@ -274,10 +258,13 @@ pub fn retarget(
 
     // 5. Ground alignment.
     let mut pts = Vec::new();
-    let lowest: Vec<f64> = frames
-        .iter()
-        .map(|q| ground::lowest_foot_point(model, &mut data, q, &feet, &mut pts))
-        .collect();
+    let lowest = ground::lowest_foot_points(
+        model,
+        &mut data,
+        frames.iter().map(Vec::as_slice),
+        &feet,
+        &mut pts,
+    );
     let dz = ground::ground_offsets(&lowest, src.animation.fps);
     for (q, d) in frames.iter_mut().zip(&dz) {
         q[2] += d;
@@ -321,30 +308,14 @@ pub fn retarget(
             if !moved {
                 continue;
             }
-            let mut points: Vec<ik::PointTarget> = kp_bodies
-                .iter()
-                .zip(&reference[t])
-                .map(|(&body, &target)| ik::PointTarget {
-                    body,
-                    target,
-                    weight: 1.0,
-                })
-                .collect();
+            let mut points = ik::PointTarget::list(&kp_bodies, &reference[t], 1.0);
             for p in points.iter_mut() {
                 if let Some(f) = feet.iter().position(|&b| b == p.body) {
                     p.target = foot_targets[f];
                     p.weight = 3.0;
                 }
             }
-            let orients: Vec<ik::OrientTarget> = feet
-                .iter()
-                .zip(&foot_rot[t])
-                .map(|(&body, &target)| ik::OrientTarget {
-                    body,
-                    target,
-                    weight: FOOT_ORIENT_WEIGHT * 3.0,
-                })
-                .collect();
+            let orients = ik::OrientTarget::list(&feet, &foot_rot[t], FOOT_ORIENT_WEIGHT * 3.0);
             let mut q = frames[t].clone();
             solver.solve(
                 &rig,
@@ -362,17 +333,14 @@ pub fn retarget(
     // 5b. Penetration lift: a smooth upward offset wherever a frame would still put a foot
     // point below the floor (after pinning), applied to the root and the reference alike.
     let fps = src.animation.fps;
-    let need: Vec<f64> = frames
-        .iter()
-        .map(|q| {
-            let lo = ground::lowest_foot_point(model, &mut data, q, &feet, &mut pts);
-            if lo.is_finite() {
-                (-lo).max(0.0)
-            } else {
-                0.0
-            }
-        })
-        .collect();
+    let lowest = ground::lowest_foot_points(
+        model,
+        &mut data,
+        frames.iter().map(Vec::as_slice),
+        &feet,
+        &mut pts,
+    );
+    let need = ground::penetration_depths(&lowest);
     let lift = ground::lift_offsets(&need, fps);
     for ((q, kp), l) in frames.iter_mut().zip(reference.iter_mut()).zip(&lift) {
         q[2] += l;
