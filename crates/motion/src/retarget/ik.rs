@@ -19,40 +19,24 @@ use sim::jacobian::point_jacobian;
 use sim::model::JointKind;
 use sim::Data;
 
-/// A point of a body that should be at `target` (world, m).
+/// A body that should reach `target` with `weight`: a world point ([`PointTarget`]) or a world
+/// orientation ([`OrientTarget`]).
 #[derive(Debug, Clone, Copy)]
-pub struct PointTarget {
+pub struct Target<T> {
     pub body: usize,
-    pub target: DVec3,
+    pub target: T,
     pub weight: f64,
 }
+
+/// A point of a body that should be at `target` (world, m).
+pub type PointTarget = Target<DVec3>;
 
 /// A body whose world orientation should be `target`; `weight` in metres per radian.
-#[derive(Debug, Clone, Copy)]
-pub struct OrientTarget {
-    pub body: usize,
-    pub target: DQuat,
-    pub weight: f64,
-}
+pub type OrientTarget = Target<DQuat>;
 
-impl PointTarget {
-    /// One target per (body, position) pair, all with `weight`.
-    pub fn list(bodies: &[usize], targets: &[DVec3], weight: f64) -> Vec<Self> {
-        bodies
-            .iter()
-            .zip(targets)
-            .map(|(&body, &target)| Self {
-                body,
-                target,
-                weight,
-            })
-            .collect()
-    }
-}
-
-impl OrientTarget {
-    /// One target per (body, orientation) pair, all with `weight`.
-    pub fn list(bodies: &[usize], targets: &[DQuat], weight: f64) -> Vec<Self> {
+impl<T: Copy> Target<T> {
+    /// One target per (body, target) pair, all with `weight`.
+    pub fn list(bodies: &[usize], targets: &[T], weight: f64) -> Vec<Self> {
         bodies
             .iter()
             .zip(targets)
