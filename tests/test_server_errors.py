@@ -63,6 +63,8 @@ def session(server):
         (dict(num_envs=2, episode_length=10**8), "episode_length"),
         (dict(num_envs=2, rsi_start_at_zero_prob=-0.1), "rsi_start_at_zero_prob"),
         (dict(num_envs=2, reference_frames_in_obs=99), "reference_frames_in_obs"),
+        (dict(num_envs=2, tracking_termination_m=-0.5), "tracking_termination_m"),
+        (dict(num_envs=2, tracking_termination_m=float("nan")), "tracking_termination_m"),
         (dict(num_envs=2, global_window=1), "global_window"),
         (dict(num_envs=2, model="humanoid_x"), "humanoid_x"),
         (dict(num_envs=2, dataset="nope"), "nope"),

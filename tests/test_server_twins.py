@@ -294,3 +294,46 @@ def test_reward_components_match_the_twin(rollout):
             assert reward[i] == pytest.approx(float(WEIGHTS @ twin), rel=1e-4, abs=1e-5)
             checked += 1
     assert checked > 20
+
+
+def test_tracking_termination_matches_the_max_body_error_twin():
+    """Two sessions with the same seed and actions, one with tracking termination at 0.12 m:
+    until an env's first episode ends they step the same states, so the env must terminate
+    in the first session exactly at the step where the second one's state has
+    max_b |x_b - x̂_b| > 0.12 m (the NumPy twin), unless it fell or truncated there anyway."""
+    limit, n, steps = 0.12, 8, 15
+    with Server() as s:
+        stub = s.stub()
+        sids = []
+        for m in (limit, 0.0):
+            cfg = session_config(n, seed=4, episode_length=40, tracking_termination_m=m)
+            spec = create(stub, cfg)
+            assert spec.config.tracking_termination_m == m
+            stub.Reset(pb.ResetRequest(session_id=spec.session_id), timeout=60)
+            sids.append(spec.session_id)
+        rng = np.random.default_rng(8)
+        running = np.ones(n, dtype=bool)
+        triggered = 0
+        for _ in range(steps):
+            a = tensor(0.5 * random_actions(rng, n, 28))
+            with_tt, without = (
+                stub.Step(pb.StepRequest(session_id=sid, actions=a, return_state=True), timeout=60)
+                for sid in sids
+            )
+            done_tt = T(with_tt.terminated).astype(bool)
+            done_free = (T(without.terminated) | T(without.truncated)).astype(bool)
+            bp, rbp = T(without.body_pos), T(without.ref_body_pos)
+            for i in np.flatnonzero(running):
+                if done_free[i]:
+                    # Ended without tracking termination too (fall or truncation): the two
+                    # sessions part here.
+                    running[i] = False
+                    continue
+                off_track = twins.global_max_error(bp[i], rbp[i]) > limit
+                assert bool(done_tt[i]) == off_track, f"env {i}"
+                if off_track:
+                    triggered += 1
+                    running[i] = False
+                else:
+                    np.testing.assert_array_equal(T(with_tt.body_pos)[i], bp[i])
+    assert triggered >= 2, "too few tracking terminations for the test to mean anything"

@@ -39,6 +39,8 @@ pub struct EnvConfig {
     pub contact_allowed: Vec<bool>,
     pub enable_termination: bool,
     pub rsi_start_at_zero_prob: f64,
+    /// With `enable_termination`: terminate when max_b ‖x_b − x̂_b‖ exceeds this (m); 0 = off.
+    pub tracking_termination_m: f64,
     pub reference_frames_in_obs: usize,
     pub global_window: usize,
 }
@@ -106,6 +108,12 @@ pub fn resolve(
             "rsi_start_at_zero_prob must be a probability in [0, 1], got {p0}"
         )));
     }
+    let tracking_m = cfg.tracking_termination_m;
+    if !(tracking_m.is_finite() && tracking_m >= 0.0) {
+        return Err(ApiError::invalid(format!(
+            "tracking_termination_m must be a distance >= 0 m (0 = off), got {tracking_m}"
+        )));
+    }
     if cfg.reference_frames_in_obs > MAX_REFERENCE_FRAMES {
         return Err(ApiError::invalid(format!(
             "reference_frames_in_obs must be at most {MAX_REFERENCE_FRAMES}, got {}",
@@ -157,6 +165,7 @@ pub fn resolve(
         contact_allowed,
         enable_termination: cfg.enable_termination,
         rsi_start_at_zero_prob: p0,
+        tracking_termination_m: tracking_m,
         reference_frames_in_obs: cfg.reference_frames_in_obs as usize,
         global_window: global_window as usize,
     };

@@ -8,9 +8,10 @@
 //! 4. AMP features: Φ_L(s_t), Φ_L(s_{t+1}) and Φ_H of the window of the last k frames
 //!    ending at s_{t+1};
 //! 5. observation of s_{t+1} ([`ObsLayout`]);
-//! 6. done: terminated (a body not allowed to touch the ground has a contact with dist < 0 with
-//!    a geom of the world body, from the second control step of an episode on, when termination
-//!    is enabled; or the physics went bad) or truncated (episode length reached). A done env
+//! 6. done: terminated (when termination is enabled: a body not allowed to touch the ground
+//!    has a contact with dist < 0 with a geom of the world body, from the second control step
+//!    of an episode on, or, with `tracking_termination_m` > 0, some body is farther than that
+//!    from its reference, max_b ‖x_b − x̂_b‖ in the world frame; or the physics went bad) or truncated (episode length reached). A done env
 //!    writes its true final observation and features into the `final_*` rows, then starts a
 //!    new episode (reference state initialisation); its ordinary rows then describe the new
 //!    episode's first state.
@@ -332,14 +333,16 @@ impl EnvState {
         self.write_current(sh, s, row);
     }
 
-    /// Pose error and global error of the current state against `s.refd`.
-    fn errors(&self, model: &Model, s: &mut Scratch, row: &mut RowOut) {
+    /// Pose error and global error of the current state against `s.refd`; returns the
+    /// largest body position error max_b ‖x_b − x̂_b‖ (m, world frame).
+    fn errors(&self, model: &Model, s: &mut Scratch, row: &mut RowOut) -> f64 {
         s.sim_pos.copy_from_slice(&self.data.xpos[1..model.nbody()]);
         s.ref_pos.copy_from_slice(&s.refd.xpos[1..model.nbody()]);
         let pose = reference::pose_error(&s.sim_pos, &s.ref_pos);
         let global = reference::global_mean_error(&s.sim_pos, &s.ref_pos);
         write_f32(row.pose_error, &[pose]);
         write_f32(row.global_error, &[global]);
+        reference::global_max_error(&s.sim_pos, &s.ref_pos)
     }
 
     /// One control step with the action row `action` (normalised, finite).
@@ -369,7 +372,10 @@ impl EnvState {
         let (r, comps) = cfg.reward.reward(&e);
         write_f32(row.reward, &[r]);
         write_f32(row.components, &comps);
-        self.errors(model, s, row);
+        let max_body_error = self.errors(model, s, row);
+        let off_track = cfg.enable_termination
+            && cfg.tracking_termination_m > 0.0
+            && max_body_error > cfg.tracking_termination_m;
 
         // Features of s_{t+1}: Φ_L pair and the window ending at s_{t+1}.
         std::mem::swap(&mut self.phi_prev, &mut self.phi_cur);
@@ -378,7 +384,7 @@ impl EnvState {
         self.history[self.head] = sh.features.summary(model, &self.data);
         self.head = (self.head + 1) % k;
 
-        let terminated = fallen || bad;
+        let terminated = fallen || off_track || bad;
         let truncated = !terminated && self.episode_step >= cfg.episode_length;
         *row.terminated = terminated as u8;
         *row.truncated = truncated as u8;

@@ -8,7 +8,7 @@ use sim::{Data, Model};
 use std::path::Path;
 use std::sync::Arc;
 
-pub use motion::metrics::{global_mean_error, pose_error};
+pub use motion::metrics::{global_max_error, global_mean_error, pose_error};
 /// One frame's summary for the window (global) features.
 pub type Summary = motion::FrameSummary;
 

@@ -188,9 +188,11 @@ impl RolloutService {
         let slot = self.state.registry.get(&req.session_id)?;
         self.state
             .physics(move || {
-                Ok(slot
-                    .lock()?
-                    .sample_reference(req.num_samples as usize, req.seed))
+                Ok(slot.lock()?.sample_reference(
+                    req.num_samples as usize,
+                    req.seed,
+                    req.local_only,
+                ))
             })
             .await
     }

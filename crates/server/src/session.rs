@@ -349,11 +349,16 @@ impl Session {
         Ok(out.into_response(sh, self.step_count, &steps))
     }
 
-    /// `n` reference samples: (Φ_L(s_t), Φ_L(s_{t+1})) pairs at the control dt and Φ_H windows of
-    /// k frames, each with a clip drawn by weight and a uniform time placed so that every frame
-    /// lies in the clip (`motion::sampling`). `seed` = 0 uses and
-    /// advances the session's own stream; sample i of a call depends only on (stream, i).
-    pub fn sample_reference(&mut self, n: usize, seed: u64) -> SampleReferenceResponse {
+    /// `n` reference samples: (Φ_L(s_t), Φ_L(s_{t+1})) pairs at the control dt and, unless
+    /// `local_only`, Φ_H windows of k frames, each with a clip drawn by weight and a uniform
+    /// time placed so that every frame lies in the clip (`motion::sampling`). `seed` = 0 uses
+    /// and advances the session's own stream; sample i of a call depends only on (stream, i).
+    pub fn sample_reference(
+        &mut self,
+        n: usize,
+        seed: u64,
+        local_only: bool,
+    ) -> SampleReferenceResponse {
         let stream_seed = if seed == 0 {
             self.sample_calls += 1;
             crate::env::mix(self.shared.cfg.seed ^ 0x5EED_5A3F_0000_0000)
@@ -362,16 +367,23 @@ impl Session {
             seed
         };
         let sh = &*self.shared;
-        let (l, g) = (sh.local_dim(), sh.global_dim());
+        let l = sh.local_dim();
+        let g = if local_only { 0 } else { sh.global_dim() };
         let mut pairs = F32Tensor::zeros(&[n, 2, l]);
         let mut windows = F32Tensor::zeros(&[n, g]);
         let dt = sh.cfg.control_dt;
         let lib = &sh.dataset.lib;
         let cfg = &sh.features.cfg;
+        // One (empty) window chunk per sample also when there are no windows.
+        let window_chunks: Vec<&mut [u8]> = if local_only {
+            (0..n).map(|_| <&mut [u8]>::default()).collect()
+        } else {
+            windows.bytes.chunks_mut((4 * g).max(1)).collect()
+        };
         pairs
             .bytes
             .par_chunks_mut((8 * l).max(1))
-            .zip(windows.bytes.par_chunks_mut((4 * g).max(1)))
+            .zip(window_chunks)
             .enumerate()
             .for_each_init(
                 || {
@@ -386,13 +398,15 @@ impl Session {
                     let u: [f64; 4] = [rng.random(), rng.random(), rng.random(), rng.random()];
                     sampler.local_pair(lib, cfg, u[0], u[1], dt, pair_buf);
                     write_f32(pair, pair_buf);
-                    sampler.global_window(lib, cfg, u[2], u[3], dt, win_buf);
-                    write_f32(win, win_buf);
+                    if !local_only {
+                        sampler.global_window(lib, cfg, u[2], u[3], dt, win_buf);
+                        write_f32(win, win_buf);
+                    }
                 },
             );
         SampleReferenceResponse {
             local_pairs: Some(pairs.into_proto()),
-            global_windows: Some(windows.into_proto()),
+            global_windows: (!local_only).then(|| windows.into_proto()),
         }
     }
 

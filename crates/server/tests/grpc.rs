@@ -407,16 +407,20 @@ async fn rollout_bytes(threads: usize) -> Vec<Vec<u8>> {
             .into_inner();
         out.push(prost::Message::encode_to_vec(&s));
     }
-    let s = c
-        .sample_reference(SampleReferenceRequest {
-            session_id: id.clone(),
-            num_samples: 16,
-            seed: 0,
-        })
-        .await
-        .unwrap()
-        .into_inner();
-    out.push(prost::Message::encode_to_vec(&s));
+    for local_only in [false, true] {
+        let s = c
+            .sample_reference(SampleReferenceRequest {
+                session_id: id.clone(),
+                num_samples: 16,
+                seed: 0,
+                local_only,
+            })
+            .await
+            .unwrap()
+            .into_inner();
+        assert_eq!(s.global_windows.is_none(), local_only);
+        out.push(prost::Message::encode_to_vec(&s));
+    }
     srv.stop().await;
     out
 }
