@@ -16,6 +16,7 @@ import importlib
 import subprocess
 import sys
 import warnings
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from types import ModuleType
@@ -270,14 +271,31 @@ class Session:
         req = pb.StepRequest(session_id=self.id, actions=from_numpy(a), return_state=return_state)
         return parse_step(self.client.stub.Step(req, timeout=self.client.timeout_s))
 
-    def sample_reference(self, n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
-        """(local_pairs [n, 2, local_dim], global_windows [n, global_dim]) reference samples.
+    def sample_reference(
+        self, n: int, seed: int = 0, local_only: bool = False
+    ) -> tuple[np.ndarray, np.ndarray | None]:
+        """(local_pairs [n, 2, local_dim], global_windows [n, global_dim]) reference samples;
+        global_windows is None with `local_only` (the server then skips the k-frame windows).
 
         `seed` != 0 makes the draw a function of the seed alone (0 = session stream)."""
-        req = pb.SampleReferenceRequest(session_id=self.id, num_samples=n, seed=seed)
-        resp = self.client.stub.SampleReference(req, timeout=self.client.timeout_s)
-        gw = _opt(resp, "global_windows")
-        return to_numpy(resp.local_pairs), gw
+        return self.sample_reference_async(n, seed, local_only)()
+
+    def sample_reference_async(
+        self, n: int, seed: int = 0, local_only: bool = False
+    ) -> Callable[[], tuple[np.ndarray, np.ndarray | None]]:
+        """Sends the request of :meth:`sample_reference` now and returns a function that waits
+        for its result, so that the server draws the samples while the caller computes."""
+        req = pb.SampleReferenceRequest(
+            session_id=self.id, num_samples=n, seed=seed, local_only=local_only
+        )
+        future = self.client.stub.SampleReference.future(req, timeout=self.client.timeout_s)
+
+        def result() -> tuple[np.ndarray, np.ndarray | None]:
+            resp = future.result()
+            windows = to_numpy(resp.global_windows) if resp.HasField("global_windows") else None
+            return to_numpy(resp.local_pairs), windows
+
+        return result
 
     def query_reference(self, clip: int, times: list[float]):
         """The reference of clip `clip` at `times` (s): the QueryReferenceResponse message."""

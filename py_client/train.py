@@ -170,6 +170,7 @@ def session_config(cfg: Config, seed: int, evaluation: bool = False):
         contact_allowed_bodies=list(e.contact_allowed_bodies),
         enable_termination=False if evaluation else e.enable_termination,
         rsi_start_at_zero_prob=1.0 if evaluation else e.rsi_start_at_zero_prob,
+        tracking_termination_m=e.tracking_termination_m,
         reference_frames_in_obs=e.reference_frames_in_obs,
         global_window=cfg.hier.window,
     )
@@ -398,18 +399,36 @@ def estimate_advantages(rollout: Rollout, reward: torch.Tensor, cfg: Config) -> 
 # ============================================================================================
 
 
-def disc_update(
+def disc_batch(rollout: Rollout, cfg: Config) -> tuple[int, int, int]:
+    """(policy samples m, minibatch size, minibatches per epoch) of the disc update."""
+    m = next(iter(rollout.features.values())).shape[0]
+    mb = min(cfg.disc.minibatch_size, m)
+    return m, mb, max(1, m // mb)
+
+
+def request_reference(
     env: RolloutVecEnv, learner: Learner, rollout: Rollout, cfg: Config, iteration: int
-) -> dict[str, float]:
+):
+    """Asks the server for the reference samples of this iteration's disc update now, so that
+    it draws them while the PPO update runs; returns the function that waits for them. The
+    draw depends only on (seed, iteration), not on timing."""
+    _, mb, steps_per_epoch = disc_batch(rollout, cfg)
+    n_ref = cfg.disc.epochs * steps_per_epoch * mb
+    local_only = "global" not in learner.disc.feature_keys
+    return env.sample_reference_async(
+        n_ref, seed=derived_seed(cfg.seed, iteration, 3), local_only=local_only
+    )
+
+
+def disc_update(learner: Learner, rollout: Rollout, cfg: Config, pending_reference) -> dict:
     """``disc.epochs`` passes over the rollout's policy samples (part replaced by replay
-    samples) against as many fresh reference samples; then the rollout enters the replay."""
+    samples) against as many fresh reference samples (``pending_reference``: from
+    :func:`request_reference`); then the rollout enters the replay."""
     dc, disc = cfg.disc, learner.disc
     policy = rollout.features
-    m = next(iter(policy.values())).shape[0]
-    mb = min(dc.minibatch_size, m)
-    steps_per_epoch = max(1, m // mb)
-    n_ref = dc.epochs * steps_per_epoch * mb
-    local, glob = env.sample_reference(n_ref, seed=derived_seed(cfg.seed, iteration, 3))
+    m, mb, steps_per_epoch = disc_batch(rollout, cfg)
+    local, glob = pending_reference()
+    n_ref = local.shape[0]
     reference = {"local": torch.from_numpy(local.reshape(n_ref, -1).astype(np.float32))}
     if "global" in disc.feature_keys:
         reference["global"] = torch.from_numpy(np.array(glob, dtype=np.float32))
@@ -596,12 +615,13 @@ def train(cfg: Config, client: RolloutClient, run_dir: Path, resume: dict | None
             total = total.reshape(shape)
             algo_stats = learner.disc.end_iteration()
 
-            # 4. advantages, 5. PPO update
+            # 4. advantages, 5. PPO update, while the server draws the reference samples
+            pending_reference = request_reference(env, learner, rollout, cfg, iteration)
             batch = estimate_advantages(rollout, total, cfg)
             ppo_stats = learner.ppo.update(batch, learner.rng)
 
             # 6. discriminator update
-            disc_stats = disc_update(env, learner, rollout, cfg, iteration)
+            disc_stats = disc_update(learner, rollout, cfg, pending_reference)
             learn_s = time.monotonic() - tl
 
             iteration += 1

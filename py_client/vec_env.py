@@ -129,9 +129,14 @@ class RolloutVecEnv(VectorEnv):
         r = self.session.step(a, return_state=self.return_state)
         return r.observation, r.reward, r.terminated, r.truncated, _info(r)
 
-    def sample_reference(self, n: int, seed: int = 0):
-        """Reference (local pairs [n, 2, local_dim], global windows [n, global_dim])."""
-        return self.session.sample_reference(n, seed)
+    def sample_reference(self, n: int, seed: int = 0, local_only: bool = False):
+        """Reference (local pairs [n, 2, local_dim], global windows [n, global_dim] or None
+        with `local_only`)."""
+        return self.session.sample_reference(n, seed, local_only)
+
+    def sample_reference_async(self, n: int, seed: int = 0, local_only: bool = False):
+        """:meth:`sample_reference` sent now; returns a function that waits for the result."""
+        return self.session.sample_reference_async(n, seed, local_only)
 
     def close(self, **kwargs) -> None:
         if not self.closed:

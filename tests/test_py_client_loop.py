@@ -24,6 +24,7 @@ from py_client.train import (  # noqa: E402
     collect_rollout,
     disc_update,
     estimate_advantages,
+    request_reference,
 )
 
 torch.set_num_threads(1)
@@ -75,12 +76,11 @@ class FakeVecEnv:
         }
         return self._obs(self.t), np.full(n, 0.5, np.float32), term, trunc, info
 
-    def sample_reference(self, n, seed=0):
+    def sample_reference_async(self, n, seed=0, local_only=False):
         rng = np.random.default_rng(seed)
-        return (
-            rng.normal(size=(n, 2, self.local_dim)).astype(np.float32),
-            rng.normal(size=(n, self.global_dim)).astype(np.float32),
-        )
+        local = rng.normal(size=(n, 2, self.local_dim)).astype(np.float32)
+        glob = None if local_only else rng.normal(size=(n, self.global_dim)).astype(np.float32)
+        return lambda: (local, glob)
 
 
 def _setup(algo="hier", steps=7):
@@ -134,9 +134,10 @@ def test_advantages_update_and_discriminator_step_run_for_every_algorithm():
             learner.disc.end_iteration()
             batch = estimate_advantages(rollout, total.reshape(rollout.reward_task.shape), cfg)
             assert batch.obs.shape == (7 * 4, 6)
+            pending = request_reference(env, learner, rollout, cfg, it)
             stats = learner.ppo.update(batch, learner.rng)
             assert np.isfinite(stats["policy_loss"])
-            dstats = disc_update(env, learner, rollout, cfg, it)
+            dstats = disc_update(learner, rollout, cfg, pending)
             assert np.isfinite(dstats["loss"]) and 0 <= dstats["accuracy"] <= 1
         assert len(learner.replay) == min(64, 2 * 7 * 4)
         if algo == "hier":

@@ -100,6 +100,13 @@ def test_vec_env_contract_on_the_real_server(server):
         assert local.shape == (16, 2, env.local_dim) and glob.shape == (16, env.global_dim)
         local2, _ = env.sample_reference(16, seed=5)
         np.testing.assert_array_equal(local, local2)
+        # local_only: the same pairs, no windows; the asynchronous call gives the same
+        local3, glob3 = env.sample_reference(16, seed=5, local_only=True)
+        np.testing.assert_array_equal(local, local3)
+        assert glob3 is None
+        local4, glob4 = env.sample_reference_async(16, seed=5)()
+        np.testing.assert_array_equal(local, local4)
+        np.testing.assert_array_equal(glob, glob4)
     finally:
         env.close()
         client.close()
