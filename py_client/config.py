@@ -74,7 +74,7 @@ class EnvConfig:
         0.1, "probability that reference state initialisation starts a clip at t = 0"
     )
     tracking_termination_m: float = doc(
-        0.0,
+        0.5,
         "with enable_termination, also end an episode when some body is farther than this from "
         "its reference (max over bodies of the world-frame position error, m; PM3's "
         "tracking_error termination uses 0.5); 0 = off",

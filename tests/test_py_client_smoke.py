@@ -80,6 +80,7 @@ def test_vec_env_contract_on_the_real_server(server):
     cfg = Config()
     cfg.env.num_envs = 4
     cfg.env.episode_length = 5
+    cfg.env.tracking_termination_m = 0.0  # zero actions drift off the clip within 5 steps
     client = RolloutClient(server)
     env = RolloutVecEnv(client, session_config(cfg, 123))
     try:
