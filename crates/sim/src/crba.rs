@@ -113,9 +113,39 @@ pub fn solve_with_factor(model: &Model, l: &[f64], d: &[f64], x: &mut [f64]) {
 /// The results are zero outside `dofs` as well, so only those entries are touched; the
 /// vectors share each row of `L` while it is in cache.
 pub fn solve_lt_on_chain_rows(model: &Model, l: &[f64], rows: &mut [f64], dofs: &[usize]) {
+    let nv = model.nv;
+    if rows.len() == 3 * nv {
+        // A frictional contact's three rows in one pass over each ancestor run.
+        for &k in dofs {
+            eliminate_three_toward_root(model, l, rows, k);
+        }
+        return;
+    }
     for &k in dofs {
-        for x in rows.chunks_exact_mut(model.nv) {
+        for x in rows.chunks_exact_mut(nv) {
             eliminate_toward_root(model, l, x, k);
+        }
+    }
+}
+
+/// [`eliminate_toward_root`] on three vectors back to back in `rows` at once (the same
+/// operations on each, so the same results).
+#[inline]
+fn eliminate_three_toward_root(model: &Model, l: &[f64], rows: &mut [f64], k: usize) {
+    let nv = model.nv;
+    let (a, rest) = rows.split_at_mut(nv);
+    let (b, c) = rest.split_at_mut(nv);
+    let (ak, bk, ck) = (a[k], b[k], c[k]);
+    if ak == 0.0 && bk == 0.0 && ck == 0.0 {
+        return;
+    }
+    let row = &l[k * nv..(k + 1) * nv];
+    for &(lo, hi) in model.ancestor_runs(k) {
+        let abc = a[lo..hi].iter_mut().zip(&mut b[lo..hi]).zip(&mut c[lo..hi]);
+        for (((ai, bi), ci), li) in abc.zip(&row[lo..hi]) {
+            *ai -= li * ak;
+            *bi -= li * bk;
+            *ci -= li * ck;
         }
     }
 }
