@@ -407,17 +407,41 @@ fn delassus(efc: &ConstraintRows, runs: (usize, usize), r: usize, s: usize) -> f
         .sum()
 }
 
+/// The Delassus entries of a frictional contact block starting at row `r0`, in one pass:
+/// `[A_00, A_11, A_12, A_22, A_10, A_20]` (each summed as in [`delassus`]).
+fn contact_delassus(efc: &ConstraintRows, runs: (usize, usize), r0: usize) -> [f64; 6] {
+    let nv = efc.nv;
+    let y0 = &efc.rows[r0 * nv..(r0 + 1) * nv];
+    let y1 = &efc.rows[(r0 + 1) * nv..(r0 + 2) * nv];
+    let y2 = &efc.rows[(r0 + 2) * nv..(r0 + 3) * nv];
+    let mut total = [0.0f64; 6];
+    for &(lo, hi) in &efc.runs[runs.0..runs.1] {
+        let mut run = [0.0f64; 6];
+        let rows = y0[lo..hi].iter().zip(&y1[lo..hi]).zip(&y2[lo..hi]);
+        for (((a, b), c), d) in rows.zip(&efc.inv_diag[lo..hi]) {
+            run[0] += a * a * d;
+            run[1] += b * b * d;
+            run[2] += b * c * d;
+            run[3] += c * c * d;
+            run[4] += b * a * d;
+            run[5] += c * a * d;
+        }
+        for (t, r) in total.iter_mut().zip(run) {
+            *t += r;
+        }
+    }
+    total
+}
+
 /// Diagonal blocks of the Delassus matrix, and their inverses.
 fn prepare_blocks(efc: &mut ConstraintRows) {
     for bi in 0..efc.blocks.len() {
         let mut b = efc.blocks[bi];
-        let a = |r, s| delassus(efc, b.runs, r, s);
-        b.a00 = a(b.start, b.start);
-        b.inv_a00 = if b.a00 > 1e-14 { 1.0 / b.a00 } else { 0.0 };
         if b.dim == 3 {
-            let (r1, r2) = (b.start + 1, b.start + 2);
-            let (a11, a12, a22) = (a(r1, r1), a(r1, r2), a(r2, r2));
-            b.atn = [a(r1, b.start), a(r2, b.start)];
+            let [a00, a11, a12, a22, a10, a20] = contact_delassus(efc, b.runs, b.start);
+            b.a00 = a00;
+            b.inv_a00 = if a00 > 1e-14 { 1.0 / a00 } else { 0.0 };
+            b.atn = [a10, a20];
             let eps = 1e-12 * (a11 + a22).max(1e-12);
             let (a11, a22) = (a11 + eps, a22 + eps);
             let det = a11 * a22 - a12 * a12;
@@ -427,6 +451,9 @@ fn prepare_blocks(efc: &mut ConstraintRows) {
             } else {
                 [0.0; 4]
             };
+        } else {
+            b.a00 = delassus(efc, b.runs, b.start, b.start);
+            b.inv_a00 = if b.a00 > 1e-14 { 1.0 / b.a00 } else { 0.0 };
         }
         efc.blocks[bi] = b;
     }
