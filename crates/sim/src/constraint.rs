@@ -512,6 +512,20 @@ fn contact_velocities(efc: &ConstraintRows, runs: (usize, usize), r0: usize) -> 
     [f[r0] + acc[0], f[r0 + 1] + acc[1], f[r0 + 2] + acc[2]]
 }
 
+/// The first of [`contact_velocities`] alone (summed in the same order, so the same value).
+#[inline]
+fn contact_normal_velocity(efc: &ConstraintRows, runs: (usize, usize), r0: usize) -> f64 {
+    let nv = efc.nv;
+    let y0 = &efc.rows[r0 * nv..(r0 + 1) * nv];
+    let mut acc = 0.0f64;
+    for &(lo, hi) in &efc.runs[runs.0..runs.1] {
+        for (a, wk) in y0[lo..hi].iter().zip(&efc.dual[lo..hi]) {
+            acc += a * wk;
+        }
+    }
+    efc.free_row_velocity[r0] + acc
+}
+
 /// `w += D⁻¹ (Y_0 δ_0 + Y_1 δ_1 + Y_2 δ_2)` for the contact block starting at row `r0`.
 #[inline]
 fn apply_contact_impulse(efc: &mut ConstraintRows, runs: (usize, usize), r0: usize, d: [f64; 3]) {
@@ -654,8 +668,16 @@ fn pgs(model: &Model, efc: &mut ConstraintRows, recovery: bool) -> usize {
             if let (false, BlockKind::Contact { friction, .. }, 3) = (recovery, b.kind, b.dim) {
                 // Normal, then the friction disk, with the tangent velocities updated through
                 // A_t0 instead of a second pass; one fused pass to apply all three.
-                let [v0, v1, v2] = contact_velocities(efc, b.runs, r0);
                 let old = [efc.lambda[r0], efc.lambda[r0 + 1], efc.lambda[r0 + 2]];
+                if old == [0.0; 3] {
+                    // An open contact stays open unless its normal row asks for an impulse:
+                    // check that row alone (about half the contacts of a lying humanoid).
+                    let v0 = contact_normal_velocity(efc, b.runs, r0);
+                    if (efc.target[r0] - v0) * b.inv_a00 <= 0.0 {
+                        continue;
+                    }
+                }
+                let [v0, v1, v2] = contact_velocities(efc, b.runs, r0);
                 let n0 = (old[0] + (efc.target[r0] - v0) * b.inv_a00).max(0.0);
                 let d0 = n0 - old[0];
                 let (v1, v2) = (v1 + b.atn[0] * d0, v2 + b.atn[1] * d0);
