@@ -407,13 +407,16 @@ fn delassus(efc: &ConstraintRows, runs: (usize, usize), r: usize, s: usize) -> f
         .sum()
 }
 
+/// The rows `Y_0, Y_1, Y_2` of the frictional contact block starting at row `r0`.
+#[inline]
+fn contact_block_rows(rows: &[f64], nv: usize, r0: usize) -> [&[f64]; 3] {
+    [0, 1, 2].map(|k| &rows[(r0 + k) * nv..(r0 + k + 1) * nv])
+}
+
 /// The Delassus entries of a frictional contact block starting at row `r0`, in one pass:
 /// `[A_00, A_11, A_12, A_22, A_10, A_20]` (each summed as in [`delassus`]).
 fn contact_delassus(efc: &ConstraintRows, runs: (usize, usize), r0: usize) -> [f64; 6] {
-    let nv = efc.nv;
-    let y0 = &efc.rows[r0 * nv..(r0 + 1) * nv];
-    let y1 = &efc.rows[(r0 + 1) * nv..(r0 + 2) * nv];
-    let y2 = &efc.rows[(r0 + 2) * nv..(r0 + 3) * nv];
+    let [y0, y1, y2] = contact_block_rows(&efc.rows, efc.nv, r0);
     let mut total = [0.0f64; 6];
     for &(lo, hi) in &efc.runs[runs.0..runs.1] {
         let mut run = [0.0f64; 6];
@@ -495,10 +498,7 @@ fn apply_impulse(efc: &mut ConstraintRows, runs: (usize, usize), r: usize, delta
 /// The three row velocities of a frictional contact block starting at row `r0`, in one pass.
 #[inline]
 fn contact_velocities(efc: &ConstraintRows, runs: (usize, usize), r0: usize) -> [f64; 3] {
-    let nv = efc.nv;
-    let y0 = &efc.rows[r0 * nv..(r0 + 1) * nv];
-    let y1 = &efc.rows[(r0 + 1) * nv..(r0 + 2) * nv];
-    let y2 = &efc.rows[(r0 + 2) * nv..(r0 + 3) * nv];
+    let [y0, y1, y2] = contact_block_rows(&efc.rows, efc.nv, r0);
     let mut acc = [0.0f64; 3];
     for &(lo, hi) in &efc.runs[runs.0..runs.1] {
         let w = &efc.dual[lo..hi];
@@ -529,10 +529,7 @@ fn contact_normal_velocity(efc: &ConstraintRows, runs: (usize, usize), r0: usize
 /// `w += D⁻¹ (Y_0 δ_0 + Y_1 δ_1 + Y_2 δ_2)` for the contact block starting at row `r0`.
 #[inline]
 fn apply_contact_impulse(efc: &mut ConstraintRows, runs: (usize, usize), r0: usize, d: [f64; 3]) {
-    let nv = efc.nv;
-    let y0 = &efc.rows[r0 * nv..(r0 + 1) * nv];
-    let y1 = &efc.rows[(r0 + 1) * nv..(r0 + 2) * nv];
-    let y2 = &efc.rows[(r0 + 2) * nv..(r0 + 3) * nv];
+    let [y0, y1, y2] = contact_block_rows(&efc.rows, efc.nv, r0);
     for &(lo, hi) in &efc.runs[runs.0..runs.1] {
         let rows = y0[lo..hi].iter().zip(&y1[lo..hi]).zip(&y2[lo..hi]);
         for ((w, dk), ((a, b), c)) in efc.dual[lo..hi]
