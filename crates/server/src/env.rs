@@ -11,7 +11,8 @@
 //! 6. done: terminated (when termination is enabled: a body not allowed to touch the ground
 //!    has a contact with dist < 0 with a geom of the world body, from the second control step
 //!    of an episode on, or, with `tracking_termination_m` > 0, some body is farther than that
-//!    from its reference, max_b ‖x_b − x̂_b‖ in the world frame; or the physics went bad) or truncated (episode length reached). A done env
+//!    from its reference, max_b ‖x_b − x̂_b‖ in the world frame; or the physics went bad) or
+//!    truncated (episode length reached). A done env
 //!    writes its true final observation and features into the `final_*` rows, then starts a
 //!    new episode (reference state initialisation); its ordinary rows then describe the new
 //!    episode's first state.
@@ -333,16 +334,15 @@ impl EnvState {
         self.write_current(sh, s, row);
     }
 
-    /// Pose error and global error of the current state against `s.refd`; returns the
-    /// largest body position error max_b ‖x_b − x̂_b‖ (m, world frame).
-    fn errors(&self, model: &Model, s: &mut Scratch, row: &mut RowOut) -> f64 {
+    /// Pose error and global error of the current state against `s.refd` (the body positions
+    /// are left in `s.sim_pos` and `s.ref_pos`).
+    fn errors(&self, model: &Model, s: &mut Scratch, row: &mut RowOut) {
         s.sim_pos.copy_from_slice(&self.data.xpos[1..model.nbody()]);
         s.ref_pos.copy_from_slice(&s.refd.xpos[1..model.nbody()]);
         let pose = reference::pose_error(&s.sim_pos, &s.ref_pos);
         let global = reference::global_mean_error(&s.sim_pos, &s.ref_pos);
         write_f32(row.pose_error, &[pose]);
         write_f32(row.global_error, &[global]);
-        reference::global_max_error(&s.sim_pos, &s.ref_pos)
     }
 
     /// One control step with the action row `action` (normalised, finite).
@@ -372,10 +372,10 @@ impl EnvState {
         let (r, comps) = cfg.reward.reward(&e);
         write_f32(row.reward, &[r]);
         write_f32(row.components, &comps);
-        let max_body_error = self.errors(model, s, row);
+        self.errors(model, s, row);
         let off_track = cfg.enable_termination
             && cfg.tracking_termination_m > 0.0
-            && max_body_error > cfg.tracking_termination_m;
+            && reference::global_max_error(&s.sim_pos, &s.ref_pos) > cfg.tracking_termination_m;
 
         // Features of s_{t+1}: Φ_L pair and the window ending at s_{t+1}.
         std::mem::swap(&mut self.phi_prev, &mut self.phi_cur);

@@ -443,7 +443,6 @@ fn prepare_blocks(efc: &mut ConstraintRows) {
         if b.dim == 3 {
             let [a00, a11, a12, a22, a10, a20] = contact_delassus(efc, b.runs, b.start);
             b.a00 = a00;
-            b.inv_a00 = if a00 > 1e-14 { 1.0 / a00 } else { 0.0 };
             b.atn = [a10, a20];
             let eps = 1e-12 * (a11 + a22).max(1e-12);
             let (a11, a22) = (a11 + eps, a22 + eps);
@@ -456,8 +455,8 @@ fn prepare_blocks(efc: &mut ConstraintRows) {
             };
         } else {
             b.a00 = delassus(efc, b.runs, b.start, b.start);
-            b.inv_a00 = if b.a00 > 1e-14 { 1.0 / b.a00 } else { 0.0 };
         }
+        b.inv_a00 = if b.a00 > 1e-14 { 1.0 / b.a00 } else { 0.0 };
         efc.blocks[bi] = b;
     }
 }

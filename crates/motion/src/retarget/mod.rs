@@ -266,14 +266,7 @@ pub fn retarget(
         &mut pts,
     );
     let dz = ground::ground_offsets(&lowest, src.animation.fps);
-    for (q, d) in frames.iter_mut().zip(&dz) {
-        q[2] += d;
-    }
-    for (kp, d) in reference.iter_mut().zip(&dz) {
-        for p in kp.iter_mut() {
-            p.z += d;
-        }
-    }
+    raise(&mut frames, &mut reference, &dz);
 
     // Foot pinning: a second IK pass with the feet held where they touched down.
     if options.pin_feet {
@@ -342,12 +335,7 @@ pub fn retarget(
     );
     let need = ground::penetration_depths(&lowest);
     let lift = ground::lift_offsets(&need, fps);
-    for ((q, kp), l) in frames.iter_mut().zip(reference.iter_mut()).zip(&lift) {
-        q[2] += l;
-        for p in kp.iter_mut() {
-            p.z += l;
-        }
-    }
+    raise(&mut frames, &mut reference, &lift);
 
     // 6. Velocities, 7. report.
     let clip = Clip {
@@ -383,6 +371,17 @@ pub fn retarget(
         })
         .collect();
     Ok(Retargeted { clip, qd, report })
+}
+
+/// Moves every frame up by its offset (m): the root height of the joint frames and the
+/// reference key points alike.
+fn raise(frames: &mut [Vec<f64>], reference: &mut [Vec<DVec3>], offsets: &[f64]) {
+    for ((q, kp), d) in frames.iter_mut().zip(reference.iter_mut()).zip(offsets) {
+        q[2] += d;
+        for p in kp.iter_mut() {
+            p.z += d;
+        }
+    }
 }
 
 /// `T × nv` velocities of `clip` by the motion library's scheme ([`crate::library`]).
