@@ -258,6 +258,52 @@ def test_model_and_dataset_flags():
         assert spec.config.dataset == "default" and len(spec.clip_names) == 1
 
 
+def test_clip_weights_choose_where_episodes_start_and_nothing_else():
+    """SessionConfig.clip_weights: episodes start on clips in proportion to the weights
+    (zero = never); the spec echoes the normalised weights (the dataset's when unset); and
+    reference samples for the discriminators keep the dataset's weights."""
+    manifest = REPO_ROOT / "datasets" / "walk.yaml"
+    n, steps = 48, 20
+    with Server("--dataset", str(manifest)) as s:
+        stub = s.stub()
+
+        def episode_clips(weights):
+            cfg = session_config(
+                n, seed=5, episode_length=1, enable_termination=False, clip_weights=weights
+            )
+            spec = create(stub, cfg)
+            sid = spec.session_id
+            r = stub.Reset(pb.ResetRequest(session_id=sid), timeout=60)
+            clips = [to_numpy(r.ref_clip)]
+            zeros = tensor(np.zeros((n, 28), np.float32))
+            for _ in range(steps):  # every step truncates and starts a new episode
+                r = stub.Step(pb.StepRequest(session_id=sid, actions=zeros), timeout=60)
+                clips.append(to_numpy(r.ref_clip))
+            return spec, np.concatenate(clips)
+
+        default_spec, _ = episode_clips([])
+        assert len(default_spec.clip_names) == 3
+        np.testing.assert_allclose(default_spec.config.clip_weights, [1 / 3] * 3, rtol=1e-15)
+
+        only_zombie, clips = episode_clips([0.0, 0.0, 2.0])
+        assert list(only_zombie.config.clip_weights) == [0.0, 0.0, 1.0]
+        assert set(clips.tolist()) == {2}
+
+        spec, clips = episode_clips([1.0, 0.0, 3.0])
+        assert list(spec.config.clip_weights) == [0.25, 0.0, 0.75]
+        counts = np.bincount(clips, minlength=3)
+        share = counts[2] / counts.sum()
+        sigma = np.sqrt(0.75 * 0.25 / counts.sum())
+        assert counts[1] == 0 and abs(share - 0.75) < 4 * sigma, counts
+
+        # The discriminators' reference distribution is the dataset's in both sessions.
+        def samples(spec):
+            req = pb.SampleReferenceRequest(session_id=spec.session_id, num_samples=64, seed=9)
+            return stub.SampleReference(req, timeout=60).local_pairs.data
+
+        assert samples(only_zombie) == samples(default_spec)
+
+
 def test_a_bad_dataset_manifest_stops_the_server_with_a_message(tmp_path):
     bad = tmp_path / "broken.yaml"
     bad.write_text("clips:\n  - file: nowhere.txt\n")

@@ -24,5 +24,5 @@ pub use features::{
     frame_summary, global_feature_names, global_features, local_feature_names, local_features,
     FeatureConfig, FrameSummary, MAX_KEY_BODIES,
 };
-pub use library::MotionLibrary;
+pub use library::{ClipWeights, MotionLibrary};
 pub use sampling::ReferenceSampler;

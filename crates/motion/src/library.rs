@@ -111,10 +111,86 @@ pub struct MotionLibrary {
     layout: JointLayout,
     clips: Vec<Clip>,
     data: Vec<ClipData>,
+    weights: ClipWeights,
+}
+
+/// A categorical distribution over clips: normalised weights and their cumulative sums, drawn
+/// from with a caller-supplied uniform number (the caller owns the RNG).
+#[derive(Clone, Debug, PartialEq)]
+pub struct ClipWeights {
     /// Normalised weights (sum 1).
     weights: Vec<f64>,
-    /// Cumulative weights; the last is exactly 1.
+    /// Cumulative weights; from the last clip of positive weight on they are exactly 1, so a
+    /// clip of weight 0 is never drawn.
     cumulative: Vec<f64>,
+    /// The last clip of positive weight (what `u` >= 1 draws).
+    last_positive: usize,
+}
+
+impl ClipWeights {
+    /// Normalises `weights`: each must be finite and >= 0, and their sum > 0. The error says
+    /// which weight is wrong (by index) and why.
+    pub fn new(weights: &[f64]) -> Result<Self, String> {
+        if weights.is_empty() {
+            return Err("no clip weights".into());
+        }
+        if let Some((i, w)) = weights
+            .iter()
+            .enumerate()
+            .find(|(_, w)| !(w.is_finite() && **w >= 0.0))
+        {
+            return Err(format!(
+                "weight {i} is {w}; weights must be finite and >= 0"
+            ));
+        }
+        let total: f64 = weights.iter().sum();
+        if !(total > 0.0 && total.is_finite()) {
+            return Err(format!(
+                "the weights sum to {total}; at least one must be > 0"
+            ));
+        }
+        let mut acc = 0.0;
+        let mut out = ClipWeights {
+            weights: Vec::with_capacity(weights.len()),
+            cumulative: Vec::with_capacity(weights.len()),
+            last_positive: weights.iter().rposition(|&w| w > 0.0).unwrap_or(0),
+        };
+        for w in weights {
+            out.weights.push(w / total);
+            acc += w / total;
+            out.cumulative.push(acc);
+        }
+        for c in &mut out.cumulative[out.last_positive..] {
+            *c = 1.0;
+        }
+        Ok(out)
+    }
+
+    pub fn len(&self) -> usize {
+        self.weights.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.weights.is_empty()
+    }
+
+    /// Normalised weight of clip `i`.
+    pub fn weight(&self, i: usize) -> f64 {
+        self.weights[i]
+    }
+
+    /// All normalised weights, by clip index.
+    pub fn as_slice(&self) -> &[f64] {
+        &self.weights
+    }
+
+    /// The clip drawn by `u` uniform in [0, 1): the first whose cumulative weight exceeds `u`.
+    /// A non-finite `u` counts as 0.
+    pub fn sample(&self, u: f64) -> usize {
+        let u = if u.is_finite() { u } else { 0.0 };
+        let i = self.cumulative.partition_point(|&c| c <= u);
+        i.min(self.last_positive)
+    }
 }
 
 impl MotionLibrary {
@@ -127,7 +203,6 @@ impl MotionLibrary {
             ));
         }
         let layout = JointLayout::new(&model);
-        let mut total = 0.0;
         for (clip, w) in &clips {
             clip.validate(&model)?;
             if !(w.is_finite() && *w > 0.0) {
@@ -137,28 +212,21 @@ impl MotionLibrary {
                     format!("weight {w} is not a positive number"),
                 ));
             }
-            total += w;
         }
+        let raw: Vec<f64> = clips.iter().map(|(_, w)| *w).collect();
+        let weights = ClipWeights::new(&raw).map_err(MotionError::Config)?;
         let mut lib = MotionLibrary {
             model,
             layout,
             clips: Vec::with_capacity(clips.len()),
             data: Vec::with_capacity(clips.len()),
-            weights: Vec::with_capacity(clips.len()),
-            cumulative: Vec::with_capacity(clips.len()),
+            weights,
         };
-        let mut acc = 0.0;
-        for (clip, w) in clips {
+        for (clip, _) in clips {
             let cycle = lib.cycle_of(&clip);
             let qd = lib.frame_velocities(&clip, &cycle);
             lib.clips.push(clip);
             lib.data.push(ClipData { qd, cycle });
-            lib.weights.push(w / total);
-            acc += w / total;
-            lib.cumulative.push(acc);
-        }
-        if let Some(last) = lib.cumulative.last_mut() {
-            *last = 1.0;
         }
         Ok(lib)
     }
@@ -194,7 +262,12 @@ impl MotionLibrary {
 
     /// Normalised weight of clip `i` (the weights sum to 1).
     pub fn weight(&self, i: usize) -> f64 {
-        self.weights[i]
+        self.weights.weight(i)
+    }
+
+    /// The clip distribution of the dataset (its normalised weights).
+    pub fn weights(&self) -> &ClipWeights {
+        &self.weights
     }
 
     /// Velocities of clip `i` at its frames (`T × nv`, see the module docs).
@@ -209,9 +282,7 @@ impl MotionLibrary {
 
     /// A clip index drawn by weight from `u` uniform in [0, 1) (the caller owns the RNG).
     pub fn sample_clip(&self, u: f64) -> usize {
-        let u = if u.is_finite() { u } else { 0.0 };
-        let i = self.cumulative.partition_point(|&c| c <= u);
-        i.min(self.clips.len() - 1)
+        self.weights.sample(u)
     }
 
     /// Reference state at time `t` (s) of clip `clip`: `q` (nq) and `qd` (nv), see the module
@@ -435,7 +506,7 @@ impl MotionLibrary {
     /// The library with every clip resampled at `fps` ([`Self::resampled_clip`]), same weights.
     pub fn resample(&self, fps: f64) -> Result<Self, MotionError> {
         let clips = (0..self.num_clips())
-            .map(|i| Ok((self.resampled_clip(i, fps)?, self.weights[i])))
+            .map(|i| Ok((self.resampled_clip(i, fps)?, self.weights.weight(i))))
             .collect::<Result<Vec<_>, MotionError>>()?;
         Self::new(self.model.clone(), clips)
     }

@@ -7,7 +7,7 @@ use glam::{DQuat, DVec3};
 use motion::clip::Clip;
 use motion::manifest;
 use motion::quat::{angle_between, exp, heading};
-use motion::{MotionError, MotionLibrary};
+use motion::{ClipWeights, MotionError, MotionLibrary};
 use sim::data::quat_from_q;
 use sim::Model;
 use std::path::{Path, PathBuf};
@@ -300,6 +300,64 @@ fn weights_and_sampling() {
     assert_eq!(lib.sample_clip(0.999_999_999), 1);
     assert_eq!(lib.sample_clip(1.0), 1);
     assert_eq!(lib.sample_clip(f64::NAN), 0);
+}
+
+/// Fraction of `n` evenly spaced uniforms that draw each clip.
+fn draw_shares(w: &ClipWeights, n: usize) -> Vec<f64> {
+    let mut counts = vec![0usize; w.len()];
+    for i in 0..n {
+        counts[w.sample((i as f64 + 0.5) / n as f64)] += 1;
+    }
+    counts.iter().map(|&c| c as f64 / n as f64).collect()
+}
+
+#[test]
+fn clip_weights_with_zeros_never_draw_those_clips() {
+    let w = ClipWeights::new(&[0.0, 2.0, 0.0, 6.0, 0.0]).unwrap();
+    assert_eq!(w.as_slice(), &[0.0, 0.25, 0.0, 0.75, 0.0]);
+    assert_eq!(draw_shares(&w, 8_000), vec![0.0, 0.25, 0.0, 0.75, 0.0]);
+    // The ends of [0, 1): no rounding residue reaches a zero-weight clip.
+    assert_eq!(w.sample(0.0), 1);
+    assert_eq!(w.sample(1.0 - f64::EPSILON), 3);
+    assert_eq!(w.sample(1.0), 3);
+    assert_eq!(w.sample(f64::NAN), 1);
+}
+
+#[test]
+fn clip_weights_of_a_library_equal_its_sampling() {
+    let m = model();
+    let a = walk_lib(&m).clip(0).clone();
+    let clips = [("a", 1.0), ("b", 3.0), ("c", 2.0)].map(|(name, w)| {
+        (
+            Clip {
+                name: name.into(),
+                ..a.clone()
+            },
+            w,
+        )
+    });
+    let lib = MotionLibrary::new(m, clips.to_vec()).unwrap();
+    let w = ClipWeights::new(&[1.0, 3.0, 2.0]).unwrap();
+    assert_eq!(&w, lib.weights());
+    for i in 0..1000 {
+        let u = (i as f64 + 0.25) / 1000.0;
+        assert_eq!(w.sample(u), lib.sample_clip(u));
+    }
+}
+
+#[test]
+fn bad_clip_weights_say_which_and_why() {
+    assert!(ClipWeights::new(&[])
+        .unwrap_err()
+        .contains("no clip weights"));
+    let e = ClipWeights::new(&[1.0, -0.5]).unwrap_err();
+    assert!(e.contains("weight 1 is -0.5"), "{e}");
+    let e = ClipWeights::new(&[f64::NAN, 1.0]).unwrap_err();
+    assert!(e.contains("weight 0 is NaN"), "{e}");
+    let e = ClipWeights::new(&[0.0, 0.0]).unwrap_err();
+    assert!(e.contains("sum to 0"), "{e}");
+    let e = ClipWeights::new(&[f64::MAX, f64::MAX]).unwrap_err();
+    assert!(e.contains("sum to inf"), "{e}");
 }
 
 #[test]

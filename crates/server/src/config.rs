@@ -5,7 +5,9 @@
 
 use crate::error::ApiError;
 use crate::pb::{RewardWeights, SessionConfig};
+use crate::reference::Dataset;
 use crate::reward::RewardParams;
+use motion::ClipWeights;
 use sim::Model;
 
 /// Defaults (AMP_REFERENCE §3: 30 Hz control over 120 Hz physics, 300-step episodes).
@@ -41,15 +43,18 @@ pub struct EnvConfig {
     pub rsi_start_at_zero_prob: f64,
     /// With `enable_termination`: terminate when max_b ‖x_b − x̂_b‖ exceeds this (m); 0 = off.
     pub tracking_termination_m: f64,
+    /// Where episodes start: the session's clip weights, or the dataset's.
+    pub episode_clips: ClipWeights,
     pub reference_frames_in_obs: usize,
     pub global_window: usize,
 }
 
-/// Validates `cfg` against `model` and the server's limit on envs; returns the resolved config
-/// and the request's config with the defaults filled in (echoed in the spec).
+/// Validates `cfg` against `model`, `dataset` and the server's limit on envs; returns the
+/// resolved config and the request's config with the defaults filled in (echoed in the spec).
 pub fn resolve(
     cfg: &SessionConfig,
     model: &Model,
+    dataset: &Dataset,
     max_envs: u32,
 ) -> Result<(EnvConfig, SessionConfig), ApiError> {
     if cfg.num_envs == 0 {
@@ -114,6 +119,7 @@ pub fn resolve(
             "tracking_termination_m must be a distance >= 0 m (0 = off), got {tracking_m}"
         )));
     }
+    let episode_clips = episode_clip_weights(&cfg.clip_weights, dataset)?;
     if cfg.reference_frames_in_obs > MAX_REFERENCE_FRAMES {
         return Err(ApiError::invalid(format!(
             "reference_frames_in_obs must be at most {MAX_REFERENCE_FRAMES}, got {}",
@@ -166,6 +172,7 @@ pub fn resolve(
         enable_termination: cfg.enable_termination,
         rsi_start_at_zero_prob: p0,
         tracking_termination_m: tracking_m,
+        episode_clips,
         reference_frames_in_obs: cfg.reference_frames_in_obs as usize,
         global_window: global_window as usize,
     };
@@ -176,7 +183,28 @@ pub fn resolve(
     filled.global_window = global_window;
     filled.reward = Some(resolved.reward.to_proto());
     filled.contact_allowed_bodies = allowed_names;
+    filled.clip_weights = resolved.episode_clips.as_slice().to_vec();
     Ok((resolved, filled))
+}
+
+/// The episode-start clip distribution: `weights` (one per clip of `dataset`), or the
+/// dataset's own weights when empty.
+fn episode_clip_weights(weights: &[f64], dataset: &Dataset) -> Result<ClipWeights, ApiError> {
+    if weights.is_empty() {
+        return Ok(dataset.lib.weights().clone());
+    }
+    let n = dataset.num_clips();
+    if weights.len() != n {
+        let names: Vec<&str> = (0..n).map(|c| dataset.clip_name(c)).collect();
+        return Err(ApiError::invalid(format!(
+            "clip_weights has {} values; dataset \"{}\" has {n} clips ({}), one weight each \
+             (empty = the dataset's weights)",
+            weights.len(),
+            dataset.name,
+            names.join(", ")
+        )));
+    }
+    ClipWeights::new(weights).map_err(|e| ApiError::invalid(format!("clip_weights: {e}")))
 }
 
 /// The bodies allowed to touch the ground by default: the feet (bodies whose name contains

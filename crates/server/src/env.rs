@@ -220,7 +220,7 @@ impl EnvState {
         let mut rng = stream(cfg.seed, self.id as u64, self.episodes);
         self.episodes += 1;
         let (u_clip, u_time, u_zero): (f64, f64, f64) = (rng.random(), rng.random(), rng.random());
-        let clip = sh.dataset.sample_clip(u_clip);
+        let clip = cfg.episode_clips.sample(u_clip);
         let t0 = if u_zero < cfg.rsi_start_at_zero_prob {
             0.0
         } else {

@@ -98,7 +98,8 @@ impl RolloutService {
             )));
         }
         let limits = &st.registry.limits;
-        let (env_cfg, mut filled) = config::resolve(&cfg, &st.model, limits.max_envs_per_session)?;
+        let (env_cfg, mut filled) =
+            config::resolve(&cfg, &st.model, &st.dataset, limits.max_envs_per_session)?;
         filled.model = st.model_name.clone();
         filled.dataset = st.dataset.name.clone();
         let reservation = st.registry.reserve(env_cfg.num_envs)?;

@@ -13,7 +13,8 @@ fn session(cfg: SessionConfig) -> (Session, Arc<rayon::ThreadPool>) {
         ..Default::default()
     })
     .unwrap();
-    let (env_cfg, filled) = server::config::resolve(&cfg, &state.model, 4096).unwrap();
+    let (env_cfg, filled) =
+        server::config::resolve(&cfg, &state.model, &state.dataset, 4096).unwrap();
     let sh = Arc::new(
         server::env::EnvShared::new(state.model.clone(), state.dataset.clone(), env_cfg).unwrap(),
     );

@@ -49,7 +49,8 @@ fn main() -> Result<(), String> {
             ..Default::default()
         };
         let (env_cfg, filled) =
-            server::config::resolve(&config, &state.model, u32::MAX).map_err(|e| e.message)?;
+            server::config::resolve(&config, &state.model, &state.dataset, u32::MAX)
+                .map_err(|e| e.message)?;
         let control_dt = env_cfg.control_dt;
         let shared = Arc::new(server::env::EnvShared::new(
             state.model.clone(),
