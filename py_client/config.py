@@ -79,6 +79,13 @@ class EnvConfig:
         "its reference (max over bodies of the world-frame position error, m; PM3's "
         "tracking_error termination uses 0.5); 0 = off",
     )
+    clip_reweight: float = doc(
+        0.0,
+        "failure-weighted episode starts, beta in [0, 1]: each training session (every "
+        "checkpoint_every iterations) starts episodes on clip c with weight (1 - beta) * "
+        "dataset weight + beta * (clip's share of the last session's pose error); 0 = the "
+        "dataset's weights (py_client/clip_sampling.py)",
+    )
     reference_frames_in_obs: int = doc(
         1, "future reference frames appended to the policy observation (0 = pure AMP, no target)"
     )
@@ -351,6 +358,7 @@ def validate(cfg: Config) -> None:
     checks = [
         (cfg.algo in ALGOS, f"algo must be one of {ALGOS}, got {cfg.algo!r}"),
         (cfg.env.num_envs >= 1, "env.num_envs must be >= 1"),
+        (0 <= cfg.env.clip_reweight <= 1, "env.clip_reweight must be in [0, 1]"),
         (cfg.ppo.steps_per_iter >= 1, "ppo.steps_per_iter must be >= 1"),
         (cfg.ppo.minibatches >= 1, "ppo.minibatches must be >= 1"),
         (0 < cfg.ppo.gamma <= 1, "ppo.gamma must be in (0, 1]"),

@@ -45,6 +45,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from py_client import checkpoint as ckpt  # noqa: E402
 from py_client.client import RolloutClient, as_torch, pb  # noqa: E402
+from py_client.clip_sampling import ClipReweighter  # noqa: E402
 from py_client.config import (  # noqa: E402
     REPO_ROOT,
     Config,
@@ -156,8 +157,11 @@ def seed_everything(seed: int) -> torch.Generator:
 # ============================================================================================
 
 
-def session_config(cfg: Config, seed: int, evaluation: bool = False):
-    """The SessionConfig message of the training (or evaluation) session."""
+def session_config(
+    cfg: Config, seed: int, evaluation: bool = False, clip_weights: list[float] | None = None
+):
+    """The SessionConfig message of the training (or evaluation) session; `clip_weights`
+    ([] or None = the dataset's) are where training episodes start (clip_sampling.py)."""
     e = cfg.env
     msg = pb.SessionConfig(
         model=e.model,
@@ -173,6 +177,7 @@ def session_config(cfg: Config, seed: int, evaluation: bool = False):
         tracking_termination_m=e.tracking_termination_m,
         reference_frames_in_obs=e.reference_frames_in_obs,
         global_window=cfg.hier.window,
+        clip_weights=[] if evaluation else list(clip_weights or []),
     )
     if e.reward:
         unknown = set(e.reward) - set(DEFAULT_REWARD)
@@ -286,18 +291,22 @@ class Rollout:
     truncated: torch.Tensor
     pose_error: torch.Tensor
     global_error: torch.Tensor
+    clip: torch.Tensor  # [T, N] clip index of each transition's reference
     features: dict  # "local" [T*N, 2*local_dim], "global" [T*N, global_dim]
     episodes: dict  # lists over episodes that ended: length, success, terminated
 
 
 class EpisodeTracker:
-    """Per-env running episode length and max global error (for the success rate)."""
+    """Per-env running episode length and max global error (for the success rate), and the
+    clip of the current state's reference (`clip`, from the last response's ``ref_clip``)."""
 
-    def __init__(self, n: int):
+    def __init__(self, n: int, clip: np.ndarray):
         self.length = np.zeros(n, np.int64)
         self.max_err = np.zeros(n, np.float64)
+        self.clip = np.array(clip, np.int64) if len(clip) else np.zeros(n, np.int64)
 
     def step(self, global_error: np.ndarray, terminated: np.ndarray, done: np.ndarray) -> dict:
+        """Account one transition (call before `next_clip`)."""
         self.length += 1
         self.max_err = np.maximum(self.max_err, global_error)
         ended = {
@@ -308,6 +317,11 @@ class EpisodeTracker:
         self.length[done] = 0
         self.max_err[done] = 0.0
         return ended
+
+    def next_clip(self, ref_clip: np.ndarray) -> None:
+        """The clips after the step (new episodes' clips where done)."""
+        if len(ref_clip):
+            self.clip[:] = ref_clip
 
 
 @torch.no_grad()
@@ -341,8 +355,10 @@ def collect_rollout(
         if "global" in keys:
             gf = np.where(done[:, None], info["final_global_features"], info["global_features"])
             feats["global"].append(torch.from_numpy(gf.astype(np.float32)))
+        buf["clip"].append(torch.from_numpy(tracker.clip.copy()))
         for k, v in tracker.step(info["global_error"], term, done).items():
             episodes[k] += v
+        tracker.next_clip(info["ref_clip"])
         buf["obs"].append(x)
         buf["actions"].append(action)
         buf["logp"].append(logp)
@@ -506,12 +522,36 @@ def rollout_scalars(rollout: Rollout, reward_parts: dict, total: torch.Tensor, n
     return out
 
 
+def clip_scalars(rollout: Rollout, spec) -> dict:
+    """Per clip (datasets of several clips): the session's episode-start weight and this
+    rollout's mean pose error (m; NaN where no transition had that clip)."""
+    names = list(spec.clip_names)
+    if len(names) < 2:
+        return {}
+    clips, err = rollout.clip.numpy().ravel(), rollout.pose_error.numpy().ravel()
+    count = np.bincount(clips, minlength=len(names))
+    total = np.bincount(clips, weights=err, minlength=len(names))
+    weights = list(spec.config.clip_weights) or [float("nan")] * len(names)
+    out = {}
+    for c, name in enumerate(names):
+        out[f"clips/weight/{name}"] = float(weights[c])
+        out[f"clips/pose_error/{name}"] = float(total[c] / count[c]) if count[c] else math.nan
+    return out
+
+
 # ============================================================================================
 # 8. Checkpoint
 # ============================================================================================
 
 
-def checkpoint_state(learner: Learner, cfg: Config, iteration: int, step: int, wall: float):
+def checkpoint_state(
+    learner: Learner,
+    clip_sampling: ClipReweighter,
+    cfg: Config,
+    iteration: int,
+    step: int,
+    wall: float,
+):
     """The checkpoint dict (see checkpoint.py)."""
     return {
         "iteration": iteration,
@@ -523,6 +563,7 @@ def checkpoint_state(learner: Learner, cfg: Config, iteration: int, step: int, w
         "disc": learner.disc.state_dict(),
         "disc_optim": learner.disc.optim_state_dict(),
         "replay": learner.replay.state_dict(),
+        "clip_sampling": clip_sampling.state_dict(),
         "rng": {
             "python": random.getstate(),
             "numpy_global": np.random.get_state(),
@@ -564,13 +605,27 @@ def train(cfg: Config, client: RolloutClient, run_dir: Path, resume: dict | None
     step = int(resume["global_step"]) if resume else 0
     wall_before = float(resume["wall_time_s"]) if resume else 0.0
 
-    env = RolloutVecEnv(client, session_config(cfg, derived_seed(cfg.seed, start, 0)))
+    # Where episodes start. Restored before the first session, whose clip weights close the
+    # checkpoint's window exactly as the uninterrupted run did at this boundary.
+    clip_sampling = ClipReweighter(cfg.env.clip_reweight)
+    if resume and "clip_sampling" in resume:
+        clip_sampling.load_state_dict(resume["clip_sampling"])
+
+    def new_session(iteration: int) -> RolloutVecEnv:
+        weights = clip_sampling.next_weights()
+        env = RolloutVecEnv(
+            client, session_config(cfg, derived_seed(cfg.seed, iteration, 0), clip_weights=weights)
+        )
+        clip_sampling.attach(env.spec.config.clip_weights)
+        return env
+
+    env = new_session(start)
     learner = build_learner(cfg, env)
     if resume:
         restore(learner, resume)
     component_names = list(env.spec.reward_components.column_names)
-    obs, _ = env.reset()
-    tracker = EpisodeTracker(env.num_envs)
+    obs, info = env.reset()
+    tracker = EpisodeTracker(env.num_envs, info["ref_clip"])
     logger = Logger(run_dir, start)
     bar = None
     if cfg.progress:
@@ -594,11 +649,9 @@ def train(cfg: Config, client: RolloutClient, run_dir: Path, resume: dict | None
             # 1. env: a fresh session at every checkpoint boundary (exact resume).
             if iteration != start and iteration % cfg.checkpoint_every == 0:
                 env.close()
-                env = RolloutVecEnv(
-                    client, session_config(cfg, derived_seed(cfg.seed, iteration, 0))
-                )
-                obs, _ = env.reset()
-                tracker = EpisodeTracker(env.num_envs)
+                env = new_session(iteration)
+                obs, info = env.reset()
+                tracker = EpisodeTracker(env.num_envs, info["ref_clip"])
             lr = lr_factor(cfg.ppo.lr_schedule, iteration, cfg.iterations, cfg.ppo.lr_min_factor)
             learner.ppo.set_lr_factor(lr)
 
@@ -606,6 +659,7 @@ def train(cfg: Config, client: RolloutClient, run_dir: Path, resume: dict | None
             tc = time.monotonic()
             rollout, obs = collect_rollout(env, learner, obs, tracker, cfg)
             collect_s = time.monotonic() - tc
+            clip_sampling.observe(rollout.clip.numpy(), rollout.pose_error.numpy())
             tl = time.monotonic()
 
             # 3. reward (discriminator before its update)
@@ -630,6 +684,7 @@ def train(cfg: Config, client: RolloutClient, run_dir: Path, resume: dict | None
 
             # 7. logging
             scalars = rollout_scalars(rollout, parts, total, component_names)
+            scalars.update(clip_scalars(rollout, env.spec))
             scalars.update({f"ppo/{k}": v for k, v in ppo_stats.items()})
             scalars.update({f"disc/{k}": v for k, v in disc_stats.items()})
             prefix = {"amp": "amp", "adaptive": "adaptive", "hier": "hier"}[cfg.algo]
@@ -667,7 +722,7 @@ def train(cfg: Config, client: RolloutClient, run_dir: Path, resume: dict | None
             # 8. checkpoint
             if iteration % cfg.checkpoint_every == 0 or is_last:
                 wall = wall_before + time.monotonic() - t0
-                state = checkpoint_state(learner, cfg, iteration, step, wall)
+                state = checkpoint_state(learner, clip_sampling, cfg, iteration, step, wall)
                 ckpt.save(ckpt.checkpoint_path(run_dir, iteration), state, cfg.keep_checkpoints)
     finally:
         if bar is not None:

@@ -33,7 +33,9 @@ torch.set_num_threads(1)
 class FakeVecEnv:
     """TEST DOUBLE of RolloutVecEnv. Obs row = (episode step, env id, 0...). Episodes of
     env i last 3 + i steps; env 0 is terminated, the others truncated. The final obs has
-    100 + step in its first column, so that bootstrapping from it is visible."""
+    100 + step in its first column, so that bootstrapping from it is visible. Env i's k-th
+    episode follows clip (i + k) % 2; ``ref_clip`` is the clip after the step, as the
+    server's."""
 
     def __init__(self, n=4, obs_dim=6, act_dim=3, local_dim=2, global_dim=4):
         self.num_envs = n
@@ -41,7 +43,11 @@ class FakeVecEnv:
         self.single_action_space = SimpleNamespace(shape=(act_dim,))
         self.local_dim, self.global_dim = local_dim, global_dim
         self.t = np.zeros(n, np.int64)
+        self.episodes = np.zeros(n, np.int64)
         self.obs_dim = obs_dim
+
+    def _clip(self):
+        return ((np.arange(self.num_envs) + self.episodes) % 2).astype(np.int32)
 
     def _obs(self, t):
         o = np.zeros((self.num_envs, self.obs_dim), np.float32)
@@ -51,7 +57,8 @@ class FakeVecEnv:
 
     def reset(self):
         self.t[:] = 0
-        return self._obs(self.t), {}
+        self.episodes[:] = 0
+        return self._obs(self.t), {"ref_clip": self._clip()}
 
     def step(self, actions):
         assert actions.shape == (self.num_envs, self.single_action_space.shape[0])
@@ -62,6 +69,7 @@ class FakeVecEnv:
         final = self._obs(self.t)
         final[:, 0] += 100.0
         self.t[done] = 0
+        self.episodes[done] += 1
         n, ld, gd = self.num_envs, self.local_dim, self.global_dim
         info = {
             "final_obs": final,
@@ -73,6 +81,7 @@ class FakeVecEnv:
             "final_local_features": np.ones((n, 2, ld), np.float32),
             "global_features": np.zeros((n, gd), np.float32),
             "final_global_features": np.ones((n, gd), np.float32),
+            "ref_clip": self._clip(),
         }
         return self._obs(self.t), np.full(n, 0.5, np.float32), term, trunc, info
 
@@ -100,8 +109,9 @@ def _setup(algo="hier", steps=7):
 
 def test_rollout_bootstraps_truncations_from_the_true_final_observation():
     cfg, env, learner = _setup()
-    obs, _ = env.reset()
-    rollout, _ = collect_rollout(env, learner, obs, EpisodeTracker(env.num_envs), cfg)
+    obs, info = env.reset()
+    tracker = EpisodeTracker(env.num_envs, info["ref_clip"])
+    rollout, _ = collect_rollout(env, learner, obs, tracker, cfg)
     T, N = rollout.values.shape
     assert (T, N) == (7, 4)
     norm, critic = learner.obs_norm, learner.ppo.critic
@@ -120,13 +130,17 @@ def test_rollout_bootstraps_truncations_from_the_true_final_observation():
     ep = rollout.episodes
     assert len(ep["length"]) == len(ep["success"]) > 0
     assert set(ep["length"]) <= {3, 4, 5, 6}
+    # each transition carries the clip of the state it starts from: env 1's first episode
+    # (4 steps) is clip 1, its second clip 0
+    assert rollout.clip[:, 1].tolist() == [1, 1, 1, 1, 0, 0, 0]
+    assert rollout.clip[:, 0].tolist() == [0, 0, 0, 1, 1, 1, 0]
 
 
 def test_advantages_update_and_discriminator_step_run_for_every_algorithm():
     for algo in ("amp", "adaptive", "hier"):
         cfg, env, learner = _setup(algo)
-        obs, _ = env.reset()
-        tracker = EpisodeTracker(env.num_envs)
+        obs, info = env.reset()
+        tracker = EpisodeTracker(env.num_envs, info["ref_clip"])
         for it in range(2):
             rollout, obs = collect_rollout(env, learner, obs, tracker, cfg)
             flat_task = rollout.reward_task.reshape(-1)

@@ -9,6 +9,7 @@ below). Nothing here skips: an unbuilt server FAILS with the command that builds
 from __future__ import annotations
 
 import json
+import math
 import sys
 from pathlib import Path
 
@@ -159,6 +160,38 @@ def test_resume_reproduces_the_next_iteration(server, tmp_path):
             torch.testing.assert_close(sb["ppo"][part][k], v, rtol=0, atol=0)
     for k, v in sa["disc"].items():
         torch.testing.assert_close(sb["disc"][k], v, rtol=0, atol=0)
+
+
+def test_resume_with_failure_weighted_clips_reproduces_the_next_iteration(tmp_path):
+    """On the three-clip `walk` dataset with env.clip_reweight: every checkpoint closes a
+    window and re-weights the clips of the next session, and a resumed run must re-weight
+    exactly as the uninterrupted one (clips/weight/* and everything else equal)."""
+    manifest = REPO / "datasets" / "walk.yaml"
+    with ServerProcess(DEFAULT_BINARY, extra_args=["--dataset", str(manifest)]) as proc:
+        common = ["--algo", "amp", "--server", proc.address, "--iterations", "3"] + SMOKE
+        common += ["--eval_every", "0", "--checkpoint_every", "1", "--dataset", "walk"]
+        common += ["--set", "env.clip_reweight=0.5"]
+        a = _train(common + ["--run-dir", str(tmp_path / "a")])
+        b = _train(
+            common
+            + ["--run-dir", str(tmp_path / "b")]
+            + ["--resume", str(ckpt.checkpoint_path(tmp_path / "a", 2))]
+        )
+    first, ma, mb = a["metrics"][0], a["metrics"][-1], b["metrics"][-1]
+    names = [k for k in first if k.startswith("clips/weight/")]
+    assert len(names) == 3
+    # The first session starts on the dataset's (equal) weights; later ones are re-weighted.
+    assert [first[k] for k in names] == pytest.approx([1 / 3] * 3)
+    assert [ma[k] for k in names] != pytest.approx([1 / 3] * 3)
+    assert sum(ma[k] for k in names) == pytest.approx(1.0)
+    assert ma["iteration"] == mb["iteration"] == 3 and len(b["metrics"]) == 1
+    for key, value in ma.items():
+        if key.startswith("perf/"):
+            continue
+        if isinstance(value, float) and math.isnan(value):
+            assert math.isnan(mb[key]), key
+            continue
+        assert mb[key] == value, f"{key}: resumed {mb[key]!r} != uninterrupted {value!r}"
 
 
 def test_evaluate_and_plot_tools(server, tmp_path):

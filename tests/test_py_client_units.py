@@ -597,3 +597,49 @@ def test_reference_action_maps_reference_joint_positions_to_normalised_actions()
         action_target_half=[1.0],
     )
     assert ReferenceAction.build(no_ref) is None
+
+
+# --------------------------------------------------------------------------------------------
+# Failure-weighted episode starts (clip_sampling.py)
+# --------------------------------------------------------------------------------------------
+
+
+def test_clip_reweighting_by_hand():
+    from py_client.clip_sampling import ClipReweighter
+
+    r = ClipReweighter(0.5)
+    assert r.next_weights() == []  # before the first session: the dataset's weights
+    r.attach([0.5, 0.25, 0.25])
+    r.attach([0.1, 0.1, 0.8])  # only the first session's spec counts
+    # window 1: e = [mean(0.1, 0.3), 0.2, 0.6] = [0.2, 0.2, 0.6], sum 1
+    r.observe(np.array([[0, 0, 1], [2, 2, 2]]), np.array([[0.1, 0.3, 0.2], [0.6, 0.6, 0.6]]))
+    w = r.next_weights()
+    np.testing.assert_allclose(w, [0.25 + 0.1, 0.125 + 0.1, 0.125 + 0.3], rtol=1e-12)
+    # window 2 sees clip 0 only (e_0 = 0.4); clips 1 and 2 keep e = 0.2, 0.6; sum 1.2
+    r.observe(np.array([0]), np.array([0.4]))
+    w = r.next_weights()
+    np.testing.assert_allclose(
+        w, [0.25 + 0.5 * 0.4 / 1.2, 0.125 + 0.5 * 0.2 / 1.2, 0.125 + 0.5 * 0.6 / 1.2]
+    )
+    assert sum(w) == pytest.approx(1.0)
+    # a state round trip continues identically
+    r.observe(np.array([1, 2]), np.array([0.3, 0.1]))
+    twin = ClipReweighter(0.0)
+    twin.load_state_dict(r.state_dict())
+    assert twin.next_weights() == r.next_weights()
+
+
+def test_clip_reweighting_off_and_degenerate_cases():
+    from py_client.clip_sampling import ClipReweighter
+
+    off = ClipReweighter(0.0)
+    off.attach([0.5, 0.5])
+    off.observe(np.array([0, 1]), np.array([0.1, 0.9]))
+    assert off.next_weights() == []  # beta = 0: always the dataset's weights
+    full = ClipReweighter(1.0)
+    full.attach([0.5, 0.5])
+    assert full.next_weights() == [0.5, 0.5]  # no error seen yet: the dataset's weights
+    full.observe(np.array([0, 1]), np.array([0.1, 0.3]))
+    np.testing.assert_allclose(full.next_weights(), [0.25, 0.75])
+    with pytest.raises(ValueError, match="clip_reweight"):
+        ClipReweighter(1.5)
