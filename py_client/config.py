@@ -83,8 +83,8 @@ class EnvConfig:
         0.0,
         "failure-weighted episode starts, beta in [0, 1]: each training session (every "
         "checkpoint_every iterations) starts episodes on clip c with weight (1 - beta) * "
-        "dataset weight + beta * (clip's share of the last session's pose error); 0 = the "
-        "dataset's weights (py_client/clip_sampling.py)",
+        "dataset weight + beta * (clip's share of the last session's terminations per "
+        "transition); 0 = the dataset's weights (py_client/clip_sampling.py)",
     )
     reference_frames_in_obs: int = doc(
         1, "future reference frames appended to the policy observation (0 = pure AMP, no target)"

@@ -523,19 +523,22 @@ def rollout_scalars(rollout: Rollout, reward_parts: dict, total: torch.Tensor, n
 
 
 def clip_scalars(rollout: Rollout, spec) -> dict:
-    """Per clip (datasets of several clips): the session's episode-start weight and this
-    rollout's mean pose error (m; NaN where no transition had that clip)."""
+    """Per clip (datasets of several clips): the session's episode-start weight, and this
+    rollout's mean pose error (m) and failure hazard (terminations per transition); NaN where
+    no transition had that clip."""
     names = list(spec.clip_names)
     if len(names) < 2:
         return {}
-    clips, err = rollout.clip.numpy().ravel(), rollout.pose_error.numpy().ravel()
+    clips = rollout.clip.numpy().ravel()
     count = np.bincount(clips, minlength=len(names))
-    total = np.bincount(clips, weights=err, minlength=len(names))
+    err = np.bincount(clips, weights=rollout.pose_error.numpy().ravel(), minlength=len(names))
+    term = np.bincount(clips, weights=rollout.terminated.numpy().ravel(), minlength=len(names))
     weights = list(spec.config.clip_weights) or [float("nan")] * len(names)
     out = {}
     for c, name in enumerate(names):
         out[f"clips/weight/{name}"] = float(weights[c])
-        out[f"clips/pose_error/{name}"] = float(total[c] / count[c]) if count[c] else math.nan
+        out[f"clips/pose_error/{name}"] = float(err[c] / count[c]) if count[c] else math.nan
+        out[f"clips/hazard/{name}"] = float(term[c] / count[c]) if count[c] else math.nan
     return out
 
 
@@ -659,7 +662,7 @@ def train(cfg: Config, client: RolloutClient, run_dir: Path, resume: dict | None
             tc = time.monotonic()
             rollout, obs = collect_rollout(env, learner, obs, tracker, cfg)
             collect_s = time.monotonic() - tc
-            clip_sampling.observe(rollout.clip.numpy(), rollout.pose_error.numpy())
+            clip_sampling.observe(rollout.clip.numpy(), rollout.terminated.numpy())
             tl = time.monotonic()
 
             # 3. reward (discriminator before its update)

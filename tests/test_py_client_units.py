@@ -611,19 +611,22 @@ def test_clip_reweighting_by_hand():
     assert r.next_weights() == []  # before the first session: the dataset's weights
     r.attach([0.5, 0.25, 0.25])
     r.attach([0.1, 0.1, 0.8])  # only the first session's spec counts
-    # window 1: e = [mean(0.1, 0.3), 0.2, 0.6] = [0.2, 0.2, 0.6], sum 1
-    r.observe(np.array([[0, 0, 1], [2, 2, 2]]), np.array([[0.1, 0.3, 0.2], [0.6, 0.6, 0.6]]))
+    # window 1: clip 0 has 1 termination in 4 transitions, clip 1 0 in 2, clip 2 3 in 4:
+    # h = [0.25, 0, 0.75], sum 1
+    clips = np.array([[0, 0, 1, 2, 2], [0, 0, 1, 2, 2]])
+    term = np.array([[1, 0, 0, 1, 1], [0, 0, 0, 1, 0]], bool)
+    r.observe(clips, term)
     w = r.next_weights()
-    np.testing.assert_allclose(w, [0.25 + 0.1, 0.125 + 0.1, 0.125 + 0.3], rtol=1e-12)
-    # window 2 sees clip 0 only (e_0 = 0.4); clips 1 and 2 keep e = 0.2, 0.6; sum 1.2
-    r.observe(np.array([0]), np.array([0.4]))
+    np.testing.assert_allclose(w, [0.25 + 0.125, 0.125 + 0.0, 0.125 + 0.375], rtol=1e-12)
+    # window 2 sees clip 1 only (h_1 = 1/2); clips 0 and 2 keep 0.25 and 0.75; sum 1.5
+    r.observe(np.array([1, 1]), np.array([True, False]))
     w = r.next_weights()
     np.testing.assert_allclose(
-        w, [0.25 + 0.5 * 0.4 / 1.2, 0.125 + 0.5 * 0.2 / 1.2, 0.125 + 0.5 * 0.6 / 1.2]
+        w, [0.25 + 0.5 * 0.25 / 1.5, 0.125 + 0.5 * 0.5 / 1.5, 0.125 + 0.5 * 0.75 / 1.5]
     )
     assert sum(w) == pytest.approx(1.0)
     # a state round trip continues identically
-    r.observe(np.array([1, 2]), np.array([0.3, 0.1]))
+    r.observe(np.array([1, 2]), np.array([True, False]))
     twin = ClipReweighter(0.0)
     twin.load_state_dict(r.state_dict())
     assert twin.next_weights() == r.next_weights()
@@ -634,12 +637,13 @@ def test_clip_reweighting_off_and_degenerate_cases():
 
     off = ClipReweighter(0.0)
     off.attach([0.5, 0.5])
-    off.observe(np.array([0, 1]), np.array([0.1, 0.9]))
+    off.observe(np.array([0, 1]), np.array([True, True]))
     assert off.next_weights() == []  # beta = 0: always the dataset's weights
     full = ClipReweighter(1.0)
     full.attach([0.5, 0.5])
-    assert full.next_weights() == [0.5, 0.5]  # no error seen yet: the dataset's weights
-    full.observe(np.array([0, 1]), np.array([0.1, 0.3]))
-    np.testing.assert_allclose(full.next_weights(), [0.25, 0.75])
+    full.observe(np.array([0, 1]), np.array([False, False]))
+    assert full.next_weights() == [0.5, 0.5]  # no failure seen: the dataset's weights
+    full.observe(np.array([0, 1, 1, 1]), np.array([True, True, True, False]))
+    np.testing.assert_allclose(full.next_weights(), [0.6, 0.4])  # h = [1, 2/3]
     with pytest.raises(ValueError, match="clip_reweight"):
         ClipReweighter(1.5)
