@@ -24,6 +24,7 @@ env:
   enable_termination: true
   rsi_start_at_zero_prob: 0.1
   tracking_termination_m: 0.5 # also end an episode when a body is 0.5 m off its reference
+  clip_reweight: 0.5          # failure-weighted episode starts on datasets of several clips
   reference_frames_in_obs: 1  # the policy sees the next reference frame (tracking target)
   reward: {}                  # server defaults: pose 0.5, velocity 0.1, end_effector 0.15, root 0.25
 

@@ -80,7 +80,7 @@ class EnvConfig:
         "tracking_error termination uses 0.5); 0 = off",
     )
     clip_reweight: float = doc(
-        0.0,
+        0.5,
         "failure-weighted episode starts, beta in [0, 1]: each training session (every "
         "checkpoint_every iterations) starts episodes on clip c with weight (1 - beta) * "
         "dataset weight + beta * (clip's share of the last session's terminations per "
@@ -207,7 +207,11 @@ class Config:
     eval_every: int = doc(
         25, "evaluate before training, every this many iterations and at the end; 0 = off"
     )
-    eval_envs: int = doc(16, "envs of the evaluation session (clips start at t = 0)")
+    eval_envs: int = doc(
+        16,
+        "envs of the evaluation (clips start at t = 0); on a dataset of several clips, "
+        "max(1, round(eval_envs * weight)) per clip, one session each",
+    )
     eval_steps: int = doc(150, "control steps of one deterministic evaluation episode")
     checkpoint_every: int = doc(
         25, "checkpoint every this many iterations (and at the end); envs are re-seeded then"

@@ -3,16 +3,23 @@
     python py_client/evaluate.py RUN_DIR_OR_CHECKPOINT [--server HOST:PORT] [--envs N]
         [--steps T] [--out DIR] [--no-gif] [--no-glb]
 
-Evaluation protocol (also used by train.py every ``eval_every`` iterations): a separate
-session of ``eval_envs`` envs whose clips start at t = 0 (``rsi_start_at_zero_prob`` = 1),
-without early termination, runs the DETERMINISTIC policy (the Gaussian's mean) for
-``eval_steps`` control steps. Reported, in metres (DESIGN.md):
+Evaluation protocol (also used by train.py every ``eval_every`` iterations): separate
+sessions whose clips start at t = 0 (``rsi_start_at_zero_prob`` = 1), without early
+termination, run the DETERMINISTIC policy (the Gaussian's mean) for ``eval_steps`` control
+steps. On a dataset of several clips the evaluation is clip-balanced: one session per clip
+(``SessionConfig.clip_weights`` one-hot) with max(1, round(eval_envs * w_c)) envs, w_c the
+dataset's weight. (A random draw of clips, as training does, gave e.g. 4 / 3 / 9 envs of 16
+to three equal clips, so the overall number mostly measured one clip.) Reported, in metres
+(DESIGN.md):
 
 - pose error: the server's e_pose = mean over joints of the root-relative position error,
-  averaged over steps and envs (and per clip);
+  averaged over steps and the envs of each clip, then over clips with the dataset's weights;
 - global error: mean global body position error, averaged likewise;
-- success rate: fraction of envs whose global error stays <= 0.5 m at every step.
+- success rate: fraction of envs whose global error stays <= 0.5 m at every step, per clip,
+  averaged over clips likewise.
 
+Envs of one clip start in the same state and run the same deterministic policy, so they agree
+(the physics is deterministic); more than one env per clip only confirms that.
 Per-clip rows use the clip index the server reports for each env (StepResponse.ref_clip).
 The export records env 0 with ``return_state``: the simulated world body positions and the
 reference's at the same clip time (StepResponse.body_pos / ref_body_pos), written to
@@ -49,6 +56,7 @@ class EvalResult:
     clip_of_env: np.ndarray  # [N] clip index (-1 = unknown)
     clip_names: list[str]
     control_dt: float
+    clip_weights: list[float] = field(default_factory=list)  # dataset weights ([] = equal)
     body_pos: np.ndarray | None = None  # [T, nbody, 3] env 0, world, m (when recorded)
     ref_body_pos: np.ndarray | None = None  # [T, nbody, 3] env 0's reference
     body_names: list[str] = field(default_factory=list)
@@ -57,11 +65,22 @@ class EvalResult:
         """[N] bool: the global error stayed <= 0.5 m throughout."""
         return self.global_error.max(0) <= SUCCESS_THRESHOLD_M
 
+    def clip_mean(self, per_env: np.ndarray) -> float:
+        """Mean of `per_env` [N] over each clip's envs, then over the clips present with
+        their dataset weights (all envs equally where clips are unknown)."""
+        clips = self.clip_of_env
+        if clips.size == 0 or (clips < 0).any() or not self.clip_weights:
+            return float(per_env.mean())
+        present = sorted(set(clips.tolist()))
+        w = np.array([self.clip_weights[c] for c in present], np.float64)
+        means = np.array([per_env[clips == c].mean() for c in present])
+        return float((w * means).sum() / w.sum())
+
     def summary(self) -> dict[str, float]:
         return {
-            "pose_error": float(self.pose_error.mean()),
-            "global_error": float(self.global_error.mean()),
-            "success_rate": float(self.success().mean()),
+            "pose_error": self.clip_mean(self.pose_error.mean(0)),
+            "global_error": self.clip_mean(self.global_error.mean(0)),
+            "success_rate": self.clip_mean(self.success().astype(np.float64)),
             "pose_error_max": float(self.pose_error.max()),
         }
 
@@ -88,11 +107,46 @@ class EvalResult:
 def run_evaluation(
     client: RolloutClient, cfg: Config, ppo, obs_norm, record: bool = False, seed: int = 0
 ) -> EvalResult:
-    """Run the deterministic policy on a fresh evaluation session (see the module docs)."""
-    from py_client.train import derived_seed, reference_action, session_config
+    """Run the deterministic policy on fresh evaluation sessions, one per clip of a dataset of
+    several clips (see the module docs)."""
+    from py_client.train import derived_seed, session_config
     from py_client.vec_env import RolloutVecEnv
 
-    env = RolloutVecEnv(client, session_config(cfg, derived_seed(cfg.seed, seed, 7), True))
+    config = session_config(cfg, derived_seed(cfg.seed, seed, 7), True)
+    env = RolloutVecEnv(client, config)
+    weights = list(env.spec.config.clip_weights)
+    if len(weights) <= 1:
+        return _evaluate_session(env, cfg, ppo, obs_norm, record, weights)
+    env.close()
+    parts = []
+    for c, w in enumerate(weights):
+        if w <= 0.0:
+            continue
+        config.num_envs = max(1, round(cfg.eval_envs * w))
+        del config.clip_weights[:]
+        config.clip_weights.extend([1.0 if k == c else 0.0 for k in range(len(weights))])
+        env = RolloutVecEnv(client, config)
+        parts.append(_evaluate_session(env, cfg, ppo, obs_norm, record and not parts, weights))
+    first = parts[0]
+    return EvalResult(
+        pose_error=np.concatenate([p.pose_error for p in parts], axis=1),
+        global_error=np.concatenate([p.global_error for p in parts], axis=1),
+        clip_of_env=np.concatenate([p.clip_of_env for p in parts]),
+        clip_names=first.clip_names,
+        control_dt=first.control_dt,
+        clip_weights=weights,
+        body_pos=first.body_pos,
+        ref_body_pos=first.ref_body_pos,
+        body_names=first.body_names,
+    )
+
+
+def _evaluate_session(
+    env, cfg: Config, ppo, obs_norm, record: bool, clip_weights: list[float]
+) -> EvalResult:
+    """Run one evaluation session for ``eval_steps`` steps, then close it."""
+    from py_client.train import reference_action
+
     env.return_state = record
     ref_action = reference_action(cfg, env)
     try:
@@ -120,6 +174,7 @@ def run_evaluation(
         clip_of_env=clip_of_env,
         clip_names=env.clip_names,
         control_dt=env.control_dt,
+        clip_weights=clip_weights,
         body_pos=np.stack(sim_pos) if record else None,
         ref_body_pos=np.stack(ref_pos) if record else None,
         body_names=env.body_names,
@@ -211,7 +266,7 @@ def format_table(result: EvalResult) -> str:
     s = result.summary()
     lines = [
         f"{'clip':<28} {'envs':>5} {'pose err (m)':>13} {'global err (m)':>15} {'success':>8}",
-        f"{'(all)':<28} {len(result.clip_of_env):>5} {s['pose_error']:>13.4f} "
+        f"{'(dataset)':<28} {len(result.clip_of_env):>5} {s['pose_error']:>13.4f} "
         f"{s['global_error']:>15.4f} {s['success_rate']:>8.2f}",
     ]
     for row in result.per_clip():

@@ -162,21 +162,27 @@ def test_resume_reproduces_the_next_iteration(server, tmp_path):
         torch.testing.assert_close(sb["disc"][k], v, rtol=0, atol=0)
 
 
-def test_resume_with_failure_weighted_clips_reproduces_the_next_iteration(tmp_path):
+@pytest.fixture(scope="module")
+def walk_server():
+    """A server of the three-clip `walk` dataset (walk, stealthy walk, zombie walk)."""
+    manifest = REPO / "datasets" / "walk.yaml"
+    with ServerProcess(DEFAULT_BINARY, extra_args=["--dataset", str(manifest)]) as proc:
+        yield proc.address
+
+
+def test_resume_with_failure_weighted_clips_reproduces_the_next_iteration(walk_server, tmp_path):
     """On the three-clip `walk` dataset with env.clip_reweight: every checkpoint closes a
     window and re-weights the clips of the next session, and a resumed run must re-weight
     exactly as the uninterrupted one (clips/weight/* and everything else equal)."""
-    manifest = REPO / "datasets" / "walk.yaml"
-    with ServerProcess(DEFAULT_BINARY, extra_args=["--dataset", str(manifest)]) as proc:
-        common = ["--algo", "amp", "--server", proc.address, "--iterations", "3"] + SMOKE
-        common += ["--eval_every", "0", "--checkpoint_every", "1", "--dataset", "walk"]
-        common += ["--set", "env.clip_reweight=0.5"]
-        a = _train(common + ["--run-dir", str(tmp_path / "a")])
-        b = _train(
-            common
-            + ["--run-dir", str(tmp_path / "b")]
-            + ["--resume", str(ckpt.checkpoint_path(tmp_path / "a", 2))]
-        )
+    common = ["--algo", "amp", "--server", walk_server, "--iterations", "3"] + SMOKE
+    common += ["--eval_every", "0", "--checkpoint_every", "1", "--dataset", "walk"]
+    common += ["--set", "env.clip_reweight=0.5"]
+    a = _train(common + ["--run-dir", str(tmp_path / "a")])
+    b = _train(
+        common
+        + ["--run-dir", str(tmp_path / "b")]
+        + ["--resume", str(ckpt.checkpoint_path(tmp_path / "a", 2))]
+    )
     first, ma, mb = a["metrics"][0], a["metrics"][-1], b["metrics"][-1]
     names = [k for k in first if k.startswith("clips/weight/")]
     assert len(names) == 3
@@ -192,6 +198,31 @@ def test_resume_with_failure_weighted_clips_reproduces_the_next_iteration(tmp_pa
             assert math.isnan(mb[key]), key
             continue
         assert mb[key] == value, f"{key}: resumed {mb[key]!r} != uninterrupted {value!r}"
+
+
+def test_evaluation_is_clip_balanced_and_deterministic(walk_server):
+    """With three equal clips and eval_envs = 7, every clip gets round(7/3) = 2 envs of its
+    own session; envs of one clip start alike and run the deterministic policy, so their
+    errors agree exactly; the summary is the mean over clips."""
+    from py_client.config import Config
+    from py_client.evaluate import run_evaluation
+    from py_client.train import build_learner, session_config
+    from py_client.vec_env import RolloutVecEnv
+
+    cfg = Config()
+    cfg.env.dataset, cfg.eval_envs, cfg.eval_steps = "walk", 7, 12
+    client = RolloutClient(walk_server)
+    env = RolloutVecEnv(client, session_config(cfg, 1, True))
+    learner = build_learner(cfg, env)
+    env.close()
+    res = run_evaluation(client, cfg, learner.ppo, learner.obs_norm)
+    assert res.clip_of_env.tolist() == [0, 0, 1, 1, 2, 2]
+    assert res.clip_weights == pytest.approx([1 / 3] * 3)
+    for c in range(3):
+        a, b = res.pose_error[:, 2 * c], res.pose_error[:, 2 * c + 1]
+        np.testing.assert_array_equal(a, b)
+    per_clip = [row["pose_error"] for row in res.per_clip()]
+    assert res.summary()["pose_error"] == pytest.approx(np.mean(per_clip), rel=1e-12)
 
 
 def test_evaluate_and_plot_tools(server, tmp_path):

@@ -647,3 +647,22 @@ def test_clip_reweighting_off_and_degenerate_cases():
     np.testing.assert_allclose(full.next_weights(), [0.6, 0.4])  # h = [1, 2/3]
     with pytest.raises(ValueError, match="clip_reweight"):
         ClipReweighter(1.5)
+
+
+def test_evaluation_summary_weighs_clips_by_the_dataset():
+    from py_client.evaluate import EvalResult
+
+    # 4 envs: clip 0 has three envs with pose error 0.1, clip 1 one env with 0.4, weights
+    # 0.75 / 0.25: summary = 0.75 * 0.1 + 0.25 * 0.4 = 0.175 (the mean over envs is 0.175 by
+    # coincidence of the counts; with equal weights it would be 0.25)
+    pose = np.array([[0.1, 0.1, 0.1, 0.4], [0.1, 0.1, 0.1, 0.4]])
+    glob = np.array([[0.2, 0.2, 0.2, 0.9], [0.2, 0.2, 0.2, 0.3]])
+    res = EvalResult(pose, glob, np.array([0, 0, 0, 1]), ["a", "b"], 1 / 30, [0.75, 0.25])
+    s = res.summary()
+    assert s["pose_error"] == pytest.approx(0.175)
+    assert s["global_error"] == pytest.approx(0.75 * 0.2 + 0.25 * 0.6)
+    assert s["success_rate"] == pytest.approx(0.75)  # clip b's env went 0.9 m off
+    res.clip_weights = [0.5, 0.5]
+    assert res.summary()["pose_error"] == pytest.approx(0.25)
+    res.clip_of_env = np.full(4, -1)  # clips unknown: all envs equally
+    assert res.summary()["pose_error"] == pytest.approx(0.175)
