@@ -43,7 +43,7 @@ use std::path::Path;
 use std::sync::Arc;
 use std::time::Duration;
 use tokio::net::TcpListener;
-use tokio_stream::wrappers::TcpListenerStream;
+use tonic::transport::server::TcpIncoming;
 use tracing::{info, warn};
 
 /// The project's default humanoid (embedded, so the binary runs from any directory).
@@ -191,9 +191,11 @@ pub async fn serve(
     });
 
     let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
-    let incoming = TcpListenerStream::new(listener);
+    // TCP_NODELAY on every accepted stream: the builder's `tcp_nodelay` only reaches listeners
+    // tonic binds itself. Without it a small response (a session of under ~16 envs) waited
+    // ~40 ms per step for the client's delayed ACK (Nagle).
+    let incoming = TcpIncoming::from(listener).with_nodelay(Some(true));
     let server = tonic::transport::Server::builder()
-        .tcp_nodelay(true)
         .initial_stream_window_size(Some(8 << 20))
         .initial_connection_window_size(Some(16 << 20))
         .http2_keepalive_interval(Some(Duration::from_secs(30)))
