@@ -12,7 +12,8 @@ pub use motion::metrics::{global_max_error, global_mean_error, pose_error};
 /// One frame's summary for the window (global) features.
 pub type Summary = motion::FrameSummary;
 
-/// A motion dataset on the server's model: clips with sampling weights.
+/// A motion dataset on the server's model: clips with sampling weights (episodes start by
+/// `EnvConfig::episode_clips`, which defaults to `lib.weights()`).
 pub struct Dataset {
     /// Name clients give in `SessionConfig.dataset`.
     pub name: String,
@@ -56,11 +57,6 @@ impl Dataset {
 
     pub fn clip_looping(&self, clip: usize) -> bool {
         self.lib.clip(clip).looping
-    }
-
-    /// The clip drawn by `u` ∈ [0, 1), in proportion to the weights.
-    pub fn sample_clip(&self, u: f64) -> usize {
-        self.lib.sample_clip(u)
     }
 
     /// The reference state of `clip` at any time `t` (s): `q` (nq) and `qd` (nv), MuJoCo layout.
