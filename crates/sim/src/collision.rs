@@ -12,6 +12,7 @@
 
 use crate::data::Data;
 use crate::model::{GeomKind, Model};
+use crate::spatial::SpatialVec;
 use glam::{DMat3, DVec3};
 
 /// One contact point.
@@ -44,8 +45,10 @@ struct Shape {
 }
 
 /// Fills `data.contacts` for all candidate pairs closer than the contact margin, keeping the
-/// deepest `max_contacts`. Needs kinematics. Allocation-free: `data.contacts` has its capacity.
+/// deepest `max_contacts`. Needs kinematics and the unconstrained next velocity `v*` in
+/// `data.efc.velocity` (for the look-ahead). Allocation-free: `data.contacts` has its capacity.
 pub fn detect_contacts(model: &Model, data: &mut Data) {
+    link_velocities_at(model, &data.cdof, &data.efc.velocity, &mut data.cvel_next);
     for (g, geom) in model.geoms.iter().enumerate() {
         let b = geom.body;
         data.geom_xpos[g] = data.xpos[b] + data.xmat[b] * geom.pos;
@@ -121,19 +124,32 @@ pub fn detect_contacts(model: &Model, data: &mut Data) {
     }
 }
 
-/// Upper bound of the speed of any point of geom `g` (m/s): |v(centre)| + |ω| r_bound.
+/// `v_i = v_parent(i) + S_i q̇_i` at the dof velocities `qd` (the link velocities of
+/// [`crate::velocity`], without the motion-subspace derivatives).
+fn link_velocities_at(model: &Model, cdof: &[SpatialVec], qd: &[f64], out: &mut [SpatialVec]) {
+    for d in 0..model.nv {
+        let parent = model.dof_parent[d].map_or(SpatialVec::ZERO, |p| out[p]);
+        out[d] = parent + cdof[d] * qd[d];
+    }
+}
+
+/// Upper bound of the speed of any point of geom `g` this step (m/s): |v(centre)| + |ω| r_bound,
+/// the larger of its values at the current velocity and at the unconstrained next one `v*`
+/// (which holds this step's gravity and actuation).
 fn geom_speed_bound(model: &Model, data: &Data, g: usize) -> f64 {
     match model.bodies[model.geoms[g].body].motion_dof {
         None => 0.0,
         Some(d) => {
-            let v = data.cvel[d];
             let r = model.geom_rbound[g];
-            v.velocity_at(data.geom_xpos[g]).length()
-                + if r.is_finite() {
-                    v.ang.length() * r
-                } else {
-                    0.0
-                }
+            let bound = |v: SpatialVec| {
+                v.velocity_at(data.geom_xpos[g]).length()
+                    + if r.is_finite() {
+                        v.ang.length() * r
+                    } else {
+                        0.0
+                    }
+            };
+            bound(data.cvel[d]).max(bound(data.cvel_next[d]))
         }
     }
 }
@@ -383,10 +399,18 @@ fn segment_box(
     margin: f64,
     emit: &mut Emit,
 ) {
-    let dist_at = |t: f64| point_box(p0.lerp(p1, t), bx).0;
+    // The search runs in the box's frame.
+    let to_local = bx.mat.transpose();
+    let (l0, l1) = (to_local * (p0 - bx.pos), to_local * (p1 - bx.pos));
+    let dist_at = |t: f64| local_box_distance(l0.lerp(l1, t), bx.size);
     let (d0, d1) = (dist_at(0.0), dist_at(1.0));
     sphere_box(p0, r, bx, feature, box_first, emit);
     sphere_box(p1, r, bx, feature + 1, box_first, emit);
+    // The distance is 1-Lipschitz along the segment (length ℓ), so no interior point is
+    // closer than (d0 + d1 − ℓ)/2: most pairs end here.
+    if 0.5 * (d0 + d1 - (l1 - l0).length()) - r >= margin {
+        return;
+    }
     let (mut lo, mut hi) = (0.0f64, 1.0f64);
     let g = 0.5 * (5f64.sqrt() - 1.0);
     let mut x1 = hi - g * (hi - lo);
@@ -411,6 +435,17 @@ fn segment_box(
     let dt = dist_at(t);
     if dt < d0.min(d1) - 1e-6 && dt - r < margin {
         sphere_box(p0.lerp(p1, t), r, bx, feature + 2, box_first, emit);
+    }
+}
+
+/// Signed distance (m) from a point in a box's frame to the surface of the box with half
+/// sizes `h` (negative inside: minus the depth below the nearest face); as [`point_box`].
+fn local_box_distance(local: DVec3, h: DVec3) -> f64 {
+    let clamped = local.clamp(-h, h);
+    if clamped != local {
+        (local - clamped).length()
+    } else {
+        -(h - local.abs()).min_element()
     }
 }
 
@@ -603,5 +638,48 @@ mod tests {
         assert!(deep
             .iter()
             .all(|k| (k.1 - DVec3::Z).length() < 1e-9 && (k.2 + 0.001).abs() < 1e-9));
+    }
+
+    /// A capsule passing a box edge: its closest approach is inside the segment, found to
+    /// within 1e-9 m of a dense sampling; and a capsule farther than the margin makes no
+    /// contact at all (the Lipschitz bound prunes it).
+    #[test]
+    fn capsule_across_box_edge_touches_at_interior_point() {
+        let bx = Shape {
+            kind: GeomKind::Box,
+            pos: DVec3::new(0.1, -0.2, 0.3),
+            mat: DMat3::from_rotation_z(0.4) * DMat3::from_rotation_x(0.2),
+            size: DVec3::new(0.2, 0.1, 0.15),
+        };
+        // Capsule axis along world y through a point just beyond the box's +x +z edge.
+        let edge = bx.pos + bx.mat * DVec3::new(0.2, 0.0, 0.15);
+        let outward = (bx.mat * DVec3::new(1.0, 0.0, 1.0)).normalize();
+        let axis = bx.mat * DVec3::Y;
+        for (gap, expect_contact) in [(-0.004, true), (0.005, true), (0.05, false)] {
+            let r = 0.03;
+            let centre = edge + outward * (r + gap);
+            let cap = Shape {
+                kind: GeomKind::Capsule,
+                pos: centre,
+                mat: DMat3::from_quat(glam::DQuat::from_rotation_arc(DVec3::Z, axis)),
+                size: DVec3::new(r, 0.4, 0.0),
+            };
+            let (p0, p1) = segment(&cap);
+            let sampled = (0..=100_000)
+                .map(|k| point_box(p0.lerp(p1, k as f64 / 100_000.0), &bx).0 - r)
+                .fold(f64::INFINITY, f64::min);
+            let c = collect(&cap, &bx);
+            let interior: Vec<_> = c.iter().filter(|k| k.3 == 2).collect();
+            if expect_contact {
+                assert_eq!(interior.len(), 1, "gap {gap}: {c:?}");
+                assert!(
+                    (interior[0].2 - sampled).abs() < 1e-9,
+                    "gap {gap}: {c:?} vs {sampled}"
+                );
+                assert!((interior[0].2 - gap).abs() < 1e-9, "gap {gap}: {c:?}");
+            } else {
+                assert!(c.is_empty(), "gap {gap}: {c:?}");
+            }
+        }
     }
 }

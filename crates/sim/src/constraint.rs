@@ -558,9 +558,13 @@ fn warm_start(efc: &mut ConstraintRows, d: &[f64]) {
                 let r = b.start + k;
                 efc.lambda[r] = value;
                 linear += value * (efc.free_row_velocity[r] - efc.target[r]);
-                apply_impulse(efc, b.runs, r, value);
-                any = true;
             }
+            if b.dim == 3 {
+                apply_contact_impulse(efc, b.runs, b.start, prev);
+            } else {
+                apply_impulse(efc, b.runs, b.start, prev[0]);
+            }
+            any = true;
         }
     }
     efc.warm_started = any;

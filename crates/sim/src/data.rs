@@ -102,8 +102,11 @@ pub struct Data {
     /// World poses of the geoms.
     pub geom_xpos: Vec<DVec3>,
     pub geom_xmat: Vec<DMat3>,
-    /// Per geom: an upper bound of the speed of its points this step (m/s), for the
-    /// speculative contact margin.
+    /// Per dof: the link velocities at the unconstrained next velocity `v*` (spatial, world
+    /// frame at the origin, like `cvel`), for the collision look-ahead.
+    pub cvel_next: Vec<SpatialVec>,
+    /// Per geom: an upper bound of the speed of its points this step (m/s), at the current
+    /// velocity and at `v*`, for the speculative contact margin.
     pub geom_speed: Vec<f64>,
     /// Contacts of the current step (capacity `max_contacts`, never grown).
     pub contacts: Vec<Contact>,
@@ -171,6 +174,7 @@ impl Data {
             scratch_nv: vec![0.0; nv],
             geom_xpos: vec![DVec3::ZERO; model.geoms.len()],
             geom_xmat: vec![DMat3::IDENTITY; model.geoms.len()],
+            cvel_next: vec![SpatialVec::ZERO; nv],
             geom_speed: vec![0.0; model.geoms.len()],
             contacts: Vec::with_capacity(model.opt.solver.max_contacts),
             contacts_dropped: 0,

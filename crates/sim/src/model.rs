@@ -185,8 +185,10 @@ impl Default for Options {
 /// are hard.
 #[derive(Clone, Debug)]
 pub struct SolverSettings {
-    /// Contacts are generated for geom pairs closer than this (m); a gap `d > 0` may close in
-    /// one step but no further (speculative contact), so nothing tunnels.
+    /// Contacts are generated for geom pairs closer than this (m) plus how far they can
+    /// approach within the step (speed bounds at the current velocity and at `v*`, times h); a
+    /// gap `d > 0` may close in one step but no further (speculative contact), so nothing
+    /// tunnels.
     pub contact_margin: f64,
     /// Joint-limit rows are generated when a joint is closer than this to its limit (rad or m).
     pub limit_margin: f64,
@@ -215,7 +217,7 @@ pub struct SolverSettings {
 impl Default for SolverSettings {
     fn default() -> Self {
         Self {
-            contact_margin: 0.01,
+            contact_margin: 0.002,
             limit_margin: 0.01,
             baumgarte: 0.2,
             slop: 0.0005,
