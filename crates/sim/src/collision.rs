@@ -64,28 +64,31 @@ pub fn detect_contacts(model: &Model, data: &mut Data) {
         // Look ahead by how far the two geoms can approach within one step.
         let margin =
             model.opt.solver.contact_margin + h * (data.geom_speed[g1] + data.geom_speed[g2]);
-        let r1 = model.geom_rbound[g1];
-        let r2 = model.geom_rbound[g2];
+        let (p1, p2) = (data.geom_xpos[g1], data.geom_xpos[g2]);
+        let kind1 = model.geoms[g1].kind;
+        // Bounding-sphere test (planes: distance of the centre above the plane), squared.
+        if kind1 == GeomKind::Plane {
+            if data.geom_xmat[g1].col(2).dot(p2 - p1) > model.geom_rbound[g2] + margin {
+                continue;
+            }
+        } else {
+            let reach = model.geom_rbound[g1] + model.geom_rbound[g2] + margin;
+            if (p2 - p1).length_squared() > reach * reach {
+                continue;
+            }
+        }
         let s1 = Shape {
-            kind: model.geoms[g1].kind,
-            pos: data.geom_xpos[g1],
+            kind: kind1,
+            pos: p1,
             mat: data.geom_xmat[g1],
             size: model.geoms[g1].size,
         };
         let s2 = Shape {
             kind: model.geoms[g2].kind,
-            pos: data.geom_xpos[g2],
+            pos: p2,
             mat: data.geom_xmat[g2],
             size: model.geoms[g2].size,
         };
-        // Bounding-sphere test (planes: distance of the centre above the plane).
-        if s1.kind == GeomKind::Plane {
-            if s1.mat.col(2).dot(s2.pos - s1.pos) > r2 + margin {
-                continue;
-            }
-        } else if (s2.pos - s1.pos).length() > r1 + r2 + margin {
-            continue;
-        }
         let template = Contact {
             geom1: g1,
             geom2: g2,

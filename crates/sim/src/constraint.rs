@@ -37,7 +37,10 @@
 //! exactly on the friction disk ([`friction_block`]); limits and friction loss as scalars.
 //! Warm-started from the previous step's impulses of the same constraints (unless that start
 //! would raise the energy), until no impulse changes by more than `tolerance` or the sweeps
-//! stall (`stall_sweeps`). A frictional contact is one fused pass: its three row velocities
+//! stall (`stall_sweeps`). Sweeps after the first `relaxation_after` are over-relaxed
+//! (projected SOR, `relaxation` = ω: an impulse moves ω times its Gauss–Seidel update and is
+//! projected back onto λ ≥ 0 or its friction disk), which speeds up the slow solves of coupled
+//! contacts without changing the fixed point. A frictional contact is one fused pass: its three row velocities
 //! together, the tangent velocities moved by `A_t0` after the normal update, one combined
 //! impulse pass.
 //!
@@ -656,9 +659,15 @@ fn pgs(model: &Model, efc: &mut ConstraintRows, recovery: bool) -> usize {
     // Stall detection (see `SolverSettings::stall_sweeps`).
     let mut best_relative = f64::INFINITY;
     let mut stalled = 0usize;
-    for _ in 0..max_sweeps {
+    for sweep in 0..max_sweeps {
         used += 1;
         let mut max_change: f64 = 0.0;
+        // Over-relaxation once the sweeps are slow (see `SolverSettings::relaxation`).
+        let omega = if !recovery && sweep >= settings.relaxation_after {
+            settings.relaxation
+        } else {
+            1.0
+        };
         for bi in 0..efc.blocks.len() {
             let b = efc.blocks[bi];
             if recovery && !matches!(b.kind, BlockKind::Contact { .. } | BlockKind::Limit { .. }) {
@@ -678,11 +687,23 @@ fn pgs(model: &Model, efc: &mut ConstraintRows, recovery: bool) -> usize {
                     }
                 }
                 let [v0, v1, v2] = contact_velocities(efc, b.runs, r0);
-                let n0 = (old[0] + (efc.target[r0] - v0) * b.inv_a00).max(0.0);
+                let n0 = (old[0] + omega * (efc.target[r0] - v0) * b.inv_a00).max(0.0);
                 let d0 = n0 - old[0];
                 let (v1, v2) = (v1 + b.atn[0] * d0, v2 + b.atn[1] * d0);
-                let [n1, n2] =
-                    friction_block(b.att, b.inv_att, [v1, v2], [old[1], old[2]], friction * n0);
+                let rim = friction * n0;
+                let [mut n1, mut n2] =
+                    friction_block(b.att, b.inv_att, [v1, v2], [old[1], old[2]], rim);
+                if omega != 1.0 {
+                    // λ_t ← λ_t + ω (λ_t,GS − λ_t), projected back onto the disk.
+                    n1 = old[1] + omega * (n1 - old[1]);
+                    n2 = old[2] + omega * (n2 - old[2]);
+                    let norm = (n1 * n1 + n2 * n2).sqrt();
+                    if norm > rim {
+                        let s = if norm > 0.0 { rim / norm } else { 0.0 };
+                        n1 *= s;
+                        n2 *= s;
+                    }
+                }
                 let d = [d0, n1 - old[1], n2 - old[2]];
                 if d != [0.0; 3] {
                     efc.lambda[r0] = n0;
@@ -697,9 +718,11 @@ fn pgs(model: &Model, efc: &mut ConstraintRows, recovery: bool) -> usize {
             let v0 = row_velocity(efc, b.runs, r0, recovery);
             let new0 = match b.kind {
                 BlockKind::Contact { .. } | BlockKind::Limit { .. } => {
-                    (old0 + (efc.target[r0] - v0) * b.inv_a00).max(0.0)
+                    (old0 + omega * (efc.target[r0] - v0) * b.inv_a00).max(0.0)
                 }
-                BlockKind::FrictionLoss { bound } => (old0 - v0 * b.inv_a00).clamp(-bound, bound),
+                BlockKind::FrictionLoss { bound } => {
+                    (old0 - omega * v0 * b.inv_a00).clamp(-bound, bound)
+                }
             };
             let d0 = new0 - old0;
             if d0 != 0.0 {

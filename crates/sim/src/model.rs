@@ -212,6 +212,14 @@ pub struct SolverSettings {
     pub stall_sweeps: usize,
     /// Contacts kept per env and step (the deepest ones are kept).
     pub max_contacts: usize,
+    /// Over-relaxation factor ω (0 < ω < 2) of the velocity solve's sweeps after the first
+    /// `relaxation_after`: each impulse moves ω times its Gauss–Seidel update, then is
+    /// projected back onto its admissible set (1 = plain projected Gauss–Seidel). Solves that
+    /// converge within `relaxation_after` sweeps (resting and standing contacts) are
+    /// unaffected; the slow ones (coupled contacts of a falling body) converge faster. The
+    /// fixed point, where every Gauss–Seidel update is zero, is the same.
+    pub relaxation: f64,
+    pub relaxation_after: usize,
 }
 
 impl Default for SolverSettings {
@@ -227,6 +235,8 @@ impl Default for SolverSettings {
             tolerance: 1e-4,
             stall_sweeps: 6,
             max_contacts: 40,
+            relaxation: 1.5,
+            relaxation_after: 5,
         }
     }
 }

@@ -2,8 +2,9 @@
 //! (bench/step_peers.py), which times MuJoCo in the same run.
 //!
 //! `sim-bench MODEL.xml --envs N --threads T --steps S [--mode torque|pd] [--seed K]
-//!  [--iterations N] [--tolerance X] [--random-targets]` (iterations and tolerance override
-//!  the solver settings; --random-targets draws new controls in range every 4 steps)
+//!  [--iterations N] [--tolerance X] [--relaxation W] [--random-targets]` (iterations,
+//!  tolerance and relaxation override the solver settings; --random-targets draws new
+//!  controls in range every 4 steps)
 //! Every env starts at `qpos0` with small random joint velocities (seeded) and zero controls,
 //! so a humanoid falls and lies on the ground; `dt` = 1/120 s, contacts on. Prints one JSON
 //! line: {"envs", "threads", "steps", "seconds", "steps_per_second", "mean_contacts",
@@ -25,6 +26,7 @@ struct Args {
     seed: u64,
     iterations: Option<usize>,
     tolerance: Option<f64>,
+    relaxation: Option<f64>,
     random_targets: bool,
 }
 
@@ -38,6 +40,7 @@ fn parse(args: &[String]) -> Result<Args, String> {
         seed: 0,
         iterations: None,
         tolerance: None,
+        relaxation: None,
         random_targets: false,
     };
     let mut it = args.iter();
@@ -75,6 +78,13 @@ fn parse(args: &[String]) -> Result<Args, String> {
                     value("--tolerance")?
                         .parse()
                         .map_err(|e| format!("--tolerance: {e}"))?,
+                )
+            }
+            "--relaxation" => {
+                out.relaxation = Some(
+                    value("--relaxation")?
+                        .parse()
+                        .map_err(|e| format!("--relaxation: {e}"))?,
                 )
             }
             "--random-targets" => out.random_targets = true,
@@ -122,6 +132,9 @@ fn run(args: Args) -> Result<String, String> {
     }
     if let Some(t) = args.tolerance {
         model.opt.solver.tolerance = t;
+    }
+    if let Some(w) = args.relaxation {
+        model.opt.solver.relaxation = w;
     }
     let model = Arc::new(model);
     let pool = rayon::ThreadPoolBuilder::new()
