@@ -206,7 +206,9 @@ impl ConstraintRows {
     fn push_chains(&mut self, model: &Model, body: usize, other: Option<usize>) {
         let start = self.dofs.len();
         for_each_chain_dof(model, body, |i| self.dofs.push(i));
-        if let Some(other) = other.filter(|&o| o != body) {
+        // A body without dofs (the world, a static body: every ground contact) adds nothing.
+        let moving = |b: &usize| model.bodies[*b].motion_dof.is_some();
+        if let Some(other) = other.filter(|&o| o != body).filter(moving) {
             for_each_chain_dof(model, other, |i| self.dofs.push(i));
             let chain = &mut self.dofs[start..];
             chain.sort_unstable_by(|a, b| b.cmp(a));

@@ -11,9 +11,11 @@ use crate::model::Model;
 use crate::vecops;
 
 /// Fills `data.qm` (full symmetric nv×nv, armature included). Needs kinematics.
+///
+/// Only the tree's pattern is written (each dof with itself and its ancestors, both
+/// triangles); the other entries of `data.qm` are zero from [`Data::new`] and stay so.
 pub fn mass_matrix(model: &Model, data: &mut Data) {
     let nv = model.nv;
-    data.qm.fill(0.0);
     // Composite inertias, accumulated leaf to root in the scratch of ABA (free here).
     let ic = &mut data.aba_ia;
     ic.copy_from_slice(&data.dof_inertia);
@@ -38,14 +40,28 @@ pub fn mass_matrix(model: &Model, data: &mut Data) {
 /// the dof tree (`L_ki ≠ 0` only for ancestors `i` of `k`). Result in `qld` / `qld_diag`.
 /// Returns false if a pivot is not positive (M not positive definite).
 pub fn factor_mass_matrix(model: &Model, data: &mut Data) -> bool {
-    data.qld.copy_from_slice(&data.qm);
+    copy_lower_pattern(model, &data.qm, &mut data.qld);
     factor_in_place(model, &mut data.qld, &mut data.qld_diag)
+}
+
+/// Copies the lower triangle of the tree pattern (each dof's diagonal and its ancestors) of
+/// `src` into `dst`, the only entries [`factor_in_place`] and the solves read or write; the
+/// rest of `dst` stays as it is (zero in `Data::qld`).
+fn copy_lower_pattern(model: &Model, src: &[f64], dst: &mut [f64]) {
+    let nv = model.nv;
+    for k in 0..nv {
+        let row = k * nv;
+        dst[row + k] = src[row + k];
+        for &(lo, hi) in model.ancestor_runs(k) {
+            dst[row + lo..row + hi].copy_from_slice(&src[row + lo..row + hi]);
+        }
+    }
 }
 
 /// Factorises `M + diag(extra)` (e.g. the implicit damping and stiffness terms of a step).
 pub fn factor_mass_matrix_plus_diagonal(model: &Model, data: &mut Data, extra: &[f64]) -> bool {
     let nv = model.nv;
-    data.qld.copy_from_slice(&data.qm);
+    copy_lower_pattern(model, &data.qm, &mut data.qld);
     for i in 0..nv {
         data.qld[i * nv + i] += extra[i];
     }
