@@ -8,7 +8,6 @@
 
 use crate::data::Data;
 use crate::model::Model;
-use crate::vecops;
 
 /// Fills `data.qm` (full symmetric nv×nv, armature included). Needs kinematics.
 ///
@@ -37,70 +36,84 @@ pub fn mass_matrix(model: &Model, data: &mut Data) {
 }
 
 /// Factorises `data.qm` as `M = Lᵀ D L` with `L` unit lower-triangular and with the sparsity of
-/// the dof tree (`L_ki ≠ 0` only for ancestors `i` of `k`). Result in `qld` / `qld_diag`.
-/// Returns false if a pivot is not positive (M not positive definite).
+/// the dof tree (`L_ki ≠ 0` only for ancestors `i` of `k`). Result in `qld` / `qld_diag`, with
+/// `L` in the ancestor-compact layout of [`factor_entry`]. Returns false if a pivot is not
+/// positive (M not positive definite).
 pub fn factor_mass_matrix(model: &Model, data: &mut Data) -> bool {
-    copy_lower_pattern(model, &data.qm, &mut data.qld);
+    load_pattern(model, &data.qm, None, &mut data.qld, &mut data.qld_diag);
     factor_in_place(model, &mut data.qld, &mut data.qld_diag)
-}
-
-/// Copies the lower triangle of the tree pattern (each dof's diagonal and its ancestors) of
-/// `src` into `dst`, the only entries [`factor_in_place`] and the solves read or write; the
-/// rest of `dst` stays as it is (zero in `Data::qld`).
-fn copy_lower_pattern(model: &Model, src: &[f64], dst: &mut [f64]) {
-    let nv = model.nv;
-    for k in 0..nv {
-        let row = k * nv;
-        dst[row + k] = src[row + k];
-        for &(lo, hi) in model.ancestor_runs(k) {
-            dst[row + lo..row + hi].copy_from_slice(&src[row + lo..row + hi]);
-        }
-    }
 }
 
 /// Factorises `M + diag(extra)` (e.g. the implicit damping and stiffness terms of a step).
 pub fn factor_mass_matrix_plus_diagonal(model: &Model, data: &mut Data, extra: &[f64]) -> bool {
-    let nv = model.nv;
-    copy_lower_pattern(model, &data.qm, &mut data.qld);
-    for i in 0..nv {
-        data.qld[i * nv + i] += extra[i];
-    }
+    load_pattern(
+        model,
+        &data.qm,
+        Some(extra),
+        &mut data.qld,
+        &mut data.qld_diag,
+    );
     factor_in_place(model, &mut data.qld, &mut data.qld_diag)
 }
 
-/// In-place `Lᵀ D L` factorisation of the symmetric tree-sparse matrix `h` (RBDA §6.5):
-/// for k = n−1 … 0, for each ancestor i of k: a = H_ki / H_kk, H_ij −= a H_kj for the
-/// ancestors j of i (i included), H_ki = a. The ancestors of i (i included) are the rest of
-/// k's list, so with the list as runs of consecutive dofs the inner loop is contiguous.
+/// `L_ki` of a factor `l` in the ancestor-compact layout: row k holds one entry per ancestor
+/// of k, in the order of [`Model::ancestors`] (nearest first), at
+/// `l[model.dof_ancestor_start[k]..]`; 0 if i is not an ancestor of k, 1 if i = k.
+pub fn factor_entry(model: &Model, l: &[f64], k: usize, i: usize) -> f64 {
+    if i == k {
+        return 1.0;
+    }
+    let start = model.dof_ancestor_start[k];
+    model
+        .ancestors(k)
+        .iter()
+        .position(|&a| a == i)
+        .map_or(0.0, |j| l[start + j])
+}
+
+/// The tree pattern of the symmetric `m` (+ `extra` on the diagonal) in the compact layout:
+/// the diagonal into `diag`, each dof's entries with its ancestors into `l`.
+fn load_pattern(model: &Model, m: &[f64], extra: Option<&[f64]>, l: &mut [f64], diag: &mut [f64]) {
+    let nv = model.nv;
+    for k in 0..nv {
+        diag[k] = m[k * nv + k] + extra.map_or(0.0, |e| e[k]);
+        let start = model.dof_ancestor_start[k];
+        for (x, &i) in l[start..].iter_mut().zip(model.ancestors(k)) {
+            *x = m[k * nv + i];
+        }
+    }
+}
+
+/// In-place `Lᵀ D L` factorisation of the tree-sparse matrix held as `diag` and compact rows
+/// `h` (RBDA §6.5): for k = n−1 … 0, for each ancestor i of k: a = H_ki / H_kk,
+/// H_ij −= a H_kj for the ancestors j of i (i included), H_ki = a. The ancestors of i are the
+/// rest of k's list after i, so in the compact layout row i's update is one contiguous loop
+/// over the tail of row k.
 fn factor_in_place(model: &Model, h: &mut [f64], diag: &mut [f64]) -> bool {
     let nv = model.nv;
     for k in (0..nv).rev() {
-        let hkk = h[k * nv + k];
+        let hkk = diag[k];
         if hkk.is_nan() || hkk <= 0.0 {
             return false;
         }
-        let runs = model.ancestor_runs(k);
-        // Rows i < k above, row k below: disjoint borrows.
-        let (above, below) = h.split_at_mut(k * nv);
-        let row_k = &mut below[..nv];
-        for (ri, &(lo, hi)) in runs.iter().enumerate() {
-            for i in (lo..hi).rev() {
-                let a = row_k[i] / hkk;
-                let row_i = &mut above[i * nv..(i + 1) * nv];
-                for (x, y) in row_i[lo..=i].iter_mut().zip(&row_k[lo..=i]) {
-                    *x -= a * y;
-                }
-                for &(lo2, hi2) in &runs[ri + 1..] {
-                    for (x, y) in row_i[lo2..hi2].iter_mut().zip(&row_k[lo2..hi2]) {
-                        *x -= a * y;
-                    }
-                }
-                row_k[i] = a;
+        let start = model.dof_ancestor_start[k];
+        let ancestors = model.ancestors(k);
+        // Rows i < k are stored before row k: disjoint borrows.
+        let (before, from_k) = h.split_at_mut(start);
+        let row_k = &mut from_k[..ancestors.len()];
+        let inv_hkk = 1.0 / hkk;
+        for (j, &i) in ancestors.iter().enumerate() {
+            let hki = row_k[j];
+            let a = hki * inv_hkk;
+            diag[i] -= a * hki;
+            let (head, tail) = row_k.split_at_mut(j + 1);
+            let si = model.dof_ancestor_start[i];
+            let row_i = &mut before[si..si + tail.len()];
+            for t in 0..tail.len() {
+                row_i[t] -= a * tail[t];
             }
+            head[j] = a;
         }
-    }
-    for k in 0..nv {
-        diag[k] = h[k * nv + k];
     }
     true
 }
@@ -110,7 +123,7 @@ pub fn solve_mass_matrix(model: &Model, data: &Data, x: &mut [f64]) {
     solve_with_factor(model, &data.qld, &data.qld_diag, x);
 }
 
-/// Solves `Lᵀ D L x = b` in place, given `L` (tree-sparse, row-major nv×nv) and `D`.
+/// Solves `Lᵀ D L x = b` in place, given `L` (compact layout, see [`factor_entry`]) and `D`.
 pub fn solve_with_factor(model: &Model, l: &[f64], d: &[f64], x: &mut [f64]) {
     let nv = model.nv;
     // Lᵀ z = b, leaves to root.
@@ -131,7 +144,7 @@ pub fn solve_with_factor(model: &Model, l: &[f64], d: &[f64], x: &mut [f64]) {
 pub fn solve_lt_on_chain_rows(model: &Model, l: &[f64], rows: &mut [f64], dofs: &[usize]) {
     let nv = model.nv;
     if rows.len() == 3 * nv {
-        // A frictional contact's three rows in one pass over each ancestor run.
+        // A frictional contact's three rows in one pass over each row of L.
         for &k in dofs {
             eliminate_three_toward_root(model, l, rows, k);
         }
@@ -142,6 +155,14 @@ pub fn solve_lt_on_chain_rows(model: &Model, l: &[f64], rows: &mut [f64], dofs: 
             eliminate_toward_root(model, l, x, k);
         }
     }
+}
+
+/// Row k of `L` (compact) with the ancestors it belongs to.
+#[inline]
+fn factor_row<'a>(model: &'a Model, l: &'a [f64], k: usize) -> (&'a [usize], &'a [f64]) {
+    let ancestors = model.ancestors(k);
+    let start = model.dof_ancestor_start[k];
+    (ancestors, &l[start..start + ancestors.len()])
 }
 
 /// [`eliminate_toward_root`] on three vectors back to back in `rows` at once (the same
@@ -155,14 +176,11 @@ fn eliminate_three_toward_root(model: &Model, l: &[f64], rows: &mut [f64], k: us
     if ak == 0.0 && bk == 0.0 && ck == 0.0 {
         return;
     }
-    let row = &l[k * nv..(k + 1) * nv];
-    for &(lo, hi) in model.ancestor_runs(k) {
-        let abc = a[lo..hi].iter_mut().zip(&mut b[lo..hi]).zip(&mut c[lo..hi]);
-        for (((ai, bi), ci), li) in abc.zip(&row[lo..hi]) {
-            *ai -= li * ak;
-            *bi -= li * bk;
-            *ci -= li * ck;
-        }
+    let (ancestors, row) = factor_row(model, l, k);
+    for (&i, li) in ancestors.iter().zip(row) {
+        a[i] -= li * ak;
+        b[i] -= li * bk;
+        c[i] -= li * ck;
     }
 }
 
@@ -174,12 +192,9 @@ fn eliminate_toward_root(model: &Model, l: &[f64], x: &mut [f64], k: usize) {
         // Sparse right-hand sides skip whole branches here.
         return;
     }
-    let nv = model.nv;
-    let row = &l[k * nv..(k + 1) * nv];
-    for &(lo, hi) in model.ancestor_runs(k) {
-        for (xi, li) in x[lo..hi].iter_mut().zip(&row[lo..hi]) {
-            *xi -= li * xk;
-        }
+    let (ancestors, row) = factor_row(model, l, k);
+    for (&i, li) in ancestors.iter().zip(row) {
+        x[i] -= li * xk;
     }
 }
 
@@ -187,10 +202,10 @@ fn eliminate_toward_root(model: &Model, l: &[f64], x: &mut [f64], k: usize) {
 pub fn solve_l_in_place(model: &Model, l: &[f64], x: &mut [f64]) {
     let nv = model.nv;
     for k in 0..nv {
-        let row = &l[k * nv..(k + 1) * nv];
+        let (ancestors, row) = factor_row(model, l, k);
         let mut acc = x[k];
-        for &(lo, hi) in model.ancestor_runs(k) {
-            acc -= vecops::dot(&row[lo..hi], &x[lo..hi]);
+        for (&i, li) in ancestors.iter().zip(row) {
+            acc -= li * x[i];
         }
         x[k] = acc;
     }

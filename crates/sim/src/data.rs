@@ -53,7 +53,8 @@ pub struct Data {
     /// Joint-space mass matrix (row-major nv×nv; armature included). Only entries of dof pairs
     /// in an ancestor relation are non-zero.
     pub qm: Vec<f64>,
-    /// `L` (strictly lower part, tree-sparse) and `D` of `M = Lᵀ D L`.
+    /// `L` (strictly lower part, tree-sparse, in the ancestor-compact layout of
+    /// [`crate::crba::factor_entry`]) and `D` of `M = Lᵀ D L`.
     pub qld: Vec<f64>,
     pub qld_diag: Vec<f64>,
     /// Bias force `C(q, q̇) = RNEA(q, q̇, 0)`, gravity included (MuJoCo's `qfrc_bias`).
@@ -146,7 +147,7 @@ impl Data {
             cvel: vec![SpatialVec::ZERO; nv],
             cdof_dot: vec![SpatialVec::ZERO; nv],
             qm: vec![0.0; nv * nv],
-            qld: vec![0.0; nv * nv],
+            qld: vec![0.0; model.dof_ancestors.len()],
             qld_diag: vec![0.0; nv],
             qfrc_bias: vec![0.0; nv],
             qfrc_passive: vec![0.0; nv],

@@ -1079,7 +1079,7 @@ fn mass_matrix_is_symmetric_positive_definite_and_solves() {
             l[k * nv + k] = 1.0;
             for i in 0..k {
                 if m.dof_is_ancestor(i, k) {
-                    l[k * nv + i] = data.qld[k * nv + i];
+                    l[k * nv + i] = crba::factor_entry(m, &data.qld, k, i);
                 }
             }
         }
