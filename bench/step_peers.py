@@ -9,7 +9,8 @@ holds the standing pose with the PD servos ("pd").
 - MuJoCo single thread: mj_step in a Python loop (minus the measured per-call overhead of a
   no-op MuJoCo call) and mujoco.rollout with 1 and 2 threads (C loop, no Python overhead).
 
-Prints a markdown table; `--json PATH` also writes the numbers.
+Each number is the best of `--repeats` interleaved rounds (this machine is shared and its
+speed drifts from run to run). Prints a markdown table; `--json PATH` also writes the numbers.
 """
 
 from __future__ import annotations
@@ -112,15 +113,28 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=480, help="steps per episode (4 s)")
     ap.add_argument("--envs", type=int, default=64, help="envs of the batch measurements")
     ap.add_argument("--json", type=Path, help="also write the results here")
+    ap.add_argument(
+        "--repeats",
+        type=int,
+        default=5,
+        help="rounds; each number is the best of its rounds, the five measurements of a "
+        "scenario interleaved within a round (the machine's speed drifts between runs)",
+    )
     args = ap.parse_args()
     rows = []
     for mode in ("torque", "pd"):
         label = "falling and lying (no actuation)" if mode == "torque" else "standing on PD servos"
-        o1 = ours(args.envs, 1, args.steps, mode)["steps_per_second"]
-        o2 = ours(args.envs, 2, args.steps, mode)["steps_per_second"]
-        py = mujoco_python_loop(mode, args.steps, 8)
-        r1 = mujoco_rollout(mode, args.steps, args.envs, 1)
-        r2 = mujoco_rollout(mode, args.steps, args.envs, 2)
+        best = dict(o1=0.0, o2=0.0, py=0.0, r1=0.0, r2=0.0)
+        for _ in range(args.repeats):
+            round_ = dict(
+                o1=ours(args.envs, 1, args.steps, mode)["steps_per_second"],
+                py=mujoco_python_loop(mode, args.steps, 8),
+                r1=mujoco_rollout(mode, args.steps, args.envs, 1),
+                o2=ours(args.envs, 2, args.steps, mode)["steps_per_second"],
+                r2=mujoco_rollout(mode, args.steps, args.envs, 2),
+            )
+            best = {k: max(best[k], round_[k]) for k in best}
+        o1, o2, py, r1, r2 = (best[k] for k in ("o1", "o2", "py", "r1", "r2"))
         rows.append(
             dict(
                 scenario=label,
