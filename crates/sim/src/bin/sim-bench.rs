@@ -2,9 +2,9 @@
 //! (bench/step_peers.py), which times MuJoCo in the same run.
 //!
 //! `sim-bench MODEL.xml --envs N --threads T --steps S [--mode torque|pd] [--seed K]
-//!  [--iterations N] [--tolerance X] [--relaxation W] [--random-targets]` (iterations,
-//!  tolerance and relaxation override the solver settings; --random-targets draws new
-//!  controls in range every 4 steps)
+//!  [--iterations N] [--tolerance X] [--relaxation W] [--relaxation-after N]
+//!  [--random-targets]` (iterations, tolerance and the relaxation settings override the
+//!  solver settings; --random-targets draws new controls in range every 4 steps)
 //! Every env starts at `qpos0` with small random joint velocities (seeded) and zero controls,
 //! so a humanoid falls and lies on the ground; `dt` = 1/120 s, contacts on. Prints one JSON
 //! line: {"envs", "threads", "steps", "seconds", "steps_per_second", "mean_contacts",
@@ -27,6 +27,7 @@ struct Args {
     iterations: Option<usize>,
     tolerance: Option<f64>,
     relaxation: Option<f64>,
+    relaxation_after: Option<usize>,
     random_targets: bool,
 }
 
@@ -41,6 +42,7 @@ fn parse(args: &[String]) -> Result<Args, String> {
         iterations: None,
         tolerance: None,
         relaxation: None,
+        relaxation_after: None,
         random_targets: false,
     };
     let mut it = args.iter();
@@ -85,6 +87,13 @@ fn parse(args: &[String]) -> Result<Args, String> {
                     value("--relaxation")?
                         .parse()
                         .map_err(|e| format!("--relaxation: {e}"))?,
+                )
+            }
+            "--relaxation-after" => {
+                out.relaxation_after = Some(
+                    value("--relaxation-after")?
+                        .parse()
+                        .map_err(|e| format!("--relaxation-after: {e}"))?,
                 )
             }
             "--random-targets" => out.random_targets = true,
@@ -135,6 +144,9 @@ fn run(args: Args) -> Result<String, String> {
     }
     if let Some(w) = args.relaxation {
         model.opt.solver.relaxation = w;
+    }
+    if let Some(n) = args.relaxation_after {
+        model.opt.solver.relaxation_after = n;
     }
     let model = Arc::new(model);
     let pool = rayon::ThreadPoolBuilder::new()
