@@ -5,7 +5,9 @@ small random joint velocities and lies on the ground, dt = 1/120 s, ground conta
 actuation (MuJoCo: actuation disabled; ours: torque mode with zero controls). A second scenario
 holds the standing pose with the PD servos ("pd").
 
-- ours: target/release/sim-bench (Rust, rayon batch), 1 and 2 threads;
+- ours: target/release/sim-bench (Rust, rayon batch), 1 and 2 threads, 4 physics steps per
+  batch call with the controls held (`--substeps 4`), as the server steps a 30 Hz control
+  over 120 Hz physics; the threads meet once per call (MuJoCo's rollout never does);
 - MuJoCo single thread: mj_step in a Python loop (minus the measured per-call overhead of a
   no-op MuJoCo call) and mujoco.rollout with 1 and 2 threads (C loop, no Python overhead).
 
@@ -45,6 +47,8 @@ def ours(envs: int, threads: int, steps: int, mode: str) -> dict:
             str(steps),
             "--mode",
             mode,
+            "--substeps",
+            "4",
         ],
         capture_output=True,
         text=True,

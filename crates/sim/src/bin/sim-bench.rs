@@ -3,14 +3,17 @@
 //!
 //! `sim-bench MODEL.xml --envs N --threads T --steps S [--mode torque|pd] [--seed K]
 //!  [--iterations N] [--tolerance X] [--relaxation W] [--relaxation-after N]
-//!  [--random-targets]` (iterations, tolerance and the relaxation settings override the
-//!  solver settings; --random-targets draws new controls in range every 4 steps)
+//!  [--substeps K] [--random-targets]` (iterations, tolerance and the relaxation settings
+//!  override the solver settings; the batch is stepped K physics steps per call with the
+//!  controls held, as the server does per control step, default 1; --random-targets draws
+//!  new controls in range every 4 steps)
 //! Every env starts at `qpos0` with small random joint velocities (seeded) and zero controls,
 //! so a humanoid falls and lies on the ground; `dt` = 1/120 s, contacts on. Prints one JSON
 //! line: {"envs", "threads", "steps", "seconds", "steps_per_second", "mean_contacts",
 //! "bad_states", "mean_solver_sweeps", "mean_newton_iterations", "capped_solves",
 //! "warm_started"} (contacts, sweeps, servo Newton iterations, and the fractions of solves
-//! stopped at the sweep cap and started from the previous impulses, of env 0). Errors → exit 2 with a one-line message.
+//! stopped at the sweep cap and started from the previous impulses, of env 0, sampled after
+//! every batch call). Errors → exit 2 with a one-line message.
 
 use sim::{Batch, ControlMode};
 use std::process::ExitCode;
@@ -28,6 +31,7 @@ struct Args {
     tolerance: Option<f64>,
     relaxation: Option<f64>,
     relaxation_after: Option<usize>,
+    substeps: usize,
     random_targets: bool,
 }
 
@@ -43,6 +47,7 @@ fn parse(args: &[String]) -> Result<Args, String> {
         tolerance: None,
         relaxation: None,
         relaxation_after: None,
+        substeps: 1,
         random_targets: false,
     };
     let mut it = args.iter();
@@ -96,6 +101,11 @@ fn parse(args: &[String]) -> Result<Args, String> {
                         .map_err(|e| format!("--relaxation-after: {e}"))?,
                 )
             }
+            "--substeps" => {
+                out.substeps = value("--substeps")?
+                    .parse()
+                    .map_err(|e| format!("--substeps: {e}"))?
+            }
             "--random-targets" => out.random_targets = true,
             "--seed" => {
                 out.seed = value("--seed")?
@@ -120,6 +130,14 @@ fn parse(args: &[String]) -> Result<Args, String> {
     }
     if out.envs == 0 || out.threads == 0 {
         return Err("--envs and --threads must be at least 1".into());
+    }
+    if out.substeps == 0 || out.steps % out.substeps != 0 {
+        return Err("--substeps must be at least 1 and divide --steps".into());
+    }
+    if out.random_targets && 4 % out.substeps != 0 {
+        return Err(
+            "--random-targets draws targets every 4 steps: --substeps must divide 4".into(),
+        );
     }
     Ok(out)
 }
@@ -171,7 +189,7 @@ fn run(args: Args) -> Result<String, String> {
     let cap = model.opt.solver.iterations;
     let start = Instant::now();
     pool.install(|| {
-        for s in 0..args.steps {
+        for s in (0..args.steps).step_by(args.substeps) {
             if args.random_targets && s % 4 == 0 {
                 for (k, c) in ctrl.iter_mut().enumerate() {
                     let [lo, hi] = model.actuators[k % model.nu()]
@@ -180,7 +198,7 @@ fn run(args: Args) -> Result<String, String> {
                     *c = lo + (hi - lo) * splitmix(&mut rng);
                 }
             }
-            batch.step(&ctrl, args.mode, 1);
+            batch.step(&ctrl, args.mode, args.substeps);
             newton += batch.envs[0].servo_newton_iterations;
             contacts += batch.envs[0].contacts.len();
             iterations += batch.envs[0].efc.iterations_used;
@@ -190,6 +208,7 @@ fn run(args: Args) -> Result<String, String> {
     });
     let seconds = start.elapsed().as_secs_f64();
     let total = (args.steps * args.envs) as f64;
+    let samples = (args.steps / args.substeps).max(1) as f64;
     let bad: u64 = batch.envs.iter().map(|d| d.bad_state_count).sum();
     Ok(format!(
         "{{\"envs\": {}, \"threads\": {}, \"steps\": {}, \"seconds\": {seconds}, \"steps_per_second\": {}, \"mean_contacts\": {}, \"bad_states\": {bad}, \"mean_solver_sweeps\": {}, \"mean_newton_iterations\": {}, \"capped_solves\": {}, \"warm_started\": {}}}",
@@ -197,11 +216,11 @@ fn run(args: Args) -> Result<String, String> {
         args.threads,
         args.steps,
         total / seconds,
-        contacts as f64 / args.steps.max(1) as f64,
-        iterations as f64 / args.steps.max(1) as f64,
-        newton as f64 / args.steps.max(1) as f64,
-        capped as f64 / args.steps.max(1) as f64,
-        warm as f64 / args.steps.max(1) as f64
+        contacts as f64 / samples,
+        iterations as f64 / samples,
+        newton as f64 / samples,
+        capped as f64 / samples,
+        warm as f64 / samples
     ))
 }
 
