@@ -54,7 +54,8 @@ bench: venv build stubs
 	$(VENV)/bin/pip install --quiet --disable-pip-version-check -r requirements-bench.txt
 	$(CARGO) bench -p sim --bench dynamics
 	$(PY) bench/dynamics_peers.py
-	$(PY) bench/step_peers.py
+	$(PY) bench/step_peers.py --envs 32
+	$(PY) bench/physics_accuracy.py
 	$(PY) bench/server_throughput.py
 
 clean:
