@@ -118,6 +118,64 @@ fn factor_in_place(model: &Model, h: &mut [f64], diag: &mut [f64]) -> bool {
     true
 }
 
+/// Updates the factor `(l, diag)` of a matrix `H` (compact layout) to that of
+/// `H + sigma e_d e_dᵀ`, a change of one diagonal entry, in place (LDLᵀ rank-one update,
+/// Gill, Golub, Murray and Saunders 1974, method C1). With `H = Σ_k D_k l_k l_kᵀ`, row k of `L`
+/// holding k and its ancestors, the update visits d and then its ancestors (the only pivots
+/// the change reaches), each over its own ancestors: Σ over the path of the depth, about 80
+/// multiply-adds for a humanoid's foot instead of a refactorisation. Returns false (factor left
+/// partly updated) if a pivot would not stay positive; then refactor.
+pub fn update_diagonal(
+    model: &Model,
+    l: &mut [f64],
+    diag: &mut [f64],
+    d: usize,
+    sigma: f64,
+) -> bool {
+    // w starts as e_d and fills only the ancestors of d; `w[j]` is w at the j-th ancestor.
+    let path = model.ancestors(d);
+    let mut w = [0.0f64; MAX_DEPTH];
+    if path.len() > MAX_DEPTH {
+        return false;
+    }
+    let mut alpha = sigma;
+    let mut p = 1.0;
+    let mut k = d;
+    let mut offset = 0; // k = path[offset - 1] (or d when offset = 0)
+    loop {
+        let dk = diag[k];
+        let new_dk = dk + alpha * p * p;
+        if new_dk <= 0.0 || !new_dk.is_finite() {
+            return false;
+        }
+        let beta = p * alpha / new_dk;
+        alpha *= dk / new_dk;
+        diag[k] = new_dk;
+        // Row k's entries are its ancestors, which are path[offset..] (nearest first).
+        let start = model.dof_ancestor_start[k];
+        let row = &mut l[start..start + (path.len() - offset)];
+        for (lki, wi) in row.iter_mut().zip(&mut w[offset..path.len()]) {
+            *wi -= p * *lki;
+            *lki += beta * *wi;
+        }
+        if offset == path.len() {
+            return true;
+        }
+        k = path[offset];
+        p = w[offset];
+        offset += 1;
+        if p == 0.0 {
+            // Nothing reaches k; the rest of w is zero too (it only fills from the path).
+            if w[offset..path.len()].iter().all(|x| *x == 0.0) {
+                return true;
+            }
+        }
+    }
+}
+
+/// Deepest dof path [`update_diagonal`] handles without refactoring.
+const MAX_DEPTH: usize = 64;
+
 /// Solves `M x = b` in place with the factors of [`factor_mass_matrix`].
 pub fn solve_mass_matrix(model: &Model, data: &Data, x: &mut [f64]) {
     solve_with_factor(model, &data.qld, &data.qld_diag, x);
@@ -208,5 +266,70 @@ pub fn solve_l_in_place(model: &Model, l: &[f64], x: &mut [f64]) {
             acc -= li * x[i];
         }
         x[k] = acc;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Rank-one updates of diagonal entries agree with refactoring the changed matrix: the
+    /// humanoid's M plus a diagonal at a random pose, entries raised and lowered on leaves,
+    /// inner dofs and the root, one after another.
+    #[test]
+    fn diagonal_updates_match_refactorisation() {
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../models/amp_humanoid.xml");
+        let model = crate::mjcf::load_file(path).expect("default humanoid");
+        let mut data = Data::new(&model);
+        let mut s = 0x2545_F491_4F6C_DD1Du64;
+        let mut uniform = || {
+            s ^= s << 13;
+            s ^= s >> 7;
+            s ^= s << 17;
+            (s % 10_000) as f64 / 10_000.0 - 0.5
+        };
+        for (q, q0) in data.q.iter_mut().zip(&model.qpos0) {
+            *q = q0 + 0.6 * uniform();
+        }
+        crate::forward::position_velocity(&model, &mut data);
+        mass_matrix(&model, &mut data);
+        let mut extra: Vec<f64> = (0..model.nv)
+            .map(|_| 0.05 + 0.1 * uniform().abs())
+            .collect();
+        assert!(factor_mass_matrix_plus_diagonal(&model, &mut data, &extra));
+        let changes = [
+            (33, 0.2),
+            (20, -0.04),
+            (8, 0.5),
+            (33, -0.15),
+            (0, 0.3),
+            (15, 1e-3),
+        ];
+        for (dof, sigma) in changes {
+            assert!(update_diagonal(
+                &model,
+                &mut data.qld,
+                &mut data.qld_diag,
+                dof,
+                sigma
+            ));
+            extra[dof] += sigma;
+            let mut fresh = Data::new(&model);
+            fresh.qm.copy_from_slice(&data.qm);
+            assert!(factor_mass_matrix_plus_diagonal(&model, &mut fresh, &extra));
+            for k in 0..model.nv {
+                let (a, b) = (data.qld_diag[k], fresh.qld_diag[k]);
+                assert!(
+                    (a - b).abs() <= 1e-11 * b.abs(),
+                    "D[{k}] {a} vs {b} after dof {dof}"
+                );
+            }
+            for (i, (a, b)) in data.qld.iter().zip(&fresh.qld).enumerate() {
+                assert!(
+                    (a - b).abs() <= 1e-10 * (1.0 + b.abs()),
+                    "L entry {i}: {a} vs {b}"
+                );
+            }
+        }
     }
 }

@@ -79,6 +79,9 @@ pub struct Data {
     pub servo_dir: Vec<f64>,
     pub servo_hd: Vec<f64>,
     pub servo_knees: Vec<(f64, f64)>,
+    /// Per actuator: whether its implicit damping `h D_a` is in the factored Hessian in `qld`
+    /// (a bounded servo inside its bounds at the velocity of the last factorisation).
+    pub servo_in_factor: Vec<bool>,
     /// Newton iterations of the last step's servo solve (a diagnostic).
     pub servo_newton_iterations: usize,
     /// Positions at the start of the current step (restored if the step goes bad).
@@ -162,6 +165,7 @@ impl Data {
             servo_residual: vec![0.0; nv],
             servo_hd: vec![0.0; nv],
             servo_knees: Vec::with_capacity(2 * model.nu()),
+            servo_in_factor: vec![false; model.nu()],
             servo_newton_iterations: 0,
             q_prev: model.qpos0.clone(),
             rnea_acc: vec![SpatialVec::ZERO; nv],

@@ -48,9 +48,9 @@ pub fn solve_bounded_servos(model: &Model, data: &mut Data, h: f64) -> bool {
     let mut ok = true;
     let mut factored_at_final = false;
     data.servo_newton_iterations = 0;
-    for _ in 0..MAX_NEWTON_ITERATIONS {
+    for iteration in 0..MAX_NEWTON_ITERATIONS {
         data.servo_newton_iterations += 1;
-        if !factor_hessian(model, data, h, &v) {
+        if !refresh_hessian(model, data, h, &v, iteration == 0) {
             ok = false;
             factored_at_final = true;
             break;
@@ -91,7 +91,7 @@ pub fn solve_bounded_servos(model: &Model, data: &mut Data, h: f64) -> bool {
     }
     // M̃ for the constraint solve: the Hessian at the final velocity.
     if !factored_at_final {
-        ok = ok && factor_hessian(model, data, h, &v);
+        ok = ok && refresh_hessian(model, data, h, &v, false);
     }
     data.efc.velocity.copy_from_slice(&v);
     data.servo_v = v;
@@ -102,14 +102,57 @@ pub fn solve_bounded_servos(model: &Model, data: &mut Data, h: f64) -> bool {
     ok
 }
 
+/// More bounded servos changing sides than this since the last factorisation: refactor
+/// rather than update (an update costs about 1/50 of a factorisation on the humanoid).
+const MAX_RANK_ONE_UPDATES: usize = 16;
+
+/// Makes the factor in `data.qld` the Hessian at `v`. On the first Newton iteration of a step
+/// (`fresh`) it is factored from scratch ([`factor_hessian`]); later, the Hessian differs from
+/// the factored one only in the diagonal entries `h D_a` of the servos that entered or left
+/// their bounds, so each of those is a rank-one update of the factor
+/// ([`crba::update_diagonal`]), with a refactorisation if there are many or an update fails.
+fn refresh_hessian(model: &Model, data: &mut Data, h: f64, v: &[f64], fresh: bool) -> bool {
+    if fresh {
+        return factor_hessian(model, data, h, v);
+    }
+    let changed = |data: &Data, a: usize, dof: usize| {
+        data.servo.clamped_servo[a]
+            && servo_unsaturated(&data.servo, a, v[dof]) != data.servo_in_factor[a]
+    };
+    let changes = model
+        .actuators
+        .iter()
+        .enumerate()
+        .filter(|(a, act)| changed(data, *a, model.joints[act.joint].dof_adr))
+        .count();
+    if changes > MAX_RANK_ONE_UPDATES {
+        return factor_hessian(model, data, h, v);
+    }
+    for (a, act) in model.actuators.iter().enumerate() {
+        let dof = model.joints[act.joint].dof_adr;
+        if !changed(data, a, dof) {
+            continue;
+        }
+        let inside = !data.servo_in_factor[a];
+        let sigma = h * data.servo.damping[a] * if inside { 1.0 } else { -1.0 };
+        if !crba::update_diagonal(model, &mut data.qld, &mut data.qld_diag, dof, sigma) {
+            return factor_hessian(model, data, h, v);
+        }
+        data.servo_in_factor[a] = inside;
+    }
+    true
+}
+
 /// Factors `H = M + implicit_diag + h diag(D of the bounded servos unsaturated at v)` into
-/// `data.qld`.
+/// `data.qld`, and records which servos it holds in `data.servo_in_factor`.
 fn factor_hessian(model: &Model, data: &mut Data, h: f64, v: &[f64]) -> bool {
     let mut extra = std::mem::take(&mut data.scratch_nv);
     extra.copy_from_slice(&data.implicit_diag);
     for (a, act) in model.actuators.iter().enumerate() {
         let dof = model.joints[act.joint].dof_adr;
-        if data.servo.clamped_servo[a] && servo_unsaturated(&data.servo, a, v[dof]) {
+        let inside = data.servo.clamped_servo[a] && servo_unsaturated(&data.servo, a, v[dof]);
+        data.servo_in_factor[a] = inside;
+        if inside {
             extra[dof] += h * data.servo.damping[a];
         }
     }
