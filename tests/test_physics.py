@@ -174,7 +174,22 @@ def slope_rollout(tmp_path, theta_deg: float, mu: float, steps: int = 240) -> tu
     return out, travel
 
 
-@pytest.mark.parametrize("theta,mu", [(10, 0.5), (20, 0.5), (25, 0.6), (15, 0.3)])
+def sliding_acceleration(out: dict, travel: np.ndarray) -> float:
+    """Acceleration (m/s²) along the slope: a quadratic fit to the travel after 0.1 s."""
+    return 2 * np.polyfit(out["time"][12:], travel[12:], 2)[0]
+
+
+def stick_cases() -> list[tuple[float, float]]:
+    """(slope °, μ) with tan θ < μ."""
+    return [(10, 0.5), (20, 0.5), (25, 0.6), (15, 0.3)]
+
+
+def slide_cases() -> list[tuple[float, float]]:
+    """(slope °, μ) with tan θ > μ."""
+    return [(30, 0.3), (35, 0.5), (45, 0.6), (20, 0.1)]
+
+
+@pytest.mark.parametrize("theta,mu", stick_cases())
 def test_box_sticks_on_a_slope_below_the_friction_angle(tmp_path, theta, mu):
     assert math.tan(math.radians(theta)) < mu
     out, travel = slope_rollout(tmp_path, theta, mu, steps=240)
@@ -182,15 +197,13 @@ def test_box_sticks_on_a_slope_below_the_friction_angle(tmp_path, theta, mu):
     assert np.abs(out["qd"][-1]).max() < 1e-2
 
 
-@pytest.mark.parametrize("theta,mu", [(30, 0.3), (35, 0.5), (45, 0.6), (20, 0.1)])
+@pytest.mark.parametrize("theta,mu", slide_cases())
 def test_box_slides_down_a_slope_at_coulomb_acceleration(tmp_path, theta, mu):
     th = math.radians(theta)
     expected = 9.81 * (math.sin(th) - mu * math.cos(th))
     assert expected > 0
     out, travel = slope_rollout(tmp_path, theta, mu, steps=120)
-    t = out["time"]
-    fit = np.polyfit(t[12:], travel[12:], 2)
-    acc = 2 * fit[0]
+    acc = sliding_acceleration(out, travel)
     assert abs(acc - expected) / expected < 0.05, f"a = {acc:.4f}, Coulomb gives {expected:.4f}"
 
 
@@ -294,8 +307,9 @@ def ragdoll_model(tmp_path: Path) -> Path:
     return path
 
 
-@pytest.mark.parametrize("seed", [0, 1, 2])
-def test_ragdoll_lies_down_like_mujoco(tmp_path, seed):
+def ragdoll_drop(tmp_path: Path, seed: int) -> tuple[dict, Path, float]:
+    """Our 4 s of the ragdoll dropped from standing with seeded random velocities, the model
+    path, and MuJoCo's pelvis height after the same 4 s (dt = 2 ms)."""
     path = ragdoll_model(tmp_path)
     m = mujoco.MjModel.from_xml_path(str(path))
     d = mujoco.MjData(m)
@@ -304,20 +318,27 @@ def test_ragdoll_lies_down_like_mujoco(tmp_path, seed):
     q0[2] = 0.95
     qd0 = rng.normal(scale=0.3, size=m.nv)
     out = rollout(path, q0=q0, qd0=qd0, steps=480, ctrl=[[0.0] * m.nu])
-    assert out["bad_state_count"] == 0
-    ours = out["q"][-1, 2]
     d.qpos[:] = q0
     d.qvel[:] = qd0
     m.opt.timestep = 0.002
     for _ in range(2000):
         mujoco.mj_step(m, d)
+    return out, path, float(d.qpos[2])
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_ragdoll_lies_down_like_mujoco(tmp_path, seed):
+    out, path, theirs = ragdoll_drop(tmp_path, seed)
+    assert out["bad_state_count"] == 0
+    ours = out["q"][-1, 2]
     assert ours < 0.3, "the ragdoll did not fall"
-    assert abs(ours - d.qpos[2]) < 0.03, f"pelvis at {ours:.4f} m, MuJoCo {d.qpos[2]:.4f} m"
+    assert abs(ours - theirs) < 0.03, f"pelvis at {ours:.4f} m, MuJoCo {theirs:.4f} m"
     assert np.abs(out["qd"][-1]).max() < 0.5, "still moving after 4 s"
     assert mujoco_ground_penetration(path, out["q"], every=4) < 0.01
 
 
-def test_pd_humanoid_stands_for_ten_seconds():
+def pd_standing_rollout() -> tuple[dict, np.ndarray]:
+    """10 s of the default humanoid holding its standing pose on its PD servos, and q0."""
     m = mujoco.MjModel.from_xml_path(str(AMP_HUMANOID))
     q0 = m.qpos0.copy()
     # 30 Hz control with 4 substeps of 1/120 s: the held targets are the standing pose.
@@ -330,6 +351,11 @@ def test_pd_humanoid_stands_for_ten_seconds():
         ctrl=[q0[7:].tolist()],
         record_every=4,
     )
+    return out, q0
+
+
+def test_pd_humanoid_stands_for_ten_seconds():
+    out, q0 = pd_standing_rollout()
     assert out["bad_state_count"] == 0
     assert np.abs(out["q"][:, 2] - q0[2]).max() < 0.02
 

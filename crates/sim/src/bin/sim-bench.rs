@@ -52,68 +52,28 @@ fn parse(args: &[String]) -> Result<Args, String> {
     };
     let mut it = args.iter();
     while let Some(a) = it.next() {
-        let mut value = |name: &str| {
+        let flag = a.as_str();
+        // The flag's value, or a message saying what it needs.
+        let mut parsed = |kind: &str| -> Result<String, String> {
             it.next()
-                .ok_or_else(|| format!("{name} needs a value"))
                 .cloned()
+                .ok_or_else(|| format!("{flag} needs {kind}"))
         };
-        match a.as_str() {
-            "--envs" => {
-                out.envs = value("--envs")?
-                    .parse()
-                    .map_err(|e| format!("--envs: {e}"))?
-            }
-            "--threads" => {
-                out.threads = value("--threads")?
-                    .parse()
-                    .map_err(|e| format!("--threads: {e}"))?
-            }
-            "--steps" => {
-                out.steps = value("--steps")?
-                    .parse()
-                    .map_err(|e| format!("--steps: {e}"))?
-            }
-            "--iterations" => {
-                out.iterations = Some(
-                    value("--iterations")?
-                        .parse()
-                        .map_err(|e| format!("--iterations: {e}"))?,
-                )
-            }
-            "--tolerance" => {
-                out.tolerance = Some(
-                    value("--tolerance")?
-                        .parse()
-                        .map_err(|e| format!("--tolerance: {e}"))?,
-                )
-            }
-            "--relaxation" => {
-                out.relaxation = Some(
-                    value("--relaxation")?
-                        .parse()
-                        .map_err(|e| format!("--relaxation: {e}"))?,
-                )
-            }
+        match flag {
+            "--envs" => out.envs = parse_as(flag, parsed("a count")?)?,
+            "--threads" => out.threads = parse_as(flag, parsed("a count")?)?,
+            "--steps" => out.steps = parse_as(flag, parsed("a count")?)?,
+            "--iterations" => out.iterations = Some(parse_as(flag, parsed("a count")?)?),
+            "--tolerance" => out.tolerance = Some(parse_as(flag, parsed("a number")?)?),
+            "--relaxation" => out.relaxation = Some(parse_as(flag, parsed("a number")?)?),
             "--relaxation-after" => {
-                out.relaxation_after = Some(
-                    value("--relaxation-after")?
-                        .parse()
-                        .map_err(|e| format!("--relaxation-after: {e}"))?,
-                )
+                out.relaxation_after = Some(parse_as(flag, parsed("a count")?)?)
             }
-            "--substeps" => {
-                out.substeps = value("--substeps")?
-                    .parse()
-                    .map_err(|e| format!("--substeps: {e}"))?
-            }
+            "--substeps" => out.substeps = parse_as(flag, parsed("a count")?)?,
             "--random-targets" => out.random_targets = true,
-            "--seed" => {
-                out.seed = value("--seed")?
-                    .parse()
-                    .map_err(|e| format!("--seed: {e}"))?
-            }
+            "--seed" => out.seed = parse_as(flag, parsed("a number")?)?,
             "--mode" => {
-                out.mode = match value("--mode")?.as_str() {
+                out.mode = match parsed("torque or pd")?.as_str() {
                     "torque" => ControlMode::Torque,
                     "pd" => ControlMode::Native,
                     m => return Err(format!("--mode must be torque or pd, got {m}")),
@@ -140,6 +100,16 @@ fn parse(args: &[String]) -> Result<Args, String> {
         );
     }
     Ok(out)
+}
+
+/// `value` parsed as T, or a message naming `flag`.
+fn parse_as<T: std::str::FromStr>(flag: &str, value: String) -> Result<T, String>
+where
+    T::Err: std::fmt::Display,
+{
+    value
+        .parse()
+        .map_err(|e| format!("{flag}: {e} (got {value:?})"))
 }
 
 /// A small deterministic generator (SplitMix64) for the initial velocities.
