@@ -70,16 +70,18 @@ class EvalResult:
         their dataset weights (all envs equally where clips are unknown)."""
         clips = self.clip_of_env
         if clips.size == 0 or (clips < 0).any() or not self.clip_weights:
-            return float(per_env.mean())
+            return float(per_env.mean(dtype=np.float64))
         present = sorted(set(clips.tolist()))
         w = np.array([self.clip_weights[c] for c in present], np.float64)
-        means = np.array([per_env[clips == c].mean() for c in present])
+        means = np.array([per_env[clips == c].mean(dtype=np.float64) for c in present])
         return float((w * means).sum() / w.sum())
 
     def summary(self) -> dict[str, float]:
+        # Means accumulate in float64 (the server's errors are float32), so the summary and
+        # `per_clip` agree to rounding.
         return {
-            "pose_error": self.clip_mean(self.pose_error.mean(0)),
-            "global_error": self.clip_mean(self.global_error.mean(0)),
+            "pose_error": self.clip_mean(self.pose_error.mean(0, dtype=np.float64)),
+            "global_error": self.clip_mean(self.global_error.mean(0, dtype=np.float64)),
             "success_rate": self.clip_mean(self.success().astype(np.float64)),
             "pose_error_max": float(self.pose_error.max()),
         }
@@ -95,8 +97,8 @@ class EvalResult:
                 {
                     "clip": name,
                     "envs": int(m.sum()),
-                    "pose_error": float(self.pose_error[:, m].mean()),
-                    "global_error": float(self.global_error[:, m].mean()),
+                    "pose_error": float(self.pose_error[:, m].mean(dtype=np.float64)),
+                    "global_error": float(self.global_error[:, m].mean(dtype=np.float64)),
                     "success_rate": float(succ[m].mean()),
                 }
             )

@@ -203,7 +203,7 @@ def test_resume_with_failure_weighted_clips_reproduces_the_next_iteration(walk_s
 def test_evaluation_is_clip_balanced_and_deterministic(walk_server):
     """With three equal clips and eval_envs = 7, every clip gets round(7/3) = 2 envs of its
     own session; envs of one clip start alike and run the deterministic policy, so their
-    errors agree exactly; the summary is the mean over clips."""
+    errors agree exactly; the summary is the mean over clips with the dataset's weights."""
     from py_client.config import Config
     from py_client.evaluate import run_evaluation
     from py_client.train import build_learner, session_config
@@ -221,8 +221,12 @@ def test_evaluation_is_clip_balanced_and_deterministic(walk_server):
     for c in range(3):
         a, b = res.pose_error[:, 2 * c], res.pose_error[:, 2 * c + 1]
         np.testing.assert_array_equal(a, b)
-    per_clip = [row["pose_error"] for row in res.per_clip()]
-    assert res.summary()["pose_error"] == pytest.approx(np.mean(per_clip), rel=1e-12)
+    # The summary weights each clip's mean by the dataset weights the server echoes (float32,
+    # so only approximately 1/3 each).
+    per_clip = np.array([row["pose_error"] for row in res.per_clip()])
+    w = np.asarray(res.clip_weights, np.float64)
+    expected = float((w * per_clip).sum() / w.sum())
+    assert res.summary()["pose_error"] == pytest.approx(expected, rel=1e-12)
 
 
 def test_evaluate_and_plot_tools(server, tmp_path):
