@@ -40,9 +40,9 @@
 //! stall (`stall_sweeps`). Sweeps after the first `relaxation_after` are over-relaxed
 //! (projected SOR, `relaxation` = ω: an impulse moves ω times its Gauss–Seidel update and is
 //! projected back onto λ ≥ 0 or its friction disk), which speeds up the slow solves of coupled
-//! contacts without changing the fixed point. A frictional contact is one fused pass: its three row velocities
-//! together, the tangent velocities moved by `A_t0` after the normal update, one combined
-//! impulse pass.
+//! contacts without changing the fixed point. A frictional contact is one fused pass: its
+//! three row velocities together, the tangent velocities moved by `A_t0` after the normal
+//! update, one combined impulse pass.
 //!
 //! The sweeps never touch `M̃⁻¹` densely. With `M̃ = Lᵀ D L` (tree-sparse, [`crate::crba`])
 //! and `Y_r = L⁻ᵀ J_rᵀ`, which is zero outside the dofs that move the row's bodies (a half
