@@ -65,43 +65,45 @@ class EvalResult:
         """[N] bool: the global error stayed <= 0.5 m throughout."""
         return self.global_error.max(0) <= SUCCESS_THRESHOLD_M
 
+    def env_means(self) -> dict[str, np.ndarray]:
+        """[N] float64 per env: pose and global error averaged over the steps, success."""
+        return {
+            "pose_error": self.pose_error.mean(0, dtype=np.float64),
+            "global_error": self.global_error.mean(0, dtype=np.float64),
+            "success_rate": self.success().astype(np.float64),
+        }
+
+    def _by_clip(self, per_env: np.ndarray) -> dict[int, float]:
+        """Mean of `per_env` [N] over the envs of each clip seen, by clip index."""
+        clips = self.clip_of_env
+        return {c: float(per_env[clips == c].mean()) for c in sorted(set(clips.tolist()))}
+
     def clip_mean(self, per_env: np.ndarray) -> float:
         """Mean of `per_env` [N] over each clip's envs, then over the clips present with
         their dataset weights (all envs equally where clips are unknown)."""
         clips = self.clip_of_env
         if clips.size == 0 or (clips < 0).any() or not self.clip_weights:
             return float(per_env.mean(dtype=np.float64))
-        present = sorted(set(clips.tolist()))
-        w = np.array([self.clip_weights[c] for c in present], np.float64)
-        means = np.array([per_env[clips == c].mean(dtype=np.float64) for c in present])
-        return float((w * means).sum() / w.sum())
+        means = self._by_clip(per_env)
+        w = np.array([self.clip_weights[c] for c in means], np.float64)
+        return float((w * np.array(list(means.values()))).sum() / w.sum())
 
     def summary(self) -> dict[str, float]:
-        # Means accumulate in float64 (the server's errors are float32), so the summary and
-        # `per_clip` agree to rounding.
-        return {
-            "pose_error": self.clip_mean(self.pose_error.mean(0, dtype=np.float64)),
-            "global_error": self.clip_mean(self.global_error.mean(0, dtype=np.float64)),
-            "success_rate": self.clip_mean(self.success().astype(np.float64)),
-            "pose_error_max": float(self.pose_error.max()),
-        }
+        # The server's errors are float32; every mean accumulates in float64 (`env_means`), so
+        # the summary and `per_clip` agree to rounding.
+        out = {key: self.clip_mean(values) for key, values in self.env_means().items()}
+        out["pose_error_max"] = float(self.pose_error.max())
+        return out
 
     def per_clip(self) -> list[dict]:
         """One row per clip seen: name, envs, pose error, global error, success rate."""
+        means = {key: self._by_clip(values) for key, values in self.env_means().items()}
         rows = []
-        succ = self.success()
-        for c in sorted(set(self.clip_of_env.tolist())):
-            m = self.clip_of_env == c
+        for c in means["pose_error"]:
             name = self.clip_names[c] if 0 <= c < len(self.clip_names) else "(unidentified)"
-            rows.append(
-                {
-                    "clip": name,
-                    "envs": int(m.sum()),
-                    "pose_error": float(self.pose_error[:, m].mean(dtype=np.float64)),
-                    "global_error": float(self.global_error[:, m].mean(dtype=np.float64)),
-                    "success_rate": float(succ[m].mean()),
-                }
-            )
+            row = {"clip": name, "envs": int((self.clip_of_env == c).sum())}
+            row.update({key: by_clip[c] for key, by_clip in means.items()})
+            rows.append(row)
         return rows
 
 

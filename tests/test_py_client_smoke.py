@@ -221,8 +221,7 @@ def test_evaluation_is_clip_balanced_and_deterministic(walk_server):
     for c in range(3):
         a, b = res.pose_error[:, 2 * c], res.pose_error[:, 2 * c + 1]
         np.testing.assert_array_equal(a, b)
-    # The summary weights each clip's mean by the dataset weights the server echoes (float32,
-    # so only approximately 1/3 each).
+    # The summary weights each clip's mean by the dataset weights the server echoes.
     per_clip = np.array([row["pose_error"] for row in res.per_clip()])
     w = np.asarray(res.clip_weights, np.float64)
     expected = float((w * per_clip).sum() / w.sum())

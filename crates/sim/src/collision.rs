@@ -13,6 +13,7 @@
 use crate::data::Data;
 use crate::model::{GeomKind, Model};
 use crate::spatial::SpatialVec;
+use crate::velocity;
 use glam::{DMat3, DVec3};
 
 /// One contact point.
@@ -48,7 +49,7 @@ struct Shape {
 /// deepest `max_contacts`. Needs kinematics and the unconstrained next velocity `v*` in
 /// `data.efc.velocity` (for the look-ahead). Allocation-free: `data.contacts` has its capacity.
 pub fn detect_contacts(model: &Model, data: &mut Data) {
-    link_velocities_at(model, &data.cdof, &data.efc.velocity, &mut data.cvel_next);
+    velocity::link_velocities(model, &data.cdof, &data.efc.velocity, &mut data.cvel_next);
     for (g, geom) in model.geoms.iter().enumerate() {
         let b = geom.body;
         data.geom_xpos[g] = data.xpos[b] + data.xmat[b] * geom.pos;
@@ -124,15 +125,6 @@ pub fn detect_contacts(model: &Model, data: &mut Data) {
                 }
             }
         });
-    }
-}
-
-/// `v_i = v_parent(i) + S_i q̇_i` at the dof velocities `qd` (the link velocities of
-/// [`crate::velocity`], without the motion-subspace derivatives).
-fn link_velocities_at(model: &Model, cdof: &[SpatialVec], qd: &[f64], out: &mut [SpatialVec]) {
-    for d in 0..model.nv {
-        let parent = model.dof_parent[d].map_or(SpatialVec::ZERO, |p| out[p]);
-        out[d] = parent + cdof[d] * qd[d];
     }
 }
 

@@ -46,13 +46,11 @@ pub fn solve_bounded_servos(model: &Model, data: &mut Data, h: f64) -> bool {
         y[i] -= data.servo_rhs[i];
     }
     let mut ok = true;
-    let mut factored_at_final = false;
     data.servo_newton_iterations = 0;
     for iteration in 0..MAX_NEWTON_ITERATIONS {
         data.servo_newton_iterations += 1;
         if !refresh_hessian(model, data, h, &v, iteration == 0) {
             ok = false;
-            factored_at_final = true;
             break;
         }
         gradient(model, data, h, &v, &y, &mut g);
@@ -65,7 +63,6 @@ pub fn solve_bounded_servos(model: &Model, data: &mut Data, h: f64) -> bool {
         let scale = 1.0 + objective(model, data, h, &v, &y).abs();
         if slope.is_nan() || -slope <= NEWTON_TOLERANCE * scale {
             // Converged: the factor in data.qld is the Hessian at v.
-            factored_at_final = true;
             break;
         }
         mat_vec(model, data, &d, &mut hd);
@@ -84,15 +81,13 @@ pub fn solve_bounded_servos(model: &Model, data: &mut Data, h: f64) -> bool {
             v[i] += alpha * d[i];
             y[i] += alpha * hd[i];
         }
-        factored_at_final = same_set;
         if same_set && (alpha - 1.0).abs() <= 1e-12 {
             break;
         }
     }
-    // M̃ for the constraint solve: the Hessian at the final velocity.
-    if !factored_at_final {
-        ok = ok && refresh_hessian(model, data, h, &v, false);
-    }
+    // M̃ for the constraint solve: the Hessian at the final velocity (nothing to do when the
+    // last step kept every servo on its side).
+    ok = ok && refresh_hessian(model, data, h, &v, false);
     data.efc.velocity.copy_from_slice(&v);
     data.servo_v = v;
     data.servo_residual = y;
@@ -115,25 +110,18 @@ fn refresh_hessian(model: &Model, data: &mut Data, h: f64, v: &[f64], fresh: boo
     if fresh {
         return factor_hessian(model, data, h, v);
     }
-    let changed = |data: &Data, a: usize, dof: usize| {
-        data.servo.clamped_servo[a]
-            && servo_unsaturated(&data.servo, a, v[dof]) != data.servo_in_factor[a]
-    };
-    let changes = model
-        .actuators
-        .iter()
-        .enumerate()
-        .filter(|(a, act)| changed(data, *a, model.joints[act.joint].dof_adr))
-        .count();
-    if changes > MAX_RANK_ONE_UPDATES {
-        return factor_hessian(model, data, h, v);
-    }
+    let mut changes = 0;
     for (a, act) in model.actuators.iter().enumerate() {
         let dof = model.joints[act.joint].dof_adr;
-        if !changed(data, a, dof) {
+        let inside = servo_unsaturated(&data.servo, a, v[dof]);
+        if !data.servo.clamped_servo[a] || inside == data.servo_in_factor[a] {
             continue;
         }
-        let inside = !data.servo_in_factor[a];
+        changes += 1;
+        if changes > MAX_RANK_ONE_UPDATES {
+            // The factorisation starts from M̂ again, so the updates so far do not matter.
+            return factor_hessian(model, data, h, v);
+        }
         let sigma = h * data.servo.damping[a] * if inside { 1.0 } else { -1.0 };
         if !crba::update_diagonal(model, &mut data.qld, &mut data.qld_diag, dof, sigma) {
             return factor_hessian(model, data, h, v);

@@ -12,38 +12,38 @@ use crate::spatial::SpatialVec;
 
 /// Computes `cvel` and `cdof_dot` from `cdof` (needs [`crate::kinematics::forward_kinematics`]).
 pub fn compute_velocities(model: &Model, data: &mut Data) {
+    link_velocities(model, &data.cdof, &data.qd, &mut data.cvel);
     for joint in &model.joints {
         let da = joint.dof_adr;
-        let mut v = match model.dof_parent[da] {
-            Some(p) => data.cvel[p],
-            None => SpatialVec::ZERO,
-        };
+        let before = |d: usize| model.dof_parent[d].map_or(SpatialVec::ZERO, |p| data.cvel[p]);
         match joint.kind {
             JointKind::Free => {
+                // Translations: fixed world axes. Rotations: about axes carried by the link after
+                // the translation.
+                let base = data.cvel[da + 2];
                 for k in 0..3 {
                     data.cdof_dot[da + k] = SpatialVec::ZERO;
-                    v += data.cdof[da + k] * data.qd[da + k];
-                    data.cvel[da + k] = v;
-                }
-                let base = v;
-                for k in 3..6 {
-                    data.cdof_dot[da + k] = base.cross_motion(&data.cdof[da + k]);
-                    v += data.cdof[da + k] * data.qd[da + k];
-                    data.cvel[da + k] = v;
+                    data.cdof_dot[da + 3 + k] = base.cross_motion(&data.cdof[da + 3 + k]);
                 }
             }
             JointKind::Ball => {
-                let base = v;
+                let base = before(da);
                 for k in 0..3 {
                     data.cdof_dot[da + k] = base.cross_motion(&data.cdof[da + k]);
-                    v += data.cdof[da + k] * data.qd[da + k];
-                    data.cvel[da + k] = v;
                 }
             }
             JointKind::Hinge | JointKind::Slide => {
-                data.cdof_dot[da] = v.cross_motion(&data.cdof[da]);
-                data.cvel[da] = v + data.cdof[da] * data.qd[da];
+                data.cdof_dot[da] = before(da).cross_motion(&data.cdof[da]);
             }
         }
+    }
+}
+
+/// `v_i = v_parent(i) + S_i q̇_i` for every dof at the dof velocities `qd` (`out`: nv link
+/// velocities, spatial, world frame at the origin); `cvel` when `qd` is `data.qd`.
+pub fn link_velocities(model: &Model, cdof: &[SpatialVec], qd: &[f64], out: &mut [SpatialVec]) {
+    for d in 0..model.nv {
+        let parent = model.dof_parent[d].map_or(SpatialVec::ZERO, |p| out[p]);
+        out[d] = parent + cdof[d] * qd[d];
     }
 }

@@ -54,26 +54,24 @@ fn parse(args: &[String]) -> Result<Args, String> {
     while let Some(a) = it.next() {
         let flag = a.as_str();
         // The flag's value, or a message saying what it needs.
-        let mut parsed = |kind: &str| -> Result<String, String> {
+        let mut value = |kind: &str| -> Result<String, String> {
             it.next()
                 .cloned()
                 .ok_or_else(|| format!("{flag} needs {kind}"))
         };
         match flag {
-            "--envs" => out.envs = parse_as(flag, parsed("a count")?)?,
-            "--threads" => out.threads = parse_as(flag, parsed("a count")?)?,
-            "--steps" => out.steps = parse_as(flag, parsed("a count")?)?,
-            "--iterations" => out.iterations = Some(parse_as(flag, parsed("a count")?)?),
-            "--tolerance" => out.tolerance = Some(parse_as(flag, parsed("a number")?)?),
-            "--relaxation" => out.relaxation = Some(parse_as(flag, parsed("a number")?)?),
-            "--relaxation-after" => {
-                out.relaxation_after = Some(parse_as(flag, parsed("a count")?)?)
-            }
-            "--substeps" => out.substeps = parse_as(flag, parsed("a count")?)?,
+            "--envs" => out.envs = parse_as(flag, value("a count")?)?,
+            "--threads" => out.threads = parse_as(flag, value("a count")?)?,
+            "--steps" => out.steps = parse_as(flag, value("a count")?)?,
+            "--iterations" => out.iterations = Some(parse_as(flag, value("a count")?)?),
+            "--tolerance" => out.tolerance = Some(parse_as(flag, value("a number")?)?),
+            "--relaxation" => out.relaxation = Some(parse_as(flag, value("a number")?)?),
+            "--relaxation-after" => out.relaxation_after = Some(parse_as(flag, value("a count")?)?),
+            "--substeps" => out.substeps = parse_as(flag, value("a count")?)?,
             "--random-targets" => out.random_targets = true,
-            "--seed" => out.seed = parse_as(flag, parsed("a number")?)?,
+            "--seed" => out.seed = parse_as(flag, value("a number")?)?,
             "--mode" => {
-                out.mode = match parsed("torque or pd")?.as_str() {
+                out.mode = match value("torque or pd")?.as_str() {
                     "torque" => ControlMode::Torque,
                     "pd" => ControlMode::Native,
                     m => return Err(format!("--mode must be torque or pd, got {m}")),
