@@ -103,8 +103,9 @@ pub struct ConstraintRows {
     pub nv: usize,
     pub max_rows: usize,
     pub nrows: usize,
-    /// Row-major rows (max_rows × nv), zero outside their block's dofs: `J` while the rows are
-    /// built, replaced in place by `Y = L⁻ᵀ Jᵀ` (see the module docs) when the solve starts.
+    /// Row-major rows (max_rows × nv): `J` while the rows are built, replaced in place by
+    /// `Y = L⁻ᵀ Jᵀ` (see the module docs) when the solve starts. Only the entries of the
+    /// block's dofs are set and read (both are zero elsewhere); the others hold stale values.
     pub rows: Vec<f64>,
     /// Per row, its velocity at `v*`: `J_r v*`.
     pub free_row_velocity: Vec<f64>,
@@ -194,8 +195,12 @@ impl ConstraintRows {
             inv_att: [0.0; 4],
         });
         self.nrows += dim;
+        let nv = self.nv;
         for r in start..start + dim {
-            self.rows[r * self.nv..(r + 1) * self.nv].fill(0.0);
+            let row = &mut self.rows[r * nv..(r + 1) * nv];
+            for &(lo, hi) in &self.runs[runs_start..] {
+                row[lo..hi].fill(0.0);
+            }
             self.target[r] = 0.0;
         }
         start
@@ -826,7 +831,9 @@ mod tests {
             build_rows(&model, &mut data, h, true);
             let efc = &data.efc;
             assert!(efc.nrows >= 6, "seed {seed}: only {} rows", efc.nrows);
-            let j: Vec<f64> = efc.rows[..efc.nrows * nv].to_vec();
+            // Dense J: each row's entries on its block's dofs (the rest is never read), checked
+            // against the point Jacobians of both bodies, which are zero off those dofs.
+            let mut j = vec![0.0; efc.nrows * nv];
             for b in &efc.blocks {
                 let dofs = &efc.dofs[b.dofs.0..b.dofs.1];
                 let covered: usize = efc.runs[b.runs.0..b.runs.1]
@@ -835,10 +842,29 @@ mod tests {
                     .sum();
                 assert_eq!(covered, dofs.len());
                 for r in b.start..b.start + b.dim {
-                    for k in 0..nv {
-                        if !dofs.contains(&k) {
-                            assert_eq!(j[r * nv + k], 0.0, "row {r} has dof {k} off its chain");
-                        }
+                    for &k in dofs {
+                        j[r * nv + k] = efc.rows[r * nv + k];
+                    }
+                }
+            }
+            for (ci, c) in data.contacts.iter().enumerate() {
+                let b = efc.blocks[ci];
+                let (t1, t2) = tangent_frame(c.normal);
+                let dirs = [c.normal, t1, t2];
+                let mut lin = [vec![DVec3::ZERO; nv], vec![DVec3::ZERO; nv]];
+                let mut ang = vec![DVec3::ZERO; nv];
+                for (side, g) in [(0, c.geom2), (1, c.geom1)] {
+                    let body = model.geoms[g].body;
+                    crate::jacobian::point_jacobian(&model, &data, body, c.pos, &mut lin[side], &mut ang);
+                }
+                for k in 0..b.dim {
+                    for i in 0..nv {
+                        let expected = dirs[k].dot(lin[0][i] - lin[1][i]);
+                        let got = j[(b.start + k) * nv + i];
+                        assert!(
+                            (got - expected).abs() <= 1e-12 * (1.0 + expected.abs()),
+                            "seed {seed}: contact {ci} row {k} dof {i}: {got} vs {expected}"
+                        );
                     }
                 }
             }

@@ -90,7 +90,13 @@ pub fn forward_kinematics(model: &Model, data: &mut Data) {
         data.cinert[b] = SpatialInertia::rigid(body.mass, com, inertia_world);
     }
 
-    data.dof_inertia.fill(SpatialInertia::ZERO);
+    // Only the dofs that carry a body's inertia are written; the others (massless links of
+    // multi-dof joints) stay zero from `Data::new`.
+    for b in 1..model.nbody() {
+        if let Some(d) = model.bodies[b].motion_dof {
+            data.dof_inertia[d] = SpatialInertia::ZERO;
+        }
+    }
     for b in 1..model.nbody() {
         if let Some(d) = model.bodies[b].motion_dof {
             data.dof_inertia[d] += data.cinert[b];
