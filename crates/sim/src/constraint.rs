@@ -666,6 +666,9 @@ fn pgs(model: &Model, efc: &mut ConstraintRows, recovery: bool) -> usize {
     // Stall detection (see `SolverSettings::stall_sweeps`).
     let mut best_relative = f64::INFINITY;
     let mut stalled = 0usize;
+    // The blocks are read, never changed, by the sweeps: borrowed out so that no block is
+    // copied per visit (put back below).
+    let blocks = std::mem::take(&mut efc.blocks);
     for sweep in 0..max_sweeps {
         used += 1;
         let mut max_change: f64 = 0.0;
@@ -675,8 +678,7 @@ fn pgs(model: &Model, efc: &mut ConstraintRows, recovery: bool) -> usize {
         } else {
             1.0
         };
-        for bi in 0..efc.blocks.len() {
-            let b = efc.blocks[bi];
+        for b in &blocks {
             if recovery && !matches!(b.kind, BlockKind::Contact { .. } | BlockKind::Limit { .. }) {
                 continue;
             }
@@ -755,6 +757,7 @@ fn pgs(model: &Model, efc: &mut ConstraintRows, recovery: bool) -> usize {
             }
         }
     }
+    efc.blocks = blocks;
     used
 }
 
