@@ -109,8 +109,8 @@ fn factor_in_place(model: &Model, h: &mut [f64], diag: &mut [f64]) -> bool {
             let (head, tail) = row_k.split_at_mut(j + 1);
             let si = model.dof_ancestor_start[i];
             let row_i = &mut before[si..si + tail.len()];
-            for t in 0..tail.len() {
-                row_i[t] -= a * tail[t];
+            for (x, t) in row_i.iter_mut().zip(tail.iter()) {
+                *x -= a * t;
             }
             head[j] = a;
         }
