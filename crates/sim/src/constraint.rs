@@ -175,9 +175,17 @@ impl ConstraintRows {
         }
     }
 
-    /// Appends a block of `dim` zeroed rows acting on the dofs pushed to `self.dofs` since
-    /// `dofs_start`; returns its first row.
-    fn push_block(&mut self, kind: BlockKind, dim: usize, key: u64, dofs_start: usize) -> usize {
+    /// Appends a block of `dim` rows acting on the dofs pushed to `self.dofs` since
+    /// `dofs_start`, zeroed on those dofs when `zeroed` (a caller that writes every entry
+    /// passes false); returns its first row.
+    fn push_block(
+        &mut self,
+        kind: BlockKind,
+        dim: usize,
+        key: u64,
+        dofs_start: usize,
+        zeroed: bool,
+    ) -> usize {
         let start = self.nrows;
         let runs_start = self.runs.len();
         push_runs(&self.dofs[dofs_start..], &mut self.runs);
@@ -197,9 +205,11 @@ impl ConstraintRows {
         self.nrows += dim;
         let nv = self.nv;
         for r in start..start + dim {
-            let row = &mut self.rows[r * nv..(r + 1) * nv];
-            for &(lo, hi) in &self.runs[runs_start..] {
-                row[lo..hi].fill(0.0);
+            if zeroed {
+                let row = &mut self.rows[r * nv..(r + 1) * nv];
+                for &(lo, hi) in &self.runs[runs_start..] {
+                    row[lo..hi].fill(0.0);
+                }
             }
             self.target[r] = 0.0;
         }
@@ -327,6 +337,7 @@ fn build_rows(model: &Model, data: &mut Data, h: f64, contacts_and_limits: bool)
                 dim,
                 c.key(),
                 dofs_start,
+                moves(model, b1) && moves(model, b2),
             );
             let (t1, t2) = tangent_frame(c.normal);
             let dirs = [c.normal, t1, t2];
@@ -351,7 +362,7 @@ fn build_rows(model: &Model, data: &mut Data, h: f64, contacts_and_limits: bool)
                         let key = (1u64 << 62) | ((jid as u64) << 1) | side;
                         let dofs_start = efc.dofs.len();
                         efc.push_dof_chain(model, joint.dof_adr);
-                        let r = efc.push_block(BlockKind::Limit { dist }, 1, key, dofs_start);
+                        let r = efc.push_block(BlockKind::Limit { dist }, 1, key, dofs_start, true);
                         efc.rows[r * nv + joint.dof_adr] = sign;
                         efc.target[r] = (-dist / h).min(0.0);
                     }
@@ -372,6 +383,7 @@ fn build_rows(model: &Model, data: &mut Data, h: f64, contacts_and_limits: bool)
                         1,
                         key,
                         dofs_start,
+                        true,
                     );
                     efc.rows[r * nv + joint.dof_adr + k] = 1.0;
                 }
@@ -380,18 +392,30 @@ fn build_rows(model: &Model, data: &mut Data, h: f64, contacts_and_limits: bool)
     }
 }
 
+/// Whether `body` has dofs (the world and static bodies do not).
+fn moves(model: &Model, body: usize) -> bool {
+    model.bodies[body].motion_dof.is_some()
+}
+
 /// `row_k = dir_kᵀ (J_p,2(p) − J_p,1(p))` for each direction, rows back to back in `rows`:
 /// the relative velocity of geom2's body over geom1's at the contact point along `dir_k`
-/// (each dof's point velocity computed once for all directions).
+/// (each dof's point velocity computed once for all directions). The rows must be zero on
+/// the block's dofs when both bodies move; with one moving body (a ground contact) every
+/// entry of its chain is assigned.
 fn contact_rows(model: &Model, cdof: &[SpatialVec], c: &Contact, dirs: &[DVec3], rows: &mut [f64]) {
     let nv = model.nv;
     let b1 = model.geoms[c.geom1].body;
     let b2 = model.geoms[c.geom2].body;
+    let accumulate = moves(model, b1) && moves(model, b2);
     for (body, sign) in [(b2, 1.0), (b1, -1.0)] {
         for_each_chain_dof(model, body, |i| {
             let vp = cdof[i].velocity_at(c.pos) * sign;
             for (k, dir) in dirs.iter().enumerate() {
-                rows[k * nv + i] += dir.dot(vp);
+                if accumulate {
+                    rows[k * nv + i] += dir.dot(vp);
+                } else {
+                    rows[k * nv + i] = dir.dot(vp);
+                }
             }
         });
     }
