@@ -176,19 +176,26 @@ impl ConstraintRows {
     }
 
     /// Appends a block of `dim` rows acting on the dofs pushed to `self.dofs` since
-    /// `dofs_start`, zeroed on those dofs when `zeroed` (a caller that writes every entry
-    /// passes false); returns its first row.
+    /// `dofs_start` (exactly the chain of dof `chain` when that is given, whose runs the model
+    /// holds), zeroed on those dofs when `zeroed` (a caller that writes every entry passes
+    /// false); returns its first row.
+    #[allow(clippy::too_many_arguments)]
     fn push_block(
         &mut self,
+        model: &Model,
         kind: BlockKind,
         dim: usize,
         key: u64,
         dofs_start: usize,
+        chain: Option<usize>,
         zeroed: bool,
     ) -> usize {
         let start = self.nrows;
         let runs_start = self.runs.len();
-        push_runs(&self.dofs[dofs_start..], &mut self.runs);
+        match chain {
+            Some(d) => self.runs.extend_from_slice(model.chain_runs(d)),
+            None => push_runs(&self.dofs[dofs_start..], &mut self.runs),
+        }
         self.blocks.push(Block {
             kind,
             start,
@@ -216,26 +223,33 @@ impl ConstraintRows {
         start
     }
 
-    /// Pushes the dofs that move `body` (descending) and, unless they are the same, those of
-    /// `other`, merged without repeats and kept descending.
-    fn push_chains(&mut self, model: &Model, body: usize, other: Option<usize>) {
+    /// Pushes the dofs that move `body` or `other` (descending, without repeats). Returns the
+    /// dof whose chain they are when only one of the two moves (a ground contact: the world
+    /// and static bodies have no dofs).
+    fn push_chains(&mut self, model: &Model, body: usize, other: usize) -> Option<usize> {
+        let own = model.bodies[body].motion_dof;
+        let other_dof = model.bodies[other].motion_dof.filter(|_| other != body);
+        let (Some(_), Some(_)) = (own, other_dof) else {
+            let single = own.or(other_dof);
+            if let Some(d) = single {
+                self.push_dof_chain(model, d);
+            }
+            return single;
+        };
         let start = self.dofs.len();
         for_each_chain_dof(model, body, |i| self.dofs.push(i));
-        // A body without dofs (the world, a static body: every ground contact) adds nothing.
-        let moving = |b: &usize| model.bodies[*b].motion_dof.is_some();
-        if let Some(other) = other.filter(|&o| o != body).filter(moving) {
-            for_each_chain_dof(model, other, |i| self.dofs.push(i));
-            let chain = &mut self.dofs[start..];
-            chain.sort_unstable_by(|a, b| b.cmp(a));
-            let mut kept = 0;
-            for i in 0..chain.len() {
-                if kept == 0 || chain[i] != chain[kept - 1] {
-                    chain[kept] = chain[i];
-                    kept += 1;
-                }
+        for_each_chain_dof(model, other, |i| self.dofs.push(i));
+        let chain = &mut self.dofs[start..];
+        chain.sort_unstable_by(|a, b| b.cmp(a));
+        let mut kept = 0;
+        for i in 0..chain.len() {
+            if kept == 0 || chain[i] != chain[kept - 1] {
+                chain[kept] = chain[i];
+                kept += 1;
             }
-            self.dofs.truncate(start + kept);
         }
+        self.dofs.truncate(start + kept);
+        None
     }
 
     /// Pushes dof `d` and its ancestors (descending).
@@ -328,8 +342,9 @@ fn build_rows(model: &Model, data: &mut Data, h: f64, contacts_and_limits: bool)
             let dofs_start = efc.dofs.len();
             let b1 = model.geoms[c.geom1].body;
             let b2 = model.geoms[c.geom2].body;
-            efc.push_chains(model, b2, Some(b1));
+            let chain = efc.push_chains(model, b2, b1);
             let start = efc.push_block(
+                model,
                 BlockKind::Contact {
                     friction,
                     dist: c.dist,
@@ -337,6 +352,7 @@ fn build_rows(model: &Model, data: &mut Data, h: f64, contacts_and_limits: bool)
                 dim,
                 c.key(),
                 dofs_start,
+                chain,
                 moves(model, b1) && moves(model, b2),
             );
             let (t1, t2) = tangent_frame(c.normal);
@@ -362,7 +378,15 @@ fn build_rows(model: &Model, data: &mut Data, h: f64, contacts_and_limits: bool)
                         let key = (1u64 << 62) | ((jid as u64) << 1) | side;
                         let dofs_start = efc.dofs.len();
                         efc.push_dof_chain(model, joint.dof_adr);
-                        let r = efc.push_block(BlockKind::Limit { dist }, 1, key, dofs_start, true);
+                        let r = efc.push_block(
+                            model,
+                            BlockKind::Limit { dist },
+                            1,
+                            key,
+                            dofs_start,
+                            Some(joint.dof_adr),
+                            true,
+                        );
                         efc.rows[r * nv + joint.dof_adr] = sign;
                         efc.target[r] = (-dist / h).min(0.0);
                     }
@@ -377,12 +401,14 @@ fn build_rows(model: &Model, data: &mut Data, h: f64, contacts_and_limits: bool)
                     let dofs_start = efc.dofs.len();
                     efc.push_dof_chain(model, joint.dof_adr + k);
                     let r = efc.push_block(
+                        model,
                         BlockKind::FrictionLoss {
                             bound: joint.frictionloss * h,
                         },
                         1,
                         key,
                         dofs_start,
+                        Some(joint.dof_adr + k),
                         true,
                     );
                     efc.rows[r * nv + joint.dof_adr + k] = 1.0;
@@ -882,7 +908,14 @@ mod tests {
                 let mut ang = vec![DVec3::ZERO; nv];
                 for (side, g) in [(0, c.geom2), (1, c.geom1)] {
                     let body = model.geoms[g].body;
-                    crate::jacobian::point_jacobian(&model, &data, body, c.pos, &mut lin[side], &mut ang);
+                    crate::jacobian::point_jacobian(
+                        &model,
+                        &data,
+                        body,
+                        c.pos,
+                        &mut lin[side],
+                        &mut ang,
+                    );
                 }
                 for k in 0..b.dim {
                     for i in 0..nv {

@@ -305,6 +305,10 @@ pub struct Model {
     /// [`Model::ancestor_runs`]); contiguous loops for the factorisation and solves.
     pub dof_ancestor_runs: Vec<(usize, usize)>,
     pub dof_ancestor_run_start: Vec<usize>,
+    /// Dof k with its ancestors (the dofs that move k's body), as runs like
+    /// `dof_ancestor_runs` (see [`Model::chain_runs`]); a constraint on one body copies them.
+    pub dof_chain_runs: Vec<(usize, usize)>,
+    pub dof_chain_run_start: Vec<usize>,
     pub dof_body: Vec<usize>,
     pub dof_joint: Vec<usize>,
     /// Rotor inertia added to the mass-matrix diagonal.
@@ -403,6 +407,22 @@ impl Model {
         }
         self.dof_ancestor_run_start
             .push(self.dof_ancestor_runs.len());
+        self.dof_chain_runs.clear();
+        self.dof_chain_run_start.clear();
+        let mut chain = Vec::new();
+        for k in 0..self.nv {
+            self.dof_chain_run_start.push(self.dof_chain_runs.len());
+            chain.clear();
+            chain.push(k);
+            chain.extend_from_slice(self.ancestors(k));
+            push_runs(&chain, &mut self.dof_chain_runs);
+        }
+        self.dof_chain_run_start.push(self.dof_chain_runs.len());
+    }
+
+    /// Dof `k` and its ancestors as runs `[lo, hi)` of consecutive dofs, highest first.
+    pub fn chain_runs(&self, k: usize) -> &[(usize, usize)] {
+        &self.dof_chain_runs[self.dof_chain_run_start[k]..self.dof_chain_run_start[k + 1]]
     }
 
     /// Ancestors of dof `k` as runs `[lo, hi)` of consecutive dofs, highest first.

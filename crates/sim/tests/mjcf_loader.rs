@@ -252,6 +252,19 @@ fn real_models_load_with_mujoco_counts() {
             "{name}: total mass {mass} vs MuJoCo {}",
             exp.mass
         );
+        // Each dof's chain runs cover exactly the dof and its ancestors, highest run first.
+        for k in 0..m.nv {
+            let mut chain: Vec<usize> = m
+                .chain_runs(k)
+                .iter()
+                .flat_map(|&(lo, hi)| (lo..hi).rev())
+                .collect();
+            let mut expected = vec![k];
+            expected.extend_from_slice(m.ancestors(k));
+            assert_eq!(chain, expected, "{name}: chain runs of dof {k}");
+            chain.dedup();
+            assert_eq!(chain.len(), expected.len());
+        }
         // The model runs: forward dynamics at qpos0 is finite.
         let mut d = Data::new(&m);
         forward::forward_dynamics_aba(&m, &mut d);

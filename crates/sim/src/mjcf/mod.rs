@@ -275,6 +275,8 @@ impl Loader {
             dof_ancestor_start: Vec::new(),
             dof_ancestor_runs: Vec::new(),
             dof_ancestor_run_start: Vec::new(),
+            dof_chain_runs: Vec::new(),
+            dof_chain_run_start: Vec::new(),
         };
         model.finalize_dofs();
         model.finalize_collisions();
