@@ -432,18 +432,41 @@ fn contact_rows(model: &Model, cdof: &[SpatialVec], c: &Contact, dirs: &[DVec3],
     let nv = model.nv;
     let b1 = model.geoms[c.geom1].body;
     let b2 = model.geoms[c.geom2].body;
-    let accumulate = moves(model, b1) && moves(model, b2);
-    for (body, sign) in [(b2, 1.0), (b1, -1.0)] {
-        for_each_chain_dof(model, body, |i| {
+    let (d1, d2) = (model.bodies[b1].motion_dof, model.bodies[b2].motion_dof);
+    if let (Some(_), Some(_)) = (d1, d2) {
+        for (body, sign) in [(b2, 1.0), (b1, -1.0)] {
+            for_each_chain_dof(model, body, |i| {
+                let vp = cdof[i].velocity_at(c.pos) * sign;
+                for (k, dir) in dirs.iter().enumerate() {
+                    rows[k * nv + i] += dir.dot(vp);
+                }
+            });
+        }
+        return;
+    }
+    // One moving body: assign its chain, the dof and its ancestors.
+    let (d, sign) = match (d2, d1) {
+        (Some(d), _) => (d, 1.0),
+        (None, Some(d)) => (d, -1.0),
+        (None, None) => return,
+    };
+    let chain = std::iter::once(d).chain(model.ancestors(d).iter().copied());
+    if let [n, t1, t2] = *dirs {
+        let (r0, rest) = rows.split_at_mut(nv);
+        let (r1, r2) = rest.split_at_mut(nv);
+        for i in chain {
+            let vp = cdof[i].velocity_at(c.pos) * sign;
+            r0[i] = n.dot(vp);
+            r1[i] = t1.dot(vp);
+            r2[i] = t2.dot(vp);
+        }
+    } else {
+        for i in chain {
             let vp = cdof[i].velocity_at(c.pos) * sign;
             for (k, dir) in dirs.iter().enumerate() {
-                if accumulate {
-                    rows[k * nv + i] += dir.dot(vp);
-                } else {
-                    rows[k * nv + i] = dir.dot(vp);
-                }
+                rows[k * nv + i] = dir.dot(vp);
             }
-        });
+        }
     }
 }
 
