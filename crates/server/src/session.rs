@@ -17,6 +17,7 @@ use bytes::Bytes;
 use motion::ReferenceSampler;
 use rand::Rng;
 use rayon::prelude::*;
+use sim::batch::balanced_task_len;
 use std::sync::Arc;
 
 pub struct Session {
@@ -309,6 +310,7 @@ impl Session {
             .par_iter_mut()
             .zip(rows)
             .zip(selected)
+            .with_max_len(balanced_task_len(n))
             .for_each_init(
                 || Scratch::new(sh),
                 |s, ((env, mut row), sel)| {
@@ -340,6 +342,7 @@ impl Session {
             .par_iter_mut()
             .zip(rows)
             .zip(actions.par_chunks(nu.max(1)))
+            .with_max_len(balanced_task_len(n))
             .for_each_init(
                 || Scratch::new(sh),
                 |s, ((env, mut row), a)| env.step(sh, a, s, &mut row),
