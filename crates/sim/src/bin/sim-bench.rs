@@ -12,8 +12,8 @@
 //! line: {"envs", "threads", "steps", "seconds", "steps_per_second", "mean_contacts",
 //! "bad_states", "mean_solver_sweeps", "mean_newton_iterations", "capped_solves",
 //! "warm_started"} (contacts, sweeps, servo Newton iterations, and the fractions of solves
-//! stopped at the sweep cap and started from the previous impulses, of env 0, sampled after
-//! every batch call). Errors → exit 2 with a one-line message.
+//! stopped at the sweep cap and started from the previous impulses: means over every env of
+//! the last physics step of each batch call). Errors → exit 2 with a one-line message.
 
 use sim::{Batch, ControlMode};
 use std::process::ExitCode;
@@ -167,16 +167,18 @@ fn run(args: Args) -> Result<String, String> {
                 }
             }
             batch.step(&ctrl, args.mode, args.substeps);
-            newton += batch.envs[0].servo_newton_iterations;
-            contacts += batch.envs[0].contacts.len();
-            iterations += batch.envs[0].efc.iterations_used;
-            capped += usize::from(batch.envs[0].efc.iterations_used >= cap);
-            warm += usize::from(batch.envs[0].efc.warm_started);
+            for d in &batch.envs {
+                newton += d.servo_newton_iterations;
+                contacts += d.contacts.len();
+                iterations += d.efc.iterations_used;
+                capped += usize::from(d.efc.iterations_used >= cap);
+                warm += usize::from(d.efc.warm_started);
+            }
         }
     });
     let seconds = start.elapsed().as_secs_f64();
     let total = (args.steps * args.envs) as f64;
-    let samples = (args.steps / args.substeps).max(1) as f64;
+    let samples = ((args.steps / args.substeps) * args.envs).max(1) as f64;
     let bad: u64 = batch.envs.iter().map(|d| d.bad_state_count).sum();
     Ok(format!(
         "{{\"envs\": {}, \"threads\": {}, \"steps\": {}, \"seconds\": {seconds}, \"steps_per_second\": {}, \"mean_contacts\": {}, \"bad_states\": {bad}, \"mean_solver_sweeps\": {}, \"mean_newton_iterations\": {}, \"capped_solves\": {}, \"warm_started\": {}}}",
