@@ -105,7 +105,7 @@ pub struct ConstraintRows {
     pub nrows: usize,
     /// Row-major rows (max_rows × nv): `J` while the rows are built, replaced in place by
     /// `Y = L⁻ᵀ Jᵀ` (see the module docs) when the solve starts. Only the entries of the
-    /// block's dofs are set and read (both are zero elsewhere); the others hold stale values.
+    /// block's dofs are set and read (`J` and `Y` vanish off them); the others hold stale values.
     pub rows: Vec<f64>,
     /// Per row, its velocity at `v*`: `J_r v*`.
     pub free_row_velocity: Vec<f64>,

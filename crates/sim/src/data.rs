@@ -40,7 +40,8 @@ pub struct Data {
     pub xaxis: Vec<DVec3>,
     /// Motion subspace column `S_i` of each dof (world Plücker coordinates).
     pub cdof: Vec<SpatialVec>,
-    /// Sum of the inertias of the bodies that move with each dof (`I_i` of the dof tree).
+    /// Sum of the inertias of the bodies that move with each dof (`I_i` of the dof tree); zero
+    /// for the massless links inside multi-dof joints, which kinematics never writes.
     pub dof_inertia: Vec<SpatialInertia>,
 
     // --- velocities ---
