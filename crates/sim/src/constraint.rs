@@ -177,7 +177,7 @@ impl ConstraintRows {
 
     /// Appends a block of `dim` rows acting on the dofs pushed to `self.dofs` since
     /// `dofs_start` (exactly the chain of dof `chain` when that is given, whose runs the model
-    /// holds), zeroed on those dofs when `zeroed` (a caller that writes every entry passes
+    /// holds), zeroed on those dofs when `zeroed` (a caller that assigns every entry passes
     /// false); returns its first row.
     #[allow(clippy::too_many_arguments)]
     fn push_block(
@@ -353,7 +353,8 @@ fn build_rows(model: &Model, data: &mut Data, h: f64, contacts_and_limits: bool)
                 c.key(),
                 dofs_start,
                 chain,
-                moves(model, b1) && moves(model, b2),
+                // Two moving bodies accumulate into their merged chains; one assigns its own.
+                chain.is_none(),
             );
             let (t1, t2) = tangent_frame(c.normal);
             let dirs = [c.normal, t1, t2];
@@ -416,11 +417,6 @@ fn build_rows(model: &Model, data: &mut Data, h: f64, contacts_and_limits: bool)
             }
         }
     }
-}
-
-/// Whether `body` has dofs (the world and static bodies do not).
-fn moves(model: &Model, body: usize) -> bool {
-    model.bodies[body].motion_dof.is_some()
 }
 
 /// `row_k = dir_kᵀ (J_p,2(p) − J_p,1(p))` for each direction, rows back to back in `rows`:

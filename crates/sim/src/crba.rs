@@ -195,10 +195,11 @@ pub fn solve_with_factor(model: &Model, l: &[f64], d: &[f64], x: &mut [f64]) {
 }
 
 /// `x ← L⁻ᵀ x` for each of the `rows.len() / nv` vectors `x` stored back to back in `rows`
-/// (e.g. a constraint block's rows), all zero outside `dofs`, a set of dofs closed under
+/// (e.g. a constraint block's rows), each zero outside `dofs`, a set of dofs closed under
 /// taking ancestors (e.g. the dofs that move a body) listed from leaves to root (descending).
-/// The results are zero outside `dofs` as well, so only those entries are touched; the
-/// vectors share each row of `L` while it is in cache.
+/// The results are zero outside `dofs` as well, so only the entries of `dofs` are read and
+/// written (the others may hold anything); the vectors share each row of `L` while it is in
+/// cache.
 pub fn solve_lt_on_chain_rows(model: &Model, l: &[f64], rows: &mut [f64], dofs: &[usize]) {
     let nv = model.nv;
     if rows.len() == 3 * nv {

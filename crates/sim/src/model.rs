@@ -300,13 +300,10 @@ pub struct Model {
     /// i-th ancestor of k are the rest of k's list, which the tree-sparse factorisation uses.
     pub dof_ancestors: Vec<usize>,
     pub dof_ancestor_start: Vec<usize>,
-    /// The same ancestor lists as maximal runs `[lo, hi)` of consecutive dofs, highest run
-    /// first: those of dof k are `dof_ancestor_runs[dof_ancestor_run_start[k]..][..]` (see
-    /// [`Model::ancestor_runs`]); contiguous loops for the factorisation and solves.
-    pub dof_ancestor_runs: Vec<(usize, usize)>,
-    pub dof_ancestor_run_start: Vec<usize>,
-    /// Dof k with its ancestors (the dofs that move k's body), as runs like
-    /// `dof_ancestor_runs` (see [`Model::chain_runs`]); a constraint on one body copies them.
+    /// Dof k with its ancestors (the dofs that move k's body) as maximal runs `[lo, hi)` of
+    /// consecutive dofs, highest run first: those of dof k are
+    /// `dof_chain_runs[dof_chain_run_start[k]..dof_chain_run_start[k + 1]]` (see
+    /// [`Model::chain_runs`]); a constraint on one body copies them.
     pub dof_chain_runs: Vec<(usize, usize)>,
     pub dof_chain_run_start: Vec<usize>,
     pub dof_body: Vec<usize>,
@@ -383,7 +380,7 @@ impl Model {
         self.collision_pairs = pairs;
     }
 
-    /// Fills `dof_ancestors`/`dof_ancestor_start` from `dof_parent`.
+    /// Fills `dof_ancestors`/`dof_ancestor_start` and the chain runs from `dof_parent`.
     pub fn finalize_dofs(&mut self) {
         self.dof_ancestors.clear();
         self.dof_ancestor_start.clear();
@@ -396,17 +393,6 @@ impl Model {
             }
         }
         self.dof_ancestor_start.push(self.dof_ancestors.len());
-        self.dof_ancestor_runs.clear();
-        self.dof_ancestor_run_start.clear();
-        for k in 0..self.nv {
-            self.dof_ancestor_run_start
-                .push(self.dof_ancestor_runs.len());
-            let anc =
-                &self.dof_ancestors[self.dof_ancestor_start[k]..self.dof_ancestor_start[k + 1]];
-            push_runs(anc, &mut self.dof_ancestor_runs);
-        }
-        self.dof_ancestor_run_start
-            .push(self.dof_ancestor_runs.len());
         self.dof_chain_runs.clear();
         self.dof_chain_run_start.clear();
         let mut chain = Vec::new();
@@ -423,12 +409,6 @@ impl Model {
     /// Dof `k` and its ancestors as runs `[lo, hi)` of consecutive dofs, highest first.
     pub fn chain_runs(&self, k: usize) -> &[(usize, usize)] {
         &self.dof_chain_runs[self.dof_chain_run_start[k]..self.dof_chain_run_start[k + 1]]
-    }
-
-    /// Ancestors of dof `k` as runs `[lo, hi)` of consecutive dofs, highest first.
-    #[inline]
-    pub fn ancestor_runs(&self, k: usize) -> &[(usize, usize)] {
-        &self.dof_ancestor_runs[self.dof_ancestor_run_start[k]..self.dof_ancestor_run_start[k + 1]]
     }
 
     /// Ancestors of dof `k`, nearest first.

@@ -273,8 +273,6 @@ impl Loader {
             geom_rbound: Vec::new(),
             dof_ancestors: Vec::new(),
             dof_ancestor_start: Vec::new(),
-            dof_ancestor_runs: Vec::new(),
-            dof_ancestor_run_start: Vec::new(),
             dof_chain_runs: Vec::new(),
             dof_chain_run_start: Vec::new(),
         };
