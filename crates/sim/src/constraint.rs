@@ -37,12 +37,14 @@
 //! exactly on the friction disk ([`friction_block`]); limits and friction loss as scalars.
 //! Warm-started from the previous step's impulses of the same constraints (unless that start
 //! would raise the energy), until no impulse changes by more than `tolerance` or the sweeps
-//! stall (`stall_sweeps`). Sweeps after the first `relaxation_after` are over-relaxed
-//! (projected SOR, `relaxation` = ω: an impulse moves ω times its Gauss–Seidel update and is
-//! projected back onto λ ≥ 0 or its friction disk), which speeds up the slow solves of coupled
-//! contacts without changing the fixed point. A frictional contact is one fused pass: its
-//! three row velocities together, the tangent velocities moved by `A_t0` after the normal
-//! update, one combined impulse pass.
+//! stall (`stall_sweeps`). Between sweeps, a momentum step (nonsmooth nonlinear conjugate
+//! gradient, [`accelerate`]; `momentum`) carries the impulses further along the direction of
+//! the last sweeps while their changes shrink and the step lowers the solve's objective,
+//! which cuts the slow, linear convergence of Gauss–Seidel on coupled contacts (two feet on
+//! one chain); the solve ends on a plain sweep. Optionally, sweeps after the first
+//! `relaxation_after` are over-relaxed (projected SOR, `relaxation` = ω, 1 by default). A
+//! frictional contact is one fused pass: its three row velocities together, the tangent
+//! velocities moved by `A_t0` after the normal update, one combined impulse pass.
 //!
 //! The sweeps never touch `M̃⁻¹` densely. With `M̃ = Lᵀ D L` (tree-sparse, [`crate::crba`])
 //! and `Y_r = L⁻ᵀ J_rᵀ`, which is zero outside the dofs that move the row's bodies (a half
@@ -118,13 +120,19 @@ pub struct ConstraintRows {
     pub runs: Vec<(usize, usize)>,
     /// `w = D⁻¹ Σ_r Y_r λ_r` (nv), so that `q̇⁺ = v* + L⁻¹ w`.
     pub dual: Vec<f64>,
-    /// `D⁻¹` of the factored `M̃` (nv).
+    /// `D` of the factored `M̃` and its inverse (nv).
+    pub diag: Vec<f64>,
     pub inv_diag: Vec<f64>,
     /// Warm-start memory: keys and impulses of the previous step's blocks.
     pub prev_keys: Vec<u64>,
     pub prev_lambda: Vec<[f64; 3]>,
     /// Velocity being solved for (nv): holds `v*` on entry, `q̇⁺` on exit.
     pub velocity: Vec<f64>,
+    /// Momentum scratch: impulses and `w` before a sweep, and the search direction in both.
+    pub lambda_before: Vec<f64>,
+    pub dual_before: Vec<f64>,
+    pub lambda_dir: Vec<f64>,
+    pub dual_dir: Vec<f64>,
     /// Pseudo-velocity of penetration recovery (nv), valid when `has_pseudo_velocity`.
     pub pseudo_velocity: Vec<f64>,
     pub has_pseudo_velocity: bool,
@@ -164,10 +172,15 @@ impl ConstraintRows {
             dofs: Vec::with_capacity(max_blocks * nv + nv),
             runs: Vec::with_capacity(max_blocks * nv),
             dual: vec![0.0; nv],
+            diag: vec![0.0; nv],
             inv_diag: vec![0.0; nv],
             prev_keys: Vec::with_capacity(max_blocks),
             prev_lambda: Vec::with_capacity(max_blocks),
             velocity: vec![0.0; nv],
+            lambda_before: vec![0.0; max_rows],
+            dual_before: vec![0.0; nv],
+            lambda_dir: vec![0.0; max_rows],
+            dual_dir: vec![0.0; nv],
             pseudo_velocity: vec![0.0; nv],
             has_pseudo_velocity: false,
             iterations_used: 0,
@@ -288,6 +301,7 @@ pub fn solve_constraints(model: &Model, data: &mut Data, h: f64, contacts_and_li
     }
     let nv = efc.nv;
     for k in 0..nv {
+        efc.diag[k] = data.qld_diag[k];
         efc.inv_diag[k] = 1.0 / data.qld_diag[k];
     }
     // Row velocities at v*, then J → Y = L⁻ᵀ Jᵀ along each block's chain.
@@ -738,8 +752,15 @@ fn pgs(model: &Model, efc: &mut ConstraintRows, recovery: bool) -> usize {
     // The blocks are read, never changed, by the sweeps: borrowed out so that no block is
     // copied per visit (put back below).
     let blocks = std::mem::take(&mut efc.blocks);
+    let momentum = settings.momentum && !recovery;
+    let mut direction = SearchDirection::default();
     for sweep in 0..max_sweeps {
         used += 1;
+        if momentum {
+            let m = efc.nrows;
+            efc.lambda_before[..m].copy_from_slice(&efc.lambda[..m]);
+            efc.dual_before.copy_from_slice(&efc.dual);
+        }
         let mut max_change: f64 = 0.0;
         // Over-relaxation once the sweeps are slow (see `SolverSettings::relaxation`).
         let omega = if !recovery && sweep >= settings.relaxation_after {
@@ -825,9 +846,72 @@ fn pgs(model: &Model, efc: &mut ConstraintRows, recovery: bool) -> usize {
                 break;
             }
         }
+        if momentum && sweep + 1 < max_sweeps {
+            accelerate(efc, &mut direction);
+        }
     }
     efc.blocks = blocks;
     used
+}
+
+/// The state of the momentum between sweeps (see [`accelerate`]).
+#[derive(Default)]
+struct SearchDirection {
+    /// `‖g‖²` of the previous sweep's change `g` (0: no direction yet).
+    previous_change2: f64,
+}
+
+/// Nonsmooth nonlinear conjugate gradient (Silcowitz, Niebe and Erleben, 2010) on top of a
+/// sweep that went from `λ_before` to `λ`: with the sweep's change `g = λ − λ_before` and the
+/// previous direction `p`, `β = ‖g‖² / ‖g_prev‖²`, and if `β ≤ 1` the impulses move on by
+/// `β p` (`w` by `β D⁻¹ Y p`, tracked in `dual_dir`, since `w` is linear in `λ`); the new
+/// direction is the total move since `λ_before`. The step is taken only if it lowers the
+/// solve's objective `f(λ) = λᵀ(J v* − b) + ½ wᵀ D w` (see [`warm_start`]); otherwise, and
+/// when `β > 1`, the direction restarts from `g`. The move may leave the admissible set; the
+/// next sweep projects back, and a solve always ends on a sweep.
+fn accelerate(efc: &mut ConstraintRows, state: &mut SearchDirection) {
+    let m = efc.nrows;
+    let change2: f64 = efc.lambda[..m]
+        .iter()
+        .zip(&efc.lambda_before[..m])
+        .map(|(a, b)| (a - b) * (a - b))
+        .sum();
+    let beta = if state.previous_change2 > 0.0 {
+        change2 / state.previous_change2
+    } else {
+        f64::INFINITY
+    };
+    state.previous_change2 = change2;
+    let mut step = false;
+    if beta <= 1.0 {
+        // f(λ + βp) − f(λ) = β pᵀ(J v* − b) + β wᵀ D w_p + ½ β² w_pᵀ D w_p.
+        let linear: f64 = (0..m)
+            .map(|r| efc.lambda_dir[r] * (efc.free_row_velocity[r] - efc.target[r]))
+            .sum();
+        let (mut cross, mut square) = (0.0, 0.0);
+        for ((w, wp), d) in efc.dual.iter().zip(&efc.dual_dir).zip(&efc.diag) {
+            cross += w * wp * d;
+            square += wp * wp * d;
+        }
+        step = beta * (linear + cross) + 0.5 * beta * beta * square < 0.0;
+    }
+    if step {
+        for k in 0..m {
+            efc.lambda[k] += beta * efc.lambda_dir[k];
+            efc.lambda_dir[k] = efc.lambda[k] - efc.lambda_before[k];
+        }
+        for k in 0..efc.nv {
+            efc.dual[k] += beta * efc.dual_dir[k];
+            efc.dual_dir[k] = efc.dual[k] - efc.dual_before[k];
+        }
+    } else {
+        for k in 0..m {
+            efc.lambda_dir[k] = efc.lambda[k] - efc.lambda_before[k];
+        }
+        for k in 0..efc.nv {
+            efc.dual_dir[k] = efc.dual[k] - efc.dual_before[k];
+        }
+    }
 }
 
 /// Position-level recovery of penetrations deeper than `slop` (see the module docs). Reuses
@@ -984,5 +1068,70 @@ mod tests {
             }
             assert!(lambda.iter().any(|l| *l > 0.0));
         }
+    }
+
+    /// `q̇⁺`, the sweeps used, and each block's kind with its impulses.
+    type Solved = (Vec<f64>, usize, Vec<(BlockKind, [f64; 3])>);
+
+    /// Solves the humanoid-in-contact problem of `seed` with the given settings; returns
+    /// `q̇⁺`, the sweeps used and the velocity solve's impulses per block, with the block's kind.
+    fn solve_with(seed: u64, momentum: bool, tolerance: f64) -> Solved {
+        let (mut model, mut data) = humanoid_in_contact(seed);
+        let s = &mut model.opt.solver;
+        s.momentum = momentum;
+        s.tolerance = tolerance;
+        s.iterations = 2000;
+        s.stall_sweeps = 0;
+        let h = model.opt.timestep;
+        solve_constraints(&model, &mut data, h, true);
+        let efc = &data.efc;
+        let impulses = efc
+            .blocks
+            .iter()
+            .map(|b| b.kind)
+            .zip(efc.prev_lambda.clone());
+        (
+            efc.velocity.clone(),
+            efc.iterations_used,
+            impulses.collect(),
+        )
+    }
+
+    /// Momentum changes the path, not the answer: run to a tight tolerance, `q̇⁺` with and
+    /// without it agree, its impulses are admissible (λ_n ≥ 0, ‖λ_t‖ ≤ μ λ_n), and it gets
+    /// there in fewer sweeps on these coupled contacts.
+    #[test]
+    fn momentum_reaches_the_same_velocity_in_fewer_sweeps() {
+        let (mut with_total, mut without_total) = (0, 0);
+        for seed in 1..6 {
+            let (v_plain, sweeps_plain, _) = solve_with(seed, false, 1e-10);
+            let (v_mom, sweeps_mom, lambda) = solve_with(seed, true, 1e-10);
+            let scale = v_plain.iter().fold(1.0f64, |m, v| m.max(v.abs()));
+            for (k, (a, b)) in v_plain.iter().zip(&v_mom).enumerate() {
+                assert!(
+                    (a - b).abs() <= 1e-6 * scale,
+                    "seed {seed}: q̇⁺[{k}] {a} without momentum, {b} with"
+                );
+            }
+            assert!(lambda.iter().any(|(_, l)| l[0] > 0.0));
+            for (kind, l) in &lambda {
+                if let BlockKind::Contact { friction, .. } = kind {
+                    let tangent = (l[1] * l[1] + l[2] * l[2]).sqrt();
+                    assert!(l[0] >= 0.0, "seed {seed}: normal impulse {}", l[0]);
+                    assert!(
+                        tangent <= friction * l[0] * (1.0 + 1e-12) + 1e-15,
+                        "seed {seed}: friction {tangent} outside μ λ_n = {}",
+                        friction * l[0]
+                    );
+                }
+            }
+            println!("seed {seed}: {sweeps_plain} sweeps without momentum, {sweeps_mom} with");
+            with_total += sweeps_mom;
+            without_total += sweeps_plain;
+        }
+        assert!(
+            with_total * 3 < without_total * 2,
+            "sweeps to 1e-10: {with_total} with momentum, {without_total} without"
+        );
     }
 }

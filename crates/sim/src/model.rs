@@ -203,8 +203,11 @@ pub struct SolverSettings {
     pub iterations: usize,
     /// Projected Gauss–Seidel sweeps of the penetration recovery at most.
     pub recovery_iterations: usize,
-    /// Early exit when no impulse changed in a sweep by more than this fraction of the largest
-    /// impulse.
+    /// Early exit when no impulse changed in a sweep (the sweep itself, not the momentum step
+    /// after it) by more than this fraction of the largest impulse. Default 1e-2: with
+    /// momentum, that leaves the lying humanoid's contacts closing slower than they did with
+    /// 1e-4 under over-relaxation alone (docs/benchmarks.md); 3e-3 costs about 40 % more sweeps
+    /// and halves the ragdoll's deepest penetration.
     pub tolerance: f64,
     /// Early exit when the sweeps stall: the largest relative impulse change of a sweep has not
     /// fallen below 0.9 of its best for this many sweeps (PGS with friction can settle into a
@@ -214,12 +217,17 @@ pub struct SolverSettings {
     pub max_contacts: usize,
     /// Over-relaxation factor ω (0 < ω < 2) of the velocity solve's sweeps after the first
     /// `relaxation_after`: each impulse moves ω times its Gauss–Seidel update, then is
-    /// projected back onto its admissible set (1 = plain projected Gauss–Seidel). Solves that
-    /// converge within `relaxation_after` sweeps (resting and standing contacts) are
-    /// unaffected; the slow ones (coupled contacts of a falling body) converge faster. The
-    /// fixed point, where every Gauss–Seidel update is zero, is the same.
+    /// projected back onto its admissible set. The fixed point, where every Gauss–Seidel update
+    /// is zero, is the same. Default 1 (plain projected Gauss–Seidel): with `momentum` on,
+    /// ω = 1.2 left the lying humanoid's contacts closing faster than ω = 1 at the same cost
+    /// (docs/benchmarks.md).
     pub relaxation: f64,
     pub relaxation_after: usize,
+    /// Momentum between the velocity solve's sweeps (nonsmooth nonlinear conjugate gradient:
+    /// each sweep's change is extended along the previous direction while the changes shrink
+    /// and the step lowers the solve's objective; see `constraint::accelerate`). The solve
+    /// still ends on a plain sweep, so its impulses are admissible.
+    pub momentum: bool,
 }
 
 impl Default for SolverSettings {
@@ -232,11 +240,12 @@ impl Default for SolverSettings {
             max_correction_speed: 1.0,
             iterations: 40,
             recovery_iterations: 30,
-            tolerance: 1e-4,
+            tolerance: 1e-2,
             stall_sweeps: 6,
             max_contacts: 40,
-            relaxation: 1.5,
+            relaxation: 1.0,
             relaxation_after: 5,
+            momentum: true,
         }
     }
 }

@@ -33,6 +33,8 @@ fn bad_arguments_are_rejected_with_a_message() {
         (&[MODEL, "--envs", "x"], "--envs"),
         (&[MODEL, "--envs"], "--envs needs"),
         (&[MODEL, "--relaxation", "fast"], "--relaxation"),
+        (&[MODEL, "--momentum", "yes"], "--momentum"),
+        (&[MODEL, "--stall-sweeps", "-1"], "--stall-sweeps"),
         (&[MODEL, "--steps", "8", "--substeps", "3"], "--substeps"),
         (
             &[

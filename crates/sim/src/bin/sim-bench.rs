@@ -2,11 +2,12 @@
 //! (bench/step_peers.py), which times MuJoCo in the same run.
 //!
 //! `sim-bench MODEL.xml --envs N --threads T --steps S [--mode torque|pd] [--seed K]
-//!  [--iterations N] [--tolerance X] [--relaxation W] [--relaxation-after N]
-//!  [--substeps K] [--random-targets]` (iterations, tolerance and the relaxation settings
-//!  override the solver settings; the batch is stepped K physics steps per call with the
-//!  controls held, as the server does per control step, default 1; --random-targets draws
-//!  new controls in range every 4 steps)
+//!  [--iterations N] [--tolerance X] [--stall-sweeps N] [--relaxation W]
+//!  [--relaxation-after N] [--momentum true|false] [--substeps K] [--random-targets]`
+//!  (iterations, tolerance, stall sweeps, relaxation and momentum override the solver
+//!  settings; the batch is stepped K physics steps per call with the controls held, as the
+//!  server does per control step, default 1; --random-targets draws new controls in range
+//!  every 4 steps)
 //! Every env starts at `qpos0` with small random joint velocities (seeded) and zero controls,
 //! so a humanoid falls and lies on the ground; `dt` = 1/120 s, contacts on. Prints one JSON
 //! line: {"envs", "threads", "steps", "seconds", "steps_per_second", "mean_contacts",
@@ -31,6 +32,8 @@ struct Args {
     tolerance: Option<f64>,
     relaxation: Option<f64>,
     relaxation_after: Option<usize>,
+    momentum: Option<bool>,
+    stall_sweeps: Option<usize>,
     substeps: usize,
     random_targets: bool,
 }
@@ -47,6 +50,8 @@ fn parse(args: &[String]) -> Result<Args, String> {
         tolerance: None,
         relaxation: None,
         relaxation_after: None,
+        momentum: None,
+        stall_sweeps: None,
         substeps: 1,
         random_targets: false,
     };
@@ -67,6 +72,8 @@ fn parse(args: &[String]) -> Result<Args, String> {
             "--tolerance" => out.tolerance = Some(parse_as(flag, value("a number")?)?),
             "--relaxation" => out.relaxation = Some(parse_as(flag, value("a number")?)?),
             "--relaxation-after" => out.relaxation_after = Some(parse_as(flag, value("a count")?)?),
+            "--momentum" => out.momentum = Some(parse_as(flag, value("true or false")?)?),
+            "--stall-sweeps" => out.stall_sweeps = Some(parse_as(flag, value("a count")?)?),
             "--substeps" => out.substeps = parse_as(flag, value("a count")?)?,
             "--random-targets" => out.random_targets = true,
             "--seed" => out.seed = parse_as(flag, value("a number")?)?,
@@ -130,6 +137,12 @@ fn run(args: Args) -> Result<String, String> {
     }
     if let Some(w) = args.relaxation {
         model.opt.solver.relaxation = w;
+    }
+    if let Some(n) = args.stall_sweeps {
+        model.opt.solver.stall_sweeps = n;
+    }
+    if let Some(on) = args.momentum {
+        model.opt.solver.momentum = on;
     }
     if let Some(n) = args.relaxation_after {
         model.opt.solver.relaxation_after = n;
