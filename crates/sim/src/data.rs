@@ -71,7 +71,8 @@ pub struct Data {
     /// Diagonal added to M in the velocity update of a step.
     pub implicit_diag: Vec<f64>,
     /// Scratch of the servo Newton solve in a step ([`crate::servo_solve`]; nv each):
-    /// right-hand side r, iterate v, residual M̂ v − r, gradient, direction d, M̂ d; and the
+    /// right-hand side r, iterate v, residual M̂ v − r (M̂ q̇ after `step::velocity_system`),
+    /// gradient, direction d, M̂ d; and the
     /// line search's knees and curvature changes (capacity 2 nu).
     pub servo_rhs: Vec<f64>,
     pub servo_v: Vec<f64>,

@@ -14,14 +14,15 @@
 //! ```
 //! is piecewise linear and nondecreasing, with a knee wherever a servo enters or leaves its
 //! bounds; the line search walks those knees in order and returns the exact root of `φ′`
-//! (no objective evaluations, one matrix–vector product `M̂ d` per iteration, which also
-//! updates `M̂ v − r` incrementally). The iteration stops when a full step keeps every servo on
+//! (no objective evaluations; `M̂ d = −∇Φ − h Σ D_a d_a e_a` over the servos in `H`, from the
+//! Newton system itself, which also updates `M̂ v − r` incrementally, so the iterations need
+//! no product with `M̂`). The iteration stops when a full step keeps every servo on
 //! its piece (then `v*` is exact: Φ is quadratic there) or the Newton decrement is negligible.
 
 use crate::actuation::{servo_force, servo_potential, servo_unsaturated};
+use crate::crba;
 use crate::data::Data;
 use crate::model::Model;
-use crate::{crba, vecops};
 
 /// Relative Newton decrement below which the servo solve stops.
 const NEWTON_TOLERANCE: f64 = 1e-10;
@@ -30,7 +31,8 @@ const NEWTON_TOLERANCE: f64 = 1e-10;
 const MAX_NEWTON_ITERATIONS: usize = 12;
 
 /// `v*` into `data.efc.velocity` and the Hessian at `v*` factored in `data.qld`, given
-/// `data.implicit_diag` and the right-hand side `r` in `data.servo_rhs`. Starts from the old
+/// `data.implicit_diag`, the right-hand side `r` in `data.servo_rhs` and `M̂ q̇` in
+/// `data.servo_residual` (all from [`crate::step::velocity_system`]). Starts from the old
 /// velocity `data.qd`. Returns false if a matrix is not positive definite.
 pub fn solve_bounded_servos(model: &Model, data: &mut Data, h: f64) -> bool {
     let nv = model.nv;
@@ -40,8 +42,7 @@ pub fn solve_bounded_servos(model: &Model, data: &mut Data, h: f64) -> bool {
     let mut d = std::mem::take(&mut data.servo_dir);
     let mut hd = std::mem::take(&mut data.servo_hd);
     v.copy_from_slice(&data.qd);
-    // y = M̂ v − r, kept up to date along the iterations.
-    mat_vec(model, data, &v, &mut y);
+    // y = M̂ v − r, kept up to date along the iterations; M̂ q̇ comes from `velocity_system`.
     for i in 0..nv {
         y[i] -= data.servo_rhs[i];
     }
@@ -65,7 +66,17 @@ pub fn solve_bounded_servos(model: &Model, data: &mut Data, h: f64) -> bool {
             // Converged: the factor in data.qld is the Hessian at v.
             break;
         }
-        mat_vec(model, data, &d, &mut hd);
+        // M̂ d = H d − h Σ_in D_a d_a e_a = −g − h Σ_in D_a d_a e_a (H: the factored Hessian,
+        // "in": the servos it holds), without a product with M̂.
+        for i in 0..nv {
+            hd[i] = -g[i];
+        }
+        for (a, act) in model.actuators.iter().enumerate() {
+            if data.servo_in_factor[a] {
+                let dof = model.joints[act.joint].dof_adr;
+                hd[dof] -= h * data.servo.damping[a] * d[dof];
+            }
+        }
         let curvature: f64 = d.iter().zip(&hd).map(|(a, b)| a * b).sum();
         let alpha = exact_step(model, data, h, &v, &d, slope, curvature);
         let mut same_set = true;
@@ -149,12 +160,13 @@ fn factor_hessian(model: &Model, data: &mut Data, h: f64, v: &[f64]) -> bool {
     ok
 }
 
-/// `out = M̂ x`.
+/// `out = M̂ x` (the tests' reference for Φ; the solve itself needs no product with M̂).
+#[cfg(test)]
 fn mat_vec(model: &Model, data: &Data, x: &[f64], out: &mut [f64]) {
     let nv = model.nv;
     for i in 0..nv {
         let row = &data.qm[i * nv..(i + 1) * nv];
-        out[i] = vecops::dot(row, x) + data.implicit_diag[i] * x[i];
+        out[i] = crate::vecops::dot(row, x) + data.implicit_diag[i] * x[i];
     }
 }
 

@@ -129,8 +129,8 @@ pub(crate) fn unconstrained_velocity(model: &Model, data: &mut Data, h: f64) -> 
     true
 }
 
-/// The linear part of the velocity update: `M̂ − M` in `data.implicit_diag` and `r` in
-/// `data.servo_rhs` (see [`unconstrained_velocity`]).
+/// The linear part of the velocity update: `M̂ − M` in `data.implicit_diag`, `r` in
+/// `data.servo_rhs` and `M̂ q̇` in `data.servo_residual` (see [`unconstrained_velocity`]).
 pub(crate) fn velocity_system(model: &Model, data: &mut Data, h: f64) {
     let nv = model.nv;
     for i in 0..nv {
@@ -146,6 +146,8 @@ pub(crate) fn velocity_system(model: &Model, data: &mut Data, h: f64) {
     for i in 0..nv {
         let row = &data.qm[i * nv..(i + 1) * nv];
         let m_qd = vecops::dot(row, &data.qd);
+        // M̂ q̇, where the servo Newton solve starts (it saves that solve a product with M̂).
+        data.servo_residual[i] = m_qd + data.implicit_diag[i] * data.qd[i];
         // qfrc_passive holds −b q̇ explicitly; add it back since damping is implicit here.
         let tau = data.qfrc_applied[i]
             + data.qfrc_passive[i]
