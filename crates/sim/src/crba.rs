@@ -91,6 +91,9 @@ fn load_pattern(model: &Model, m: &[f64], extra: Option<&[f64]>, l: &mut [f64], 
 /// over the tail of row k.
 fn factor_in_place(model: &Model, h: &mut [f64], diag: &mut [f64]) -> bool {
     let nv = model.nv;
+    // Row k, copied out while the rows of its ancestors change: a local copy cannot alias
+    // them, so the row updates need no overlap checks (deeper chains read it in place).
+    let mut copy = [0.0f64; MAX_DEPTH];
     for k in (0..nv).rev() {
         let hkk = diag[k];
         if hkk.is_nan() || hkk <= 0.0 {
@@ -98,24 +101,48 @@ fn factor_in_place(model: &Model, h: &mut [f64], diag: &mut [f64]) -> bool {
         }
         let start = model.dof_ancestor_start[k];
         let ancestors = model.ancestors(k);
-        // Rows i < k are stored before row k: disjoint borrows.
-        let (before, from_k) = h.split_at_mut(start);
-        let row_k = &mut from_k[..ancestors.len()];
+        let n = ancestors.len();
         let inv_hkk = 1.0 / hkk;
-        for (j, &i) in ancestors.iter().enumerate() {
-            let hki = row_k[j];
-            let a = hki * inv_hkk;
-            diag[i] -= a * hki;
-            let (head, tail) = row_k.split_at_mut(j + 1);
-            let si = model.dof_ancestor_start[i];
-            let row_i = &mut before[si..si + tail.len()];
-            for (x, t) in row_i.iter_mut().zip(tail.iter()) {
-                *x -= a * t;
+        if n <= MAX_DEPTH {
+            let row_k = &mut copy[..n];
+            row_k.copy_from_slice(&h[start..start + n]);
+            for (j, &i) in ancestors.iter().enumerate() {
+                let a = row_k[j] * inv_hkk;
+                let tail = &row_k[j + 1..];
+                eliminate_row(model, h, diag, i, a, row_k[j], tail);
+                h[start + j] = a;
             }
-            head[j] = a;
+        } else {
+            for (j, &i) in ancestors.iter().enumerate() {
+                // Rows i < k are stored before row k: disjoint borrows.
+                let (before, from_k) = h.split_at_mut(start);
+                let row_k = &from_k[..n];
+                let a = row_k[j] * inv_hkk;
+                eliminate_row(model, before, diag, i, a, row_k[j], &row_k[j + 1..]);
+                from_k[j] = a;
+            }
         }
     }
     true
+}
+
+/// One row update of [`factor_in_place`]: `H_ii −= a H_ki` and row i (the ancestors of i,
+/// compact) `−= a ·` the tail of row k after i.
+#[inline(always)]
+fn eliminate_row(
+    model: &Model,
+    h: &mut [f64],
+    diag: &mut [f64],
+    i: usize,
+    a: f64,
+    hki: f64,
+    tail: &[f64],
+) {
+    diag[i] -= a * hki;
+    let si = model.dof_ancestor_start[i];
+    for (x, t) in h[si..si + tail.len()].iter_mut().zip(tail) {
+        *x -= a * t;
+    }
 }
 
 /// Updates the factor `(l, diag)` of a matrix `H` (compact layout) to that of
@@ -331,6 +358,46 @@ mod tests {
                     "L entry {i}: {a} vs {b}"
                 );
             }
+        }
+    }
+
+    /// A chain deeper than `MAX_DEPTH` takes the factorisation's in-place path; its solves
+    /// still invert M (M x recovered from the product).
+    #[test]
+    fn deep_chain_factor_solves_the_mass_matrix() {
+        let depth = MAX_DEPTH + 6;
+        let mut xml = String::from("<mujoco><worldbody>");
+        for i in 0..depth {
+            let axis = ["1 0 0", "0 1 0", "0 0 1"][i % 3];
+            xml += &format!(
+                "<body pos=\"0 0 -0.1\"><joint type=\"hinge\" axis=\"{axis}\"/>\
+                 <geom type=\"capsule\" fromto=\"0 0 0 0 0 -0.1\" size=\"0.02\"/>"
+            );
+        }
+        xml += &"</body>".repeat(depth);
+        xml += "</worldbody></mujoco>";
+        let model = crate::mjcf::load_str(&xml, "deep.xml", None).expect("deep chain");
+        assert_eq!(model.nv, depth);
+        let mut data = Data::new(&model);
+        for (k, q) in data.q.iter_mut().enumerate() {
+            *q = 0.3 * ((k as f64) * 0.7).sin();
+        }
+        crate::forward::position_velocity(&model, &mut data);
+        mass_matrix(&model, &mut data);
+        assert!(factor_mass_matrix(&model, &mut data));
+        let nv = model.nv;
+        let x: Vec<f64> = (0..nv).map(|k| ((k as f64) * 1.3).cos()).collect();
+        let mut b: Vec<f64> = (0..nv)
+            .map(|i| (0..nv).map(|j| data.qm[i * nv + j] * x[j]).sum())
+            .collect();
+        solve_mass_matrix(&model, &data, &mut b);
+        for k in 0..nv {
+            assert!(
+                (b[k] - x[k]).abs() <= 1e-6,
+                "x[{k}] = {} recovered as {}",
+                x[k],
+                b[k]
+            );
         }
     }
 }
