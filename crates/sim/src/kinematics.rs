@@ -47,9 +47,11 @@ pub fn forward_kinematics(model: &Model, data: &mut Data) {
                     }
                 }
                 JointKind::Ball => {
-                    let anchor = pos + rot * joint.pos;
+                    let anchor = offset_point(pos, rot, joint.pos);
                     rot *= quat_from_q(&data.q, qa);
-                    pos = anchor - rot * joint.pos;
+                    if joint.pos != DVec3::ZERO {
+                        pos = anchor - rot * joint.pos;
+                    }
                     data.xanchor[j] = anchor;
                     data.xaxis[j] = rot * DVec3::Z;
                     let m = DMat3::from_quat(rot);
@@ -58,11 +60,14 @@ pub fn forward_kinematics(model: &Model, data: &mut Data) {
                     }
                 }
                 JointKind::Hinge => {
-                    let anchor = pos + rot * joint.pos;
+                    let anchor = offset_point(pos, rot, joint.pos);
                     let axis = rot * joint.axis;
                     let angle = data.q[qa] - model.qpos0[qa];
                     rot *= DQuat::from_axis_angle(joint.axis, angle);
-                    pos = anchor - rot * joint.pos;
+                    // A joint at the body origin leaves the origin in place.
+                    if joint.pos != DVec3::ZERO {
+                        pos = anchor - rot * joint.pos;
+                    }
                     data.xanchor[j] = anchor;
                     data.xaxis[j] = axis;
                     data.cdof[da] = SpatialVec::rotation_about(axis, anchor);
@@ -101,5 +106,15 @@ pub fn forward_kinematics(model: &Model, data: &mut Data) {
         if let Some(d) = model.bodies[b].motion_dof {
             data.dof_inertia[d] += data.cinert[b];
         }
+    }
+}
+
+/// `p + R x`, skipping the rotation for a joint at the body origin (`x = 0`, most joints).
+#[inline]
+fn offset_point(p: DVec3, rot: DQuat, x: DVec3) -> DVec3 {
+    if x == DVec3::ZERO {
+        p
+    } else {
+        p + rot * x
     }
 }

@@ -35,9 +35,15 @@ pub fn inverse_dynamics(
             a += data.cdof[i] * qdd[i];
         }
         data.rnea_acc[i] = a;
-        let inertia = &data.dof_inertia[i];
-        let v = data.cvel[i];
-        data.rnea_force[i] = inertia.mul_motion(&a) + v.cross_force(&inertia.mul_motion(&v));
+        // A body's inertia sits on its last dof; the others (massless links of multi-dof
+        // joints) have none, so no force of their own.
+        data.rnea_force[i] = if model.bodies[model.dof_body[i]].motion_dof == Some(i) {
+            let inertia = &data.dof_inertia[i];
+            let v = data.cvel[i];
+            inertia.mul_motion(&a) + v.cross_force(&inertia.mul_motion(&v))
+        } else {
+            SpatialVec::ZERO
+        };
     }
     for i in (0..model.nv).rev() {
         let f = data.rnea_force[i];
