@@ -304,17 +304,9 @@ pub fn solve_constraints(model: &Model, data: &mut Data, h: f64, contacts_and_li
         efc.diag[k] = data.qld_diag[k];
         efc.inv_diag[k] = 1.0 / data.qld_diag[k];
     }
-    // Row velocities at v*, then J → Y = L⁻ᵀ Jᵀ along each block's chain.
+    // J → Y = L⁻ᵀ Jᵀ along each block's chain (the row velocities at v* are in place).
     for b in &efc.blocks {
         let dofs = &efc.dofs[b.dofs.0..b.dofs.1];
-        let runs = &efc.runs[b.runs.0..b.runs.1];
-        for r in b.start..b.start + b.dim {
-            let row = &efc.rows[r * nv..(r + 1) * nv];
-            efc.free_row_velocity[r] = runs
-                .iter()
-                .map(|&(lo, hi)| vecops::dot(&row[lo..hi], &efc.velocity[lo..hi]))
-                .sum();
-        }
         let rows = &mut efc.rows[b.start * nv..(b.start + b.dim) * nv];
         crba::solve_lt_on_chain_rows(model, &data.qld, rows, dofs);
     }
@@ -372,6 +364,17 @@ fn build_rows(model: &Model, data: &mut Data, h: f64, contacts_and_limits: bool)
             );
             let (t1, t2) = tangent_frame(c.normal);
             let dirs = [c.normal, t1, t2];
+            // J_r v* = dir_r · (v₂(p) − v₁(p)), the bodies' point velocities at v*, which
+            // collision detection left in `cvel_next`.
+            let point_velocity = |body: usize| {
+                model.bodies[body]
+                    .motion_dof
+                    .map_or(DVec3::ZERO, |d| data.cvel_next[d].velocity_at(c.pos))
+            };
+            let relative = point_velocity(b2) - point_velocity(b1);
+            for (k, dir) in dirs[..dim].iter().enumerate() {
+                efc.free_row_velocity[start + k] = dir.dot(relative);
+            }
             contact_rows(
                 model,
                 &data.cdof,
@@ -403,6 +406,7 @@ fn build_rows(model: &Model, data: &mut Data, h: f64, contacts_and_limits: bool)
                             true,
                         );
                         efc.rows[r * nv + joint.dof_adr] = sign;
+                        efc.free_row_velocity[r] = sign * efc.velocity[joint.dof_adr];
                         efc.target[r] = (-dist / h).min(0.0);
                     }
                 }
@@ -427,6 +431,7 @@ fn build_rows(model: &Model, data: &mut Data, h: f64, contacts_and_limits: bool)
                         true,
                     );
                     efc.rows[r * nv + joint.dof_adr + k] = 1.0;
+                    efc.free_row_velocity[r] = efc.velocity[joint.dof_adr + k];
                 }
             }
         }
