@@ -242,26 +242,29 @@ impl ConstraintRows {
     fn push_chains(&mut self, model: &Model, body: usize, other: usize) -> Option<usize> {
         let own = model.bodies[body].motion_dof;
         let other_dof = model.bodies[other].motion_dof.filter(|_| other != body);
-        let (Some(_), Some(_)) = (own, other_dof) else {
+        let (Some(da), Some(db)) = (own, other_dof) else {
             let single = own.or(other_dof);
             if let Some(d) = single {
                 self.push_dof_chain(model, d);
             }
             return single;
         };
-        let start = self.dofs.len();
-        for_each_chain_dof(model, body, |i| self.dofs.push(i));
-        for_each_chain_dof(model, other, |i| self.dofs.push(i));
-        let chain = &mut self.dofs[start..];
-        chain.sort_unstable_by(|a, b| b.cmp(a));
-        let mut kept = 0;
-        for i in 0..chain.len() {
-            if kept == 0 || chain[i] != chain[kept - 1] {
-                chain[kept] = chain[i];
-                kept += 1;
-            }
+        // Both chains are descending (a dof, then its ancestors): merge them.
+        let chain = |d: usize| std::iter::once(d).chain(model.ancestors(d).iter().copied());
+        let (mut a, mut b) = (chain(da).peekable(), chain(db).peekable());
+        loop {
+            let next = match (a.peek().copied(), b.peek().copied()) {
+                (Some(x), Some(y)) if x == y => {
+                    b.next();
+                    a.next()
+                }
+                (Some(x), Some(y)) if x > y => a.next(),
+                (Some(_), Some(_)) | (None, Some(_)) => b.next(),
+                (Some(_), None) => a.next(),
+                (None, None) => break,
+            };
+            self.dofs.extend(next);
         }
-        self.dofs.truncate(start + kept);
         None
     }
 
