@@ -9,7 +9,8 @@
 use crate::data::Data;
 use crate::model::Model;
 
-/// Fills `data.qm` (full symmetric nv×nv, armature included). Needs kinematics.
+/// Fills `data.qm` (full symmetric nv×nv, armature included) and its tree entries
+/// `data.qm_tree`. Needs kinematics.
 ///
 /// Only the tree's pattern is written (each dof with itself and its ancestors, both
 /// triangles); the other entries of `data.qm` are zero from [`Data::new`] and stay so.
@@ -27,10 +28,14 @@ pub fn mass_matrix(model: &Model, data: &mut Data) {
     for i in 0..nv {
         let f = ic[i].mul_motion(&data.cdof[i]);
         data.qm[i * nv + i] = data.cdof[i].dot(&f) + model.dof_armature[i];
-        for &j in model.ancestors(i) {
+        let start = model.dof_ancestor_start[i];
+        let ancestors = model.ancestors(i);
+        let tree = &mut data.qm_tree[start..start + ancestors.len()];
+        for (&j, t) in ancestors.iter().zip(tree) {
             let mij = data.cdof[j].dot(&f);
             data.qm[i * nv + j] = mij;
             data.qm[j * nv + i] = mij;
+            *t = mij;
         }
     }
 }
@@ -40,7 +45,14 @@ pub fn mass_matrix(model: &Model, data: &mut Data) {
 /// `L` in the ancestor-compact layout of [`factor_entry`]. Returns false if a pivot is not
 /// positive (M not positive definite).
 pub fn factor_mass_matrix(model: &Model, data: &mut Data) -> bool {
-    load_pattern(model, &data.qm, None, &mut data.qld, &mut data.qld_diag);
+    load_pattern(
+        model,
+        &data.qm,
+        &data.qm_tree,
+        None,
+        &mut data.qld,
+        &mut data.qld_diag,
+    );
     factor_in_place(model, &mut data.qld, &mut data.qld_diag)
 }
 
@@ -49,6 +61,7 @@ pub fn factor_mass_matrix_plus_diagonal(model: &Model, data: &mut Data, extra: &
     load_pattern(
         model,
         &data.qm,
+        &data.qm_tree,
         Some(extra),
         &mut data.qld,
         &mut data.qld_diag,
@@ -72,16 +85,21 @@ pub fn factor_entry(model: &Model, l: &[f64], k: usize, i: usize) -> f64 {
 }
 
 /// The tree pattern of the symmetric `m` (+ `extra` on the diagonal) in the compact layout:
-/// the diagonal into `diag`, each dof's entries with its ancestors into `l`.
-fn load_pattern(model: &Model, m: &[f64], extra: Option<&[f64]>, l: &mut [f64], diag: &mut [f64]) {
+/// the diagonal into `diag`, each dof's entries with its ancestors (`m_tree`, which
+/// [`mass_matrix`] writes in that layout) into `l`.
+fn load_pattern(
+    model: &Model,
+    m: &[f64],
+    m_tree: &[f64],
+    extra: Option<&[f64]>,
+    l: &mut [f64],
+    diag: &mut [f64],
+) {
     let nv = model.nv;
     for k in 0..nv {
         diag[k] = m[k * nv + k] + extra.map_or(0.0, |e| e[k]);
-        let start = model.dof_ancestor_start[k];
-        for (x, &i) in l[start..].iter_mut().zip(model.ancestors(k)) {
-            *x = m[k * nv + i];
-        }
     }
+    l.copy_from_slice(m_tree);
 }
 
 /// In-place `Lᵀ D L` factorisation of the tree-sparse matrix held as `diag` and compact rows
@@ -344,6 +362,7 @@ mod tests {
             extra[dof] += sigma;
             let mut fresh = Data::new(&model);
             fresh.qm.copy_from_slice(&data.qm);
+            fresh.qm_tree.copy_from_slice(&data.qm_tree);
             assert!(factor_mass_matrix_plus_diagonal(&model, &mut fresh, &extra));
             for k in 0..model.nv {
                 let (a, b) = (data.qld_diag[k], fresh.qld_diag[k]);

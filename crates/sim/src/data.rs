@@ -54,6 +54,10 @@ pub struct Data {
     /// Joint-space mass matrix (row-major nv×nv; armature included). Only entries of dof pairs
     /// in an ancestor relation are non-zero.
     pub qm: Vec<f64>,
+    /// The off-diagonal entries of `qm` on the tree's pattern in the ancestor-compact layout of
+    /// `qld` (row k: `M_ki` for the ancestors i of k, nearest first), which the factorisation
+    /// starts from.
+    pub qm_tree: Vec<f64>,
     /// `L` (strictly lower part, tree-sparse, in the ancestor-compact layout of
     /// [`crate::crba::factor_entry`]) and `D` of `M = Lᵀ D L`.
     pub qld: Vec<f64>,
@@ -152,6 +156,7 @@ impl Data {
             cvel: vec![SpatialVec::ZERO; nv],
             cdof_dot: vec![SpatialVec::ZERO; nv],
             qm: vec![0.0; nv * nv],
+            qm_tree: vec![0.0; model.dof_ancestors.len()],
             qld: vec![0.0; model.dof_ancestors.len()],
             qld_diag: vec![0.0; nv],
             qfrc_bias: vec![0.0; nv],
