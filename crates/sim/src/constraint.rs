@@ -472,6 +472,16 @@ fn contact_rows(model: &Model, cdof: &[SpatialVec], c: &Contact, dirs: &[DVec3],
     if let [n, t1, t2] = *dirs {
         let (r0, rest) = rows.split_at_mut(nv);
         let (r1, r2) = rest.split_at_mut(nv);
+        if n == DVec3::Z && t1 == DVec3::Y && t2 == DVec3::NEG_X {
+            // A level floor's frame: the three products are components of the point velocity.
+            for i in chain {
+                let vp = cdof[i].velocity_at(c.pos) * sign;
+                r0[i] = vp.z;
+                r1[i] = vp.y;
+                r2[i] = -vp.x;
+            }
+            return;
+        }
         for i in chain {
             let vp = cdof[i].velocity_at(c.pos) * sign;
             r0[i] = n.dot(vp);
