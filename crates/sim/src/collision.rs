@@ -406,6 +406,16 @@ fn segment_box(
     if 0.5 * (d0 + d1 - (l1 - l0).length()) - r >= margin {
         return;
     }
+    // The signed distance is convex along the segment, so if it rises into the segment from
+    // an end point outside the box (gradient: the unit vector from the box to the point), that
+    // end is the closest point and no interior contact exists.
+    let rises_from = |l: DVec3, into: DVec3| {
+        let away = l - l.clamp(-bx.size, bx.size);
+        away != DVec3::ZERO && away.dot(into) >= 0.0
+    };
+    if rises_from(l0, l1 - l0) || rises_from(l1, l0 - l1) {
+        return;
+    }
     let (mut lo, mut hi) = (0.0f64, 1.0f64);
     let g = 0.5 * (5f64.sqrt() - 1.0);
     let mut x1 = hi - g * (hi - lo);
@@ -676,5 +686,37 @@ mod tests {
                 assert!(c.is_empty(), "gap {gap}: {c:?}");
             }
         }
+    }
+
+    /// A capsule pointing away from a box: the distance rises from the near end along the
+    /// whole axis, so the end point is the only contact (no interior search), at the distance
+    /// a dense sampling finds.
+    #[test]
+    fn capsule_pointing_away_touches_with_its_end() {
+        let bx = Shape {
+            kind: GeomKind::Box,
+            pos: DVec3::ZERO,
+            mat: DMat3::from_rotation_z(0.3),
+            size: DVec3::new(0.2, 0.1, 0.15),
+        };
+        let r = 0.03;
+        let near = bx.mat * DVec3::new(0.2 + r + 0.001, 0.02, 0.01);
+        let axis = (bx.mat * DVec3::new(1.0, 0.3, 0.2)).normalize();
+        let half = 0.2;
+        let cap = Shape {
+            kind: GeomKind::Capsule,
+            pos: near + axis * half,
+            mat: DMat3::from_quat(glam::DQuat::from_rotation_arc(DVec3::Z, axis)),
+            size: DVec3::new(r, half, 0.0),
+        };
+        let (p0, p1) = segment(&cap);
+        let sampled = (0..=100_000)
+            .map(|k| point_box(p0.lerp(p1, k as f64 / 100_000.0), &bx).0 - r)
+            .fold(f64::INFINITY, f64::min);
+        let c = collect(&cap, &bx);
+        assert!(c.iter().all(|k| k.3 != 2), "{c:?}");
+        let closest = c.iter().map(|k| k.2).fold(f64::INFINITY, f64::min);
+        assert!((closest - sampled).abs() < 1e-12, "{c:?} vs {sampled}");
+        assert!((closest - 0.001).abs() < 1e-12, "{c:?}");
     }
 }
