@@ -754,8 +754,10 @@ fn friction_block(a: [f64; 4], inv_a: [f64; 4], v: [f64; 2], old: [f64; 2], r: f
     }
 }
 
-/// PGS sweeps on `efc.lambda`/`efc.dual`; returns the sweeps used. With `recovery`, only the
-/// normal and limit rows take part, from rest, with the penetration targets in `target`.
+/// PGS sweeps on `efc.lambda`/`efc.dual`, with a momentum step between them when
+/// `SolverSettings::momentum` is on ([`accelerate`]); returns the sweeps used. With
+/// `recovery`, only the normal and limit rows take part, from rest, with the penetration
+/// targets in `target`, and without momentum.
 fn pgs(model: &Model, efc: &mut ConstraintRows, recovery: bool) -> usize {
     let settings = &model.opt.solver;
     let max_sweeps = if recovery {
