@@ -606,20 +606,41 @@ fn apply_impulse(efc: &mut ConstraintRows, runs: (usize, usize), r: usize, delta
 }
 
 /// The three row velocities of a frictional contact block starting at row `r0`, in one pass.
+/// Each row's dot alternates between two partial sums (even and odd entries of each run), which
+/// halves the chain of dependent additions; the order is fixed, so the result is deterministic.
 #[inline]
 fn contact_velocities(efc: &ConstraintRows, runs: (usize, usize), r0: usize) -> [f64; 3] {
     let [y0, y1, y2] = contact_block_rows(&efc.rows, efc.nv, r0);
-    let mut acc = [0.0f64; 3];
+    let mut even = [0.0f64; 3];
+    let mut odd = [0.0f64; 3];
     for &(lo, hi) in &efc.runs[runs.0..runs.1] {
-        let w = &efc.dual[lo..hi];
-        for (((a, b), c), wk) in y0[lo..hi].iter().zip(&y1[lo..hi]).zip(&y2[lo..hi]).zip(w) {
-            acc[0] += a * wk;
-            acc[1] += b * wk;
-            acc[2] += c * wk;
+        let (a, b, c, w) = (&y0[lo..hi], &y1[lo..hi], &y2[lo..hi], &efc.dual[lo..hi]);
+        let pairs = a
+            .chunks_exact(2)
+            .zip(b.chunks_exact(2))
+            .zip(c.chunks_exact(2))
+            .zip(w.chunks_exact(2));
+        for (((a, b), c), w) in pairs {
+            even[0] += a[0] * w[0];
+            even[1] += b[0] * w[0];
+            even[2] += c[0] * w[0];
+            odd[0] += a[1] * w[1];
+            odd[1] += b[1] * w[1];
+            odd[2] += c[1] * w[1];
+        }
+        if (hi - lo) % 2 == 1 {
+            let k = hi - lo - 1;
+            even[0] += a[k] * w[k];
+            even[1] += b[k] * w[k];
+            even[2] += c[k] * w[k];
         }
     }
     let f = &efc.free_row_velocity;
-    [f[r0] + acc[0], f[r0 + 1] + acc[1], f[r0 + 2] + acc[2]]
+    [
+        f[r0] + (even[0] + odd[0]),
+        f[r0 + 1] + (even[1] + odd[1]),
+        f[r0 + 2] + (even[2] + odd[2]),
+    ]
 }
 
 /// The first of [`contact_velocities`] alone (summed in the same order, so the same value).
@@ -627,13 +648,19 @@ fn contact_velocities(efc: &ConstraintRows, runs: (usize, usize), r0: usize) -> 
 fn contact_normal_velocity(efc: &ConstraintRows, runs: (usize, usize), r0: usize) -> f64 {
     let nv = efc.nv;
     let y0 = &efc.rows[r0 * nv..(r0 + 1) * nv];
-    let mut acc = 0.0f64;
+    let (mut even, mut odd) = (0.0f64, 0.0f64);
     for &(lo, hi) in &efc.runs[runs.0..runs.1] {
-        for (a, wk) in y0[lo..hi].iter().zip(&efc.dual[lo..hi]) {
-            acc += a * wk;
+        let (a, w) = (&y0[lo..hi], &efc.dual[lo..hi]);
+        for (a, w) in a.chunks_exact(2).zip(w.chunks_exact(2)) {
+            even += a[0] * w[0];
+            odd += a[1] * w[1];
+        }
+        if (hi - lo) % 2 == 1 {
+            let k = hi - lo - 1;
+            even += a[k] * w[k];
         }
     }
-    efc.free_row_velocity[r0] + acc
+    efc.free_row_velocity[r0] + (even + odd)
 }
 
 /// `w += D⁻¹ (Y_0 δ_0 + Y_1 δ_1 + Y_2 δ_2)` for the contact block starting at row `r0`.
