@@ -120,8 +120,7 @@ pub struct ConstraintRows {
     pub runs: Vec<(usize, usize)>,
     /// `w = D⁻¹ Σ_r Y_r λ_r` (nv), so that `q̇⁺ = v* + L⁻¹ w`.
     pub dual: Vec<f64>,
-    /// `D` of the factored `M̃` and its inverse (nv).
-    pub diag: Vec<f64>,
+    /// `D⁻¹` of the factored `M̃` (nv).
     pub inv_diag: Vec<f64>,
     /// Warm-start memory: keys and impulses of the previous step's blocks.
     pub prev_keys: Vec<u64>,
@@ -172,7 +171,6 @@ impl ConstraintRows {
             dofs: Vec::with_capacity(max_blocks * nv + nv),
             runs: Vec::with_capacity(max_blocks * nv),
             dual: vec![0.0; nv],
-            diag: vec![0.0; nv],
             inv_diag: vec![0.0; nv],
             prev_keys: Vec::with_capacity(max_blocks),
             prev_lambda: Vec::with_capacity(max_blocks),
@@ -249,9 +247,8 @@ impl ConstraintRows {
             }
             return single;
         };
-        // Both chains are descending (a dof, then its ancestors): merge them.
-        let chain = |d: usize| std::iter::once(d).chain(model.ancestors(d).iter().copied());
-        let (mut a, mut b) = (chain(da).peekable(), chain(db).peekable());
+        // Both chains are descending: merge them.
+        let (mut a, mut b) = (model.chain(da).peekable(), model.chain(db).peekable());
         loop {
             let next = match (a.peek().copied(), b.peek().copied()) {
                 (Some(x), Some(y)) if x == y => {
@@ -291,7 +288,9 @@ pub fn tangent_frame(n: DVec3) -> (DVec3, DVec3) {
 /// Builds the rows (contacts, limits and friction loss; none when `contacts_and_limits` is
 /// false), solves for the impulses and leaves `q̇⁺` in `data.efc.velocity`, which must
 /// hold `v*` on entry, and the recovery pseudo-velocity in `data.efc.pseudo_velocity`.
-/// `M̃` must be factored in `data.qld`/`data.qld_diag`.
+/// `M̃` must be factored in `data.qld`/`data.qld_diag`, and `data.cvel_next` must hold the
+/// link velocities at `v*` ([`crate::collision::detect_contacts`] leaves them there; the
+/// contact rows take their velocities at `v*` from them).
 pub fn solve_constraints(model: &Model, data: &mut Data, h: f64, contacts_and_limits: bool) {
     build_rows(model, data, h, contacts_and_limits);
     let efc = &mut data.efc;
@@ -304,7 +303,6 @@ pub fn solve_constraints(model: &Model, data: &mut Data, h: f64, contacts_and_li
     }
     let nv = efc.nv;
     for k in 0..nv {
-        efc.diag[k] = data.qld_diag[k];
         efc.inv_diag[k] = 1.0 / data.qld_diag[k];
     }
     // J → Y = L⁻ᵀ Jᵀ along each block's chain (the row velocities at v* are in place).
@@ -315,7 +313,7 @@ pub fn solve_constraints(model: &Model, data: &mut Data, h: f64, contacts_and_li
     }
     prepare_blocks(efc);
     warm_start(efc, &data.qld_diag);
-    efc.iterations_used = pgs(model, efc, false);
+    efc.iterations_used = pgs(model, efc, &data.qld_diag, false);
     // q̇⁺ = v* + L⁻¹ w (pseudo_velocity as scratch; recovery overwrites it).
     efc.pseudo_velocity.copy_from_slice(&efc.dual);
     crba::solve_l_in_place(model, &data.qld, &mut efc.pseudo_velocity);
@@ -330,7 +328,7 @@ pub fn solve_constraints(model: &Model, data: &mut Data, h: f64, contacts_and_li
         efc.prev_keys.push(b.key);
         efc.prev_lambda.push(l);
     }
-    recover_penetration(model, efc, &data.qld, h);
+    recover_penetration(model, efc, &data.qld, &data.qld_diag, h);
 }
 
 fn build_rows(model: &Model, data: &mut Data, h: f64, contacts_and_limits: bool) {
@@ -468,7 +466,7 @@ fn contact_rows(model: &Model, cdof: &[SpatialVec], c: &Contact, dirs: &[DVec3],
         (None, Some(d)) => (d, -1.0),
         (None, None) => return,
     };
-    let chain = std::iter::once(d).chain(model.ancestors(d).iter().copied());
+    let chain = model.chain(d);
     if let [n, t1, t2] = *dirs {
         let (r0, rest) = rows.split_at_mut(nv);
         let (r1, r2) = rest.split_at_mut(nv);
@@ -784,8 +782,8 @@ fn friction_block(a: [f64; 4], inv_a: [f64; 4], v: [f64; 2], old: [f64; 2], r: f
 /// PGS sweeps on `efc.lambda`/`efc.dual`, with a momentum step between them when
 /// `SolverSettings::momentum` is on ([`accelerate`]); returns the sweeps used. With
 /// `recovery`, only the normal and limit rows take part, from rest, with the penetration
-/// targets in `target`, and without momentum.
-fn pgs(model: &Model, efc: &mut ConstraintRows, recovery: bool) -> usize {
+/// targets in `target`, and without momentum. `d`: `D` of the factored `M̃`.
+fn pgs(model: &Model, efc: &mut ConstraintRows, d: &[f64], recovery: bool) -> usize {
     let settings = &model.opt.solver;
     let max_sweeps = if recovery {
         settings.recovery_iterations
@@ -803,7 +801,9 @@ fn pgs(model: &Model, efc: &mut ConstraintRows, recovery: bool) -> usize {
     let mut direction = SearchDirection::default();
     for sweep in 0..max_sweeps {
         used += 1;
-        if momentum {
+        // A momentum step follows every sweep but the last.
+        let accelerating = momentum && sweep + 1 < max_sweeps;
+        if accelerating {
             let m = efc.nrows;
             efc.lambda_before[..m].copy_from_slice(&efc.lambda[..m]);
             efc.dual_before.copy_from_slice(&efc.dual);
@@ -893,8 +893,8 @@ fn pgs(model: &Model, efc: &mut ConstraintRows, recovery: bool) -> usize {
                 break;
             }
         }
-        if momentum && sweep + 1 < max_sweeps {
-            accelerate(efc, &mut direction);
+        if accelerating {
+            accelerate(efc, d, &mut direction);
         }
     }
     efc.blocks = blocks;
@@ -916,7 +916,7 @@ struct SearchDirection {
 /// solve's objective `f(λ) = λᵀ(J v* − b) + ½ wᵀ D w` (see [`warm_start`]); otherwise, and
 /// when `β > 1`, the direction restarts from `g`. The move may leave the admissible set; the
 /// next sweep projects back, and a solve always ends on a sweep.
-fn accelerate(efc: &mut ConstraintRows, state: &mut SearchDirection) {
+fn accelerate(efc: &mut ConstraintRows, d: &[f64], state: &mut SearchDirection) {
     let m = efc.nrows;
     let change2: f64 = efc.lambda[..m]
         .iter()
@@ -936,35 +936,33 @@ fn accelerate(efc: &mut ConstraintRows, state: &mut SearchDirection) {
             .map(|r| efc.lambda_dir[r] * (efc.free_row_velocity[r] - efc.target[r]))
             .sum();
         let (mut cross, mut square) = (0.0, 0.0);
-        for ((w, wp), d) in efc.dual.iter().zip(&efc.dual_dir).zip(&efc.diag) {
-            cross += w * wp * d;
-            square += wp * wp * d;
+        for ((w, wp), dk) in efc.dual.iter().zip(&efc.dual_dir).zip(d) {
+            cross += w * wp * dk;
+            square += wp * wp * dk;
         }
         step = beta * (linear + cross) + 0.5 * beta * beta * square < 0.0;
     }
     if step {
         for k in 0..m {
             efc.lambda[k] += beta * efc.lambda_dir[k];
-            efc.lambda_dir[k] = efc.lambda[k] - efc.lambda_before[k];
         }
         for k in 0..efc.nv {
             efc.dual[k] += beta * efc.dual_dir[k];
-            efc.dual_dir[k] = efc.dual[k] - efc.dual_before[k];
         }
-    } else {
-        for k in 0..m {
-            efc.lambda_dir[k] = efc.lambda[k] - efc.lambda_before[k];
-        }
-        for k in 0..efc.nv {
-            efc.dual_dir[k] = efc.dual[k] - efc.dual_before[k];
-        }
+    }
+    // The next direction: the whole move since the sweep began.
+    for k in 0..m {
+        efc.lambda_dir[k] = efc.lambda[k] - efc.lambda_before[k];
+    }
+    for k in 0..efc.nv {
+        efc.dual_dir[k] = efc.dual[k] - efc.dual_before[k];
     }
 }
 
 /// Position-level recovery of penetrations deeper than `slop` (see the module docs). Reuses
 /// the rows `Y` and Delassus diagonals of the velocity solve; `w = M̃⁻¹ Jᵀ μ` goes to
 /// `pseudo_velocity` (`l`: the factor L of M̃).
-fn recover_penetration(model: &Model, efc: &mut ConstraintRows, l: &[f64], h: f64) {
+fn recover_penetration(model: &Model, efc: &mut ConstraintRows, l: &[f64], d: &[f64], h: f64) {
     let s = &model.opt.solver;
     let mut any = false;
     for bi in 0..efc.blocks.len() {
@@ -988,7 +986,7 @@ fn recover_penetration(model: &Model, efc: &mut ConstraintRows, l: &[f64], h: f6
     for b in &efc.blocks {
         efc.lambda[b.start] = 0.0;
     }
-    pgs(model, efc, true);
+    pgs(model, efc, d, true);
     efc.pseudo_velocity.copy_from_slice(&efc.dual);
     crba::solve_l_in_place(model, l, &mut efc.pseudo_velocity);
     efc.has_pseudo_velocity = true;

@@ -49,9 +49,7 @@ pub fn forward_kinematics(model: &Model, data: &mut Data) {
                 JointKind::Ball => {
                     let anchor = offset_point(pos, rot, joint.pos);
                     rot *= quat_from_q(&data.q, qa);
-                    if joint.pos != DVec3::ZERO {
-                        pos = anchor - rot * joint.pos;
-                    }
+                    pos = offset_point(anchor, rot, -joint.pos);
                     data.xanchor[j] = anchor;
                     data.xaxis[j] = rot * DVec3::Z;
                     let m = DMat3::from_quat(rot);
@@ -64,10 +62,7 @@ pub fn forward_kinematics(model: &Model, data: &mut Data) {
                     let axis = rot * joint.axis;
                     let angle = data.q[qa] - model.qpos0[qa];
                     rot *= DQuat::from_axis_angle(joint.axis, angle);
-                    // A joint at the body origin leaves the origin in place.
-                    if joint.pos != DVec3::ZERO {
-                        pos = anchor - rot * joint.pos;
-                    }
+                    pos = offset_point(anchor, rot, -joint.pos);
                     data.xanchor[j] = anchor;
                     data.xaxis[j] = axis;
                     data.cdof[da] = SpatialVec::rotation_about(axis, anchor);

@@ -408,11 +408,15 @@ impl Model {
         for k in 0..self.nv {
             self.dof_chain_run_start.push(self.dof_chain_runs.len());
             chain.clear();
-            chain.push(k);
-            chain.extend_from_slice(self.ancestors(k));
+            chain.extend(self.chain(k));
             push_runs(&chain, &mut self.dof_chain_runs);
         }
         self.dof_chain_run_start.push(self.dof_chain_runs.len());
+    }
+
+    /// Dof `k` and its ancestors, descending: the dofs that move `k`'s body, leaf to root.
+    pub fn chain(&self, k: usize) -> impl Iterator<Item = usize> + '_ {
+        std::iter::once(k).chain(self.ancestors(k).iter().copied())
     }
 
     /// Dof `k` and its ancestors as runs `[lo, hi)` of consecutive dofs, highest first.

@@ -138,14 +138,14 @@ fn run(args: Args) -> Result<String, String> {
     if let Some(w) = args.relaxation {
         model.opt.solver.relaxation = w;
     }
+    if let Some(n) = args.relaxation_after {
+        model.opt.solver.relaxation_after = n;
+    }
     if let Some(n) = args.stall_sweeps {
         model.opt.solver.stall_sweeps = n;
     }
     if let Some(on) = args.momentum {
         model.opt.solver.momentum = on;
-    }
-    if let Some(n) = args.relaxation_after {
-        model.opt.solver.relaxation_after = n;
     }
     let model = Arc::new(model);
     let pool = rayon::ThreadPoolBuilder::new()
