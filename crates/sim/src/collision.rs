@@ -53,7 +53,7 @@ pub fn detect_contacts(model: &Model, data: &mut Data) {
     for (g, geom) in model.geoms.iter().enumerate() {
         let b = geom.body;
         data.geom_xpos[g] = data.xpos[b] + data.xmat[b] * geom.pos;
-        data.geom_xmat[g] = data.xmat[b] * DMat3::from_quat(geom.quat);
+        data.geom_xmat[g] = data.xmat[b] * model.geom_local_mat[g];
         data.geom_speed[g] = geom_speed_bound(model, data, g);
     }
     data.contacts.clear();

@@ -57,12 +57,13 @@
 //! one `L⁻¹` pass at the end.
 
 use crate::collision::Contact;
+use crate::crba;
 use crate::data::Data;
 use crate::jacobian::for_each_chain_dof;
 use crate::model::{push_runs, JointKind, Model};
 use crate::spatial::SpatialVec;
-use crate::{crba, vecops};
 use glam::DVec3;
+use wide::f64x4;
 
 /// What a block of rows constrains.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -105,10 +106,13 @@ pub struct ConstraintRows {
     pub nv: usize,
     pub max_rows: usize,
     pub nrows: usize,
-    /// Row-major rows (max_rows × nv): `J` while the rows are built, replaced in place by
-    /// `Y = L⁻ᵀ Jᵀ` (see the module docs) when the solve starts. Only the entries of the
-    /// block's dofs are set and read (`J` and `Y` vanish off them); the others hold stale values.
-    pub rows: Vec<f64>,
+    /// The rows of each block side by side (nv entries per block, block after block): entry i
+    /// of block b is `[row_0[i], row_1[i], row_2[i], 0]`, the lanes past the block's `dim`
+    /// zero, so that one four-lane operation serves a contact's three rows. `J` while the rows
+    /// are built, replaced in place by `Y = L⁻ᵀ Jᵀ` (see the module docs) when the solve
+    /// starts. Only the entries of the block's dofs are set and read (`J` and `Y` vanish off
+    /// them); the others hold stale values.
+    pub rows: Vec<f64x4>,
     /// Per row, its velocity at `v*`: `J_r v*`.
     pub free_row_velocity: Vec<f64>,
     /// Lower bound `b` on the row velocity (unilateral rows) or 0.
@@ -162,7 +166,7 @@ impl ConstraintRows {
             nv,
             max_rows,
             nrows: 0,
-            rows: vec![0.0; max_rows * nv],
+            rows: vec![f64x4::ZERO; max_blocks * nv],
             free_row_velocity: vec![0.0; max_rows],
             target: vec![0.0; max_rows],
             lambda: vec![0.0; max_rows],
@@ -189,7 +193,7 @@ impl ConstraintRows {
     /// Appends a block of `dim` rows acting on the dofs pushed to `self.dofs` since
     /// `dofs_start` (exactly the chain of dof `chain` when that is given, whose runs the model
     /// holds), zeroed on those dofs when `zeroed` (a caller that assigns every entry passes
-    /// false); returns its first row.
+    /// false); returns its index and its first row.
     #[allow(clippy::too_many_arguments)]
     fn push_block(
         &mut self,
@@ -200,7 +204,7 @@ impl ConstraintRows {
         dofs_start: usize,
         chain: Option<usize>,
         zeroed: bool,
-    ) -> usize {
+    ) -> (usize, usize) {
         let start = self.nrows;
         let runs_start = self.runs.len();
         match chain {
@@ -222,16 +226,15 @@ impl ConstraintRows {
         });
         self.nrows += dim;
         let nv = self.nv;
-        for r in start..start + dim {
-            if zeroed {
-                let row = &mut self.rows[r * nv..(r + 1) * nv];
-                for &(lo, hi) in &self.runs[runs_start..] {
-                    row[lo..hi].fill(0.0);
-                }
+        let bi = self.blocks.len() - 1;
+        if zeroed {
+            let rows = &mut self.rows[bi * nv..(bi + 1) * nv];
+            for &(lo, hi) in &self.runs[runs_start..] {
+                rows[lo..hi].fill(f64x4::ZERO);
             }
-            self.target[r] = 0.0;
         }
-        start
+        self.target[start..start + dim].fill(0.0);
+        (bi, start)
     }
 
     /// Pushes the dofs that move `body` or `other` (descending, without repeats). Returns the
@@ -274,6 +277,11 @@ impl ConstraintRows {
 
 /// Tangent directions of a contact normal, deterministic.
 pub fn tangent_frame(n: DVec3) -> (DVec3, DVec3) {
+    if n == DVec3::Z {
+        // A level floor (most contacts): what the general case gives for it, without the
+        // normalisation.
+        return (DVec3::Y, DVec3::NEG_X);
+    }
     let a = if n.x.abs() < 0.57 {
         DVec3::X
     } else if n.y.abs() < 0.57 {
@@ -306,10 +314,10 @@ pub fn solve_constraints(model: &Model, data: &mut Data, h: f64, contacts_and_li
         efc.inv_diag[k] = 1.0 / data.qld_diag[k];
     }
     // J → Y = L⁻ᵀ Jᵀ along each block's chain (the row velocities at v* are in place).
-    for b in &efc.blocks {
+    for (bi, b) in efc.blocks.iter().enumerate() {
         let dofs = &efc.dofs[b.dofs.0..b.dofs.1];
-        let rows = &mut efc.rows[b.start * nv..(b.start + b.dim) * nv];
-        crba::solve_lt_on_chain_rows(model, &data.qld, rows, dofs);
+        let rows = &mut efc.rows[bi * nv..(bi + 1) * nv];
+        crba::solve_lt_on_chain_lanes(model, &data.qld, rows, dofs);
     }
     prepare_blocks(efc);
     warm_start(efc, &data.qld_diag);
@@ -350,7 +358,7 @@ fn build_rows(model: &Model, data: &mut Data, h: f64, contacts_and_limits: bool)
             let b1 = model.geoms[c.geom1].body;
             let b2 = model.geoms[c.geom2].body;
             let chain = efc.push_chains(model, b2, b1);
-            let start = efc.push_block(
+            let (bi, start) = efc.push_block(
                 model,
                 BlockKind::Contact {
                     friction,
@@ -381,7 +389,7 @@ fn build_rows(model: &Model, data: &mut Data, h: f64, contacts_and_limits: bool)
                 &data.cdof,
                 c,
                 &dirs[..dim],
-                &mut efc.rows[start * nv..(start + dim) * nv],
+                &mut efc.rows[bi * nv..(bi + 1) * nv],
             );
             efc.target[start] = (-c.dist / h).min(0.0);
         }
@@ -397,7 +405,7 @@ fn build_rows(model: &Model, data: &mut Data, h: f64, contacts_and_limits: bool)
                         let key = (1u64 << 62) | ((jid as u64) << 1) | side;
                         let dofs_start = efc.dofs.len();
                         efc.push_dof_chain(model, joint.dof_adr);
-                        let r = efc.push_block(
+                        let (bi, r) = efc.push_block(
                             model,
                             BlockKind::Limit { dist },
                             1,
@@ -406,7 +414,7 @@ fn build_rows(model: &Model, data: &mut Data, h: f64, contacts_and_limits: bool)
                             Some(joint.dof_adr),
                             true,
                         );
-                        efc.rows[r * nv + joint.dof_adr] = sign;
+                        efc.rows[bi * nv + joint.dof_adr] = f64x4::from([sign, 0.0, 0.0, 0.0]);
                         efc.free_row_velocity[r] = sign * efc.velocity[joint.dof_adr];
                         efc.target[r] = (-dist / h).min(0.0);
                     }
@@ -420,7 +428,7 @@ fn build_rows(model: &Model, data: &mut Data, h: f64, contacts_and_limits: bool)
                     let key = (2u64 << 62) | ((joint.dof_adr + k) as u64);
                     let dofs_start = efc.dofs.len();
                     efc.push_dof_chain(model, joint.dof_adr + k);
-                    let r = efc.push_block(
+                    let (bi, r) = efc.push_block(
                         model,
                         BlockKind::FrictionLoss {
                             bound: joint.frictionloss * h,
@@ -431,7 +439,7 @@ fn build_rows(model: &Model, data: &mut Data, h: f64, contacts_and_limits: bool)
                         Some(joint.dof_adr + k),
                         true,
                     );
-                    efc.rows[r * nv + joint.dof_adr + k] = 1.0;
+                    efc.rows[bi * nv + joint.dof_adr + k] = f64x4::from([1.0, 0.0, 0.0, 0.0]);
                     efc.free_row_velocity[r] = efc.velocity[joint.dof_adr + k];
                 }
             }
@@ -439,23 +447,32 @@ fn build_rows(model: &Model, data: &mut Data, h: f64, contacts_and_limits: bool)
     }
 }
 
-/// `row_k = dir_kᵀ (J_p,2(p) − J_p,1(p))` for each direction, rows back to back in `rows`:
-/// the relative velocity of geom2's body over geom1's at the contact point along `dir_k`
-/// (each dof's point velocity computed once for all directions). The rows must be zero on
-/// the block's dofs when both bodies move; with one moving body (a ground contact) every
-/// entry of its chain is assigned.
-fn contact_rows(model: &Model, cdof: &[SpatialVec], c: &Contact, dirs: &[DVec3], rows: &mut [f64]) {
-    let nv = model.nv;
+/// `row_k = dir_kᵀ (J_p,2(p) − J_p,1(p))` for each direction, side by side in `rows` (one
+/// block's entries, see [`ConstraintRows::rows`]): the relative velocity of geom2's body over
+/// geom1's at the contact point along `dir_k` (each dof's point velocity computed once for all
+/// directions). The rows must be zero on the block's dofs when both bodies move; with one
+/// moving body (a ground contact) every entry of its chain is assigned.
+fn contact_rows(
+    model: &Model,
+    cdof: &[SpatialVec],
+    c: &Contact,
+    dirs: &[DVec3],
+    rows: &mut [f64x4],
+) {
     let b1 = model.geoms[c.geom1].body;
     let b2 = model.geoms[c.geom2].body;
     let (d1, d2) = (model.bodies[b1].motion_dof, model.bodies[b2].motion_dof);
+    let along = |vp: DVec3| {
+        let mut lanes = [0.0; 4];
+        for (l, dir) in lanes.iter_mut().zip(dirs) {
+            *l = dir.dot(vp);
+        }
+        f64x4::from(lanes)
+    };
     if let (Some(_), Some(_)) = (d1, d2) {
         for (body, sign) in [(b2, 1.0), (b1, -1.0)] {
             for_each_chain_dof(model, body, |i| {
-                let vp = cdof[i].velocity_at(c.pos) * sign;
-                for (k, dir) in dirs.iter().enumerate() {
-                    rows[k * nv + i] += dir.dot(vp);
-                }
+                rows[i] += along(cdof[i].velocity_at(c.pos) * sign);
             });
         }
         return;
@@ -467,92 +484,50 @@ fn contact_rows(model: &Model, cdof: &[SpatialVec], c: &Contact, dirs: &[DVec3],
         (None, None) => return,
     };
     let chain = model.chain(d);
-    if let [n, t1, t2] = *dirs {
-        let (r0, rest) = rows.split_at_mut(nv);
-        let (r1, r2) = rest.split_at_mut(nv);
-        if n == DVec3::Z && t1 == DVec3::Y && t2 == DVec3::NEG_X {
-            // A level floor's frame: the three products are components of the point velocity.
-            for i in chain {
-                let vp = cdof[i].velocity_at(c.pos) * sign;
-                r0[i] = vp.z;
-                r1[i] = vp.y;
-                r2[i] = -vp.x;
-            }
-            return;
-        }
+    if dirs == [DVec3::Z, DVec3::Y, DVec3::NEG_X] {
+        // A level floor's frame: the three products are components of the point velocity.
         for i in chain {
             let vp = cdof[i].velocity_at(c.pos) * sign;
-            r0[i] = n.dot(vp);
-            r1[i] = t1.dot(vp);
-            r2[i] = t2.dot(vp);
+            rows[i] = f64x4::from([vp.z, vp.y, -vp.x, 0.0]);
         }
-    } else {
-        for i in chain {
-            let vp = cdof[i].velocity_at(c.pos) * sign;
-            for (k, dir) in dirs.iter().enumerate() {
-                rows[k * nv + i] = dir.dot(vp);
-            }
-        }
+        return;
+    }
+    for i in chain {
+        rows[i] = along(cdof[i].velocity_at(c.pos) * sign);
     }
 }
 
-/// `Y_rᵀ D⁻¹ Y_s` over the block's dof runs: an entry of the Delassus matrix `A = J M̃⁻¹ Jᵀ`.
-fn delassus(efc: &ConstraintRows, runs: (usize, usize), r: usize, s: usize) -> f64 {
-    let nv = efc.nv;
-    let (yr, ys) = (
-        &efc.rows[r * nv..(r + 1) * nv],
-        &efc.rows[s * nv..(s + 1) * nv],
-    );
-    efc.runs[runs.0..runs.1]
-        .iter()
-        .map(|&(lo, hi)| {
-            yr[lo..hi]
-                .iter()
-                .zip(&ys[lo..hi])
-                .zip(&efc.inv_diag[lo..hi])
-                .map(|((a, b), d)| a * b * d)
-                .sum::<f64>()
-        })
-        .sum()
-}
-
-/// The rows `Y_0, Y_1, Y_2` of the frictional contact block starting at row `r0`.
+/// Block `bi`'s entries in `rows` (see [`ConstraintRows::rows`]).
 #[inline]
-fn contact_block_rows(rows: &[f64], nv: usize, r0: usize) -> [&[f64]; 3] {
-    [0, 1, 2].map(|k| &rows[(r0 + k) * nv..(r0 + k + 1) * nv])
+fn block_rows(rows: &[f64x4], nv: usize, bi: usize) -> &[f64x4] {
+    &rows[bi * nv..(bi + 1) * nv]
 }
 
-/// The Delassus entries of a frictional contact block starting at row `r0`, in one pass:
-/// `[A_00, A_11, A_12, A_22, A_10, A_20]` (each summed as in [`delassus`]).
-fn contact_delassus(efc: &ConstraintRows, runs: (usize, usize), r0: usize) -> [f64; 6] {
-    let [y0, y1, y2] = contact_block_rows(&efc.rows, efc.nv, r0);
-    let mut total = [0.0f64; 6];
+/// The Delassus entries `A = J M̃⁻¹ Jᵀ = Yᵀ D⁻¹ Y` of block `bi`'s rows among themselves, over
+/// its dof runs in one pass: `([A_00, A_11, A_22, 0], [A_01, A_12, A_20, 0])` (entries of rows
+/// the block does not have are zero).
+fn block_delassus(efc: &ConstraintRows, runs: (usize, usize), bi: usize) -> ([f64; 4], [f64; 4]) {
+    let y = block_rows(&efc.rows, efc.nv, bi);
+    let (mut square, mut cross) = (f64x4::ZERO, f64x4::ZERO);
     for &(lo, hi) in &efc.runs[runs.0..runs.1] {
-        let mut run = [0.0f64; 6];
-        let rows = y0[lo..hi].iter().zip(&y1[lo..hi]).zip(&y2[lo..hi]);
-        for (((a, b), c), d) in rows.zip(&efc.inv_diag[lo..hi]) {
-            run[0] += a * a * d;
-            run[1] += b * b * d;
-            run[2] += b * c * d;
-            run[3] += c * c * d;
-            run[4] += b * a * d;
-            run[5] += c * a * d;
-        }
-        for (t, r) in total.iter_mut().zip(run) {
-            *t += r;
+        for (yi, di) in y[lo..hi].iter().zip(&efc.inv_diag[lo..hi]) {
+            let scaled = *yi * f64x4::splat(*di);
+            let [a, b, c, _] = yi.to_array();
+            square += scaled * *yi;
+            cross += scaled * f64x4::from([b, c, a, 0.0]);
         }
     }
-    total
+    (square.to_array(), cross.to_array())
 }
 
 /// Diagonal blocks of the Delassus matrix, and their inverses.
 fn prepare_blocks(efc: &mut ConstraintRows) {
     for bi in 0..efc.blocks.len() {
         let mut b = efc.blocks[bi];
+        let ([a00, a11, a22, _], [a01, a12, a20, _]) = block_delassus(efc, b.runs, bi);
+        b.a00 = a00;
         if b.dim == 3 {
-            let [a00, a11, a12, a22, a10, a20] = contact_delassus(efc, b.runs, b.start);
-            b.a00 = a00;
-            b.atn = [a10, a20];
+            b.atn = [a01, a20];
             let eps = 1e-12 * (a11 + a22).max(1e-12);
             let (a11, a22) = (a11 + eps, a22 + eps);
             let det = a11 * a22 - a12 * a12;
@@ -562,117 +537,65 @@ fn prepare_blocks(efc: &mut ConstraintRows) {
             } else {
                 [0.0; 4]
             };
-        } else {
-            b.a00 = delassus(efc, b.runs, b.start, b.start);
         }
         b.inv_a00 = if b.a00 > 1e-14 { 1.0 / b.a00 } else { 0.0 };
         efc.blocks[bi] = b;
     }
 }
 
-/// `J_r q̇ = J_r v* + Y_rᵀ w` of row `r` (without the `J_r v*` term in recovery, which starts
-/// from rest).
+/// `Y_rᵀ w` of block `bi`'s rows (lanes past its `dim` are zero), over its dof runs in one
+/// pass. Each lane alternates between two partial sums (even and odd entries of each run),
+/// which halves the chain of dependent additions; the order is fixed, so the result is
+/// deterministic.
 #[inline]
-fn row_velocity(efc: &ConstraintRows, runs: (usize, usize), r: usize, recovery: bool) -> f64 {
-    let nv = efc.nv;
-    let y = &efc.rows[r * nv..(r + 1) * nv];
-    let base = if recovery {
-        0.0
-    } else {
-        efc.free_row_velocity[r]
-    };
-    base + efc.runs[runs.0..runs.1]
-        .iter()
-        .map(|&(lo, hi)| vecops::dot(&y[lo..hi], &efc.dual[lo..hi]))
-        .sum::<f64>()
+fn block_dual_products(efc: &ConstraintRows, runs: (usize, usize), bi: usize) -> [f64; 4] {
+    let y = block_rows(&efc.rows, efc.nv, bi);
+    let (mut even, mut odd) = (f64x4::ZERO, f64x4::ZERO);
+    for &(lo, hi) in &efc.runs[runs.0..runs.1] {
+        let (y, w) = (&y[lo..hi], &efc.dual[lo..hi]);
+        for (y, w) in y.chunks_exact(2).zip(w.chunks_exact(2)) {
+            even += y[0] * f64x4::splat(w[0]);
+            odd += y[1] * f64x4::splat(w[1]);
+        }
+        if (hi - lo) % 2 == 1 {
+            let k = hi - lo - 1;
+            even += y[k] * f64x4::splat(w[k]);
+        }
+    }
+    (even + odd).to_array()
 }
 
-/// `w += D⁻¹ Y_r δ`: the effect of an impulse change `δ` on row `r`.
+/// The velocities `J_r q̇ = J_r v* + Y_rᵀ w` of block `bi`'s rows, starting at row `r0`
+/// (without the `J_r v*` term in recovery, which starts from rest); lanes past the block's
+/// `dim` are meaningless.
 #[inline]
-fn apply_impulse(efc: &mut ConstraintRows, runs: (usize, usize), r: usize, delta: f64) {
+fn block_velocities(efc: &ConstraintRows, b: &Block, bi: usize, recovery: bool) -> [f64; 3] {
+    let [p0, p1, p2, _] = block_dual_products(efc, b.runs, bi);
+    if recovery {
+        return [p0, p1, p2];
+    }
+    let f = &efc.free_row_velocity[b.start..];
+    match b.dim {
+        3 => [f[0] + p0, f[1] + p1, f[2] + p2],
+        _ => [f[0] + p0, 0.0, 0.0],
+    }
+}
+
+/// `w += D⁻¹ Σ_k Y_k δ_k`: the effect of impulse changes `δ` on block `bi`'s rows (entries of
+/// `δ` past the block's `dim` must be zero).
+#[inline]
+fn apply_block_impulse(efc: &mut ConstraintRows, runs: (usize, usize), bi: usize, d: [f64; 3]) {
     let nv = efc.nv;
-    let y = &efc.rows[r * nv..(r + 1) * nv];
+    let y = &efc.rows[bi * nv..(bi + 1) * nv];
+    let delta = f64x4::from([d[0], d[1], d[2], 0.0]);
     for &(lo, hi) in &efc.runs[runs.0..runs.1] {
-        for ((w, yk), dk) in efc.dual[lo..hi]
+        for ((w, dk), yk) in efc.dual[lo..hi]
             .iter_mut()
+            .zip(&efc.inv_diag[lo..hi])
             .zip(&y[lo..hi])
-            .zip(&efc.inv_diag[lo..hi])
         {
-            *w += delta * yk * dk;
-        }
-    }
-}
-
-/// The three row velocities of a frictional contact block starting at row `r0`, in one pass.
-/// Each row's dot alternates between two partial sums (even and odd entries of each run), which
-/// halves the chain of dependent additions; the order is fixed, so the result is deterministic.
-#[inline]
-fn contact_velocities(efc: &ConstraintRows, runs: (usize, usize), r0: usize) -> [f64; 3] {
-    let [y0, y1, y2] = contact_block_rows(&efc.rows, efc.nv, r0);
-    let mut even = [0.0f64; 3];
-    let mut odd = [0.0f64; 3];
-    for &(lo, hi) in &efc.runs[runs.0..runs.1] {
-        let (a, b, c, w) = (&y0[lo..hi], &y1[lo..hi], &y2[lo..hi], &efc.dual[lo..hi]);
-        let pairs = a
-            .chunks_exact(2)
-            .zip(b.chunks_exact(2))
-            .zip(c.chunks_exact(2))
-            .zip(w.chunks_exact(2));
-        for (((a, b), c), w) in pairs {
-            even[0] += a[0] * w[0];
-            even[1] += b[0] * w[0];
-            even[2] += c[0] * w[0];
-            odd[0] += a[1] * w[1];
-            odd[1] += b[1] * w[1];
-            odd[2] += c[1] * w[1];
-        }
-        if (hi - lo) % 2 == 1 {
-            let k = hi - lo - 1;
-            even[0] += a[k] * w[k];
-            even[1] += b[k] * w[k];
-            even[2] += c[k] * w[k];
-        }
-    }
-    let f = &efc.free_row_velocity;
-    [
-        f[r0] + (even[0] + odd[0]),
-        f[r0 + 1] + (even[1] + odd[1]),
-        f[r0 + 2] + (even[2] + odd[2]),
-    ]
-}
-
-/// The first of [`contact_velocities`] alone (summed in the same order, so the same value).
-#[inline]
-fn contact_normal_velocity(efc: &ConstraintRows, runs: (usize, usize), r0: usize) -> f64 {
-    let nv = efc.nv;
-    let y0 = &efc.rows[r0 * nv..(r0 + 1) * nv];
-    let (mut even, mut odd) = (0.0f64, 0.0f64);
-    for &(lo, hi) in &efc.runs[runs.0..runs.1] {
-        let (a, w) = (&y0[lo..hi], &efc.dual[lo..hi]);
-        for (a, w) in a.chunks_exact(2).zip(w.chunks_exact(2)) {
-            even += a[0] * w[0];
-            odd += a[1] * w[1];
-        }
-        if (hi - lo) % 2 == 1 {
-            let k = hi - lo - 1;
-            even += a[k] * w[k];
-        }
-    }
-    efc.free_row_velocity[r0] + (even + odd)
-}
-
-/// `w += D⁻¹ (Y_0 δ_0 + Y_1 δ_1 + Y_2 δ_2)` for the contact block starting at row `r0`.
-#[inline]
-fn apply_contact_impulse(efc: &mut ConstraintRows, runs: (usize, usize), r0: usize, d: [f64; 3]) {
-    let [y0, y1, y2] = contact_block_rows(&efc.rows, efc.nv, r0);
-    for &(lo, hi) in &efc.runs[runs.0..runs.1] {
-        let rows = y0[lo..hi].iter().zip(&y1[lo..hi]).zip(&y2[lo..hi]);
-        for ((w, dk), ((a, b), c)) in efc.dual[lo..hi]
-            .iter_mut()
-            .zip(&efc.inv_diag[lo..hi])
-            .zip(rows)
-        {
-            *w += dk * (a * d[0] + b * d[1] + c * d[2]);
+            let [p0, p1, p2, _] = (*yk * delta).to_array();
+            *w += dk * ((p0 + p1) + p2);
         }
     }
 }
@@ -695,11 +618,8 @@ fn warm_start(efc: &mut ConstraintRows, d: &[f64]) {
                 efc.lambda[r] = value;
                 linear += value * (efc.free_row_velocity[r] - efc.target[r]);
             }
-            if b.dim == 3 {
-                apply_contact_impulse(efc, b.runs, b.start, prev);
-            } else {
-                apply_impulse(efc, b.runs, b.start, prev[0]);
-            }
+            // prev_lambda is zero past the block's dim.
+            apply_block_impulse(efc, b.runs, bi, prev);
             any = true;
         }
     }
@@ -756,24 +676,26 @@ fn friction_block(a: [f64; 4], inv_a: [f64; 4], v: [f64; 2], old: [f64; 2], r: f
     // Coordinates of w in the eigenbasis (q₁ = (c, s), q₂ = (−s, c)).
     let w1 = c * w[0] + sn * w[1];
     let w2 = -sn * w[0] + c * w[1];
+    // Newton on φ(s) = 1/‖u‖ − 1 with u_k = w̃_k / (r a_k + s): φ' = Σ u_k² / (r a_k + s) / ‖u‖³,
+    // so the step φ/φ' = (1 − ‖u‖) ‖u‖² / Σ u_k² / (r a_k + s), one division per iteration.
     let mut s = 0.0f64;
+    let (mut u1, mut u2) = (0.0, 0.0);
     for _ in 0..30 {
-        let (d1, d2) = (r * a1 + s, r * a2 + s);
-        let n2 = w1 * w1 / (d1 * d1) + w2 * w2 / (d2 * d2);
+        let (i1, i2) = (1.0 / (r * a1 + s), 1.0 / (r * a2 + s));
+        (u1, u2) = (w1 * i1, w2 * i2);
+        let n2 = u1 * u1 + u2 * u2;
         let n = n2.sqrt();
-        let phi = 1.0 / n - 1.0;
-        if phi.abs() < 1e-13 {
+        if (1.0 - n).abs() < 1e-13 * n {
             break;
         }
-        let dn2 = w1 * w1 / (d1 * d1 * d1) + w2 * w2 / (d2 * d2 * d2);
-        let dphi = dn2 / (n2 * n);
-        s = (s - phi / dphi).max(0.0);
+        let slope = u1 * u1 * i1 + u2 * u2 * i2;
+        s = (s - (1.0 - n) * n2 / slope).max(0.0);
     }
-    let (u1, u2) = (w1 / (r * a1 + s), w2 / (r * a2 + s));
     let (ux, uy) = (c * u1 - sn * u2, sn * u1 + c * u2);
     let n = (ux * ux + uy * uy).sqrt();
     if n > 0.0 {
-        [-r * ux / n, -r * uy / n]
+        let scale = r / n;
+        [-scale * ux, -scale * uy]
     } else {
         [0.0, 0.0]
     }
@@ -815,8 +737,12 @@ fn pgs(model: &Model, efc: &mut ConstraintRows, d: &[f64], recovery: bool) -> us
         } else {
             1.0
         };
-        for b in &blocks {
-            if recovery && !matches!(b.kind, BlockKind::Contact { .. } | BlockKind::Limit { .. }) {
+        for (bi, b) in blocks.iter().enumerate() {
+            if recovery
+                && (!matches!(b.kind, BlockKind::Contact { .. } | BlockKind::Limit { .. })
+                    || (efc.target[b.start] == NO_RECOVERY && efc.lambda[b.start] == 0.0))
+            {
+                // A row that needs no recovery starts at zero and stays there.
                 continue;
             }
             let r0 = b.start;
@@ -824,15 +750,12 @@ fn pgs(model: &Model, efc: &mut ConstraintRows, d: &[f64], recovery: bool) -> us
                 // Normal, then the friction disk, with the tangent velocities updated through
                 // A_t0 instead of a second pass; one fused pass to apply all three.
                 let old = [efc.lambda[r0], efc.lambda[r0 + 1], efc.lambda[r0 + 2]];
-                if old == [0.0; 3] {
-                    // An open contact stays open unless its normal row asks for an impulse:
-                    // check that row alone (about half the contacts of a lying humanoid).
-                    let v0 = contact_normal_velocity(efc, b.runs, r0);
-                    if (efc.target[r0] - v0) * b.inv_a00 <= 0.0 {
-                        continue;
-                    }
+                let [v0, v1, v2] = block_velocities(efc, b, bi, false);
+                if old == [0.0; 3] && (efc.target[r0] - v0) * b.inv_a00 <= 0.0 {
+                    // An open contact stays open unless its normal row asks for an impulse
+                    // (about half the contacts of a lying humanoid).
+                    continue;
                 }
-                let [v0, v1, v2] = contact_velocities(efc, b.runs, r0);
                 let n0 = (old[0] + omega * (efc.target[r0] - v0) * b.inv_a00).max(0.0);
                 let d0 = n0 - old[0];
                 let (v1, v2) = (v1 + b.atn[0] * d0, v2 + b.atn[1] * d0);
@@ -855,13 +778,13 @@ fn pgs(model: &Model, efc: &mut ConstraintRows, d: &[f64], recovery: bool) -> us
                     efc.lambda[r0] = n0;
                     efc.lambda[r0 + 1] = n1;
                     efc.lambda[r0 + 2] = n2;
-                    apply_contact_impulse(efc, b.runs, r0, d);
+                    apply_block_impulse(efc, b.runs, bi, d);
                     max_change = max_change.max(d[0].abs()).max(d[1].abs()).max(d[2].abs());
                 }
                 continue;
             }
             let old0 = efc.lambda[r0];
-            let v0 = row_velocity(efc, b.runs, r0, recovery);
+            let [v0, ..] = block_velocities(efc, b, bi, recovery);
             let new0 = match b.kind {
                 BlockKind::Contact { .. } | BlockKind::Limit { .. } => {
                     (old0 + omega * (efc.target[r0] - v0) * b.inv_a00).max(0.0)
@@ -873,7 +796,7 @@ fn pgs(model: &Model, efc: &mut ConstraintRows, d: &[f64], recovery: bool) -> us
             let d0 = new0 - old0;
             if d0 != 0.0 {
                 efc.lambda[r0] = new0;
-                apply_impulse(efc, b.runs, r0, d0);
+                apply_block_impulse(efc, b.runs, bi, [d0, 0.0, 0.0]);
                 max_change = max_change.max(d0.abs());
             }
         }
@@ -959,6 +882,9 @@ fn accelerate(efc: &mut ConstraintRows, d: &[f64], state: &mut SearchDirection) 
     }
 }
 
+/// The recovery target of a row that is not penetrating beyond `slop`: no lower bound.
+const NO_RECOVERY: f64 = -1e30;
+
 /// Position-level recovery of penetrations deeper than `slop` (see the module docs). Reuses
 /// the rows `Y` and Delassus diagonals of the velocity solve; `w = M̃⁻¹ Jᵀ μ` goes to
 /// `pseudo_velocity` (`l`: the factor L of M̃).
@@ -974,9 +900,9 @@ fn recover_penetration(model: &Model, efc: &mut ConstraintRows, l: &[f64], d: &[
         let target = if depth > s.slop {
             (s.baumgarte * (depth - s.slop) / h).min(s.max_correction_speed)
         } else {
-            -1e30
+            NO_RECOVERY
         };
-        any |= target > -1e30;
+        any |= target > NO_RECOVERY;
         efc.target[b.start] = target;
     }
     if !any {
@@ -1035,16 +961,22 @@ mod tests {
             // Dense J: each row's entries on its block's dofs (the rest is never read), checked
             // against the point Jacobians of both bodies, which are zero off those dofs.
             let mut j = vec![0.0; efc.nrows * nv];
-            for b in &efc.blocks {
+            for (bi, b) in efc.blocks.iter().enumerate() {
                 let dofs = &efc.dofs[b.dofs.0..b.dofs.1];
                 let covered: usize = efc.runs[b.runs.0..b.runs.1]
                     .iter()
                     .map(|(lo, hi)| hi - lo)
                     .sum();
                 assert_eq!(covered, dofs.len());
-                for r in b.start..b.start + b.dim {
+                for lane in 0..b.dim {
+                    let r = b.start + lane;
                     for &k in dofs {
-                        j[r * nv + k] = efc.rows[r * nv + k];
+                        j[r * nv + k] = efc.rows[bi * nv + k].to_array()[lane];
+                    }
+                    // The lanes past the block's rows are zero.
+                    for &k in dofs {
+                        let unused = &efc.rows[bi * nv + k].to_array()[b.dim..];
+                        assert!(unused.iter().all(|x| *x == 0.0), "block {bi} dof {k}");
                     }
                 }
             }

@@ -8,6 +8,7 @@
 
 use crate::data::Data;
 use crate::model::Model;
+use wide::f64x4;
 
 /// Fills `data.qm` (full symmetric nv×nv, armature included) and its tree entries
 /// `data.qm_tree`. Needs kinematics.
@@ -239,24 +240,23 @@ pub fn solve_with_factor(model: &Model, l: &[f64], d: &[f64], x: &mut [f64]) {
     solve_l_in_place(model, l, x);
 }
 
-/// `x ← L⁻ᵀ x` for each of the `rows.len() / nv` vectors `x` stored back to back in `rows`
-/// (e.g. a constraint block's rows), each zero outside `dofs`, a set of dofs closed under
-/// taking ancestors (e.g. the dofs that move a body) listed from leaves to root (descending).
-/// The results are zero outside `dofs` as well, so only the entries of `dofs` are read and
-/// written (the others may hold anything); the vectors share each row of `L` while it is in
-/// cache.
-pub fn solve_lt_on_chain_rows(model: &Model, l: &[f64], rows: &mut [f64], dofs: &[usize]) {
-    let nv = model.nv;
-    if rows.len() == 3 * nv {
-        // A frictional contact's three rows in one pass over each row of L.
-        for &k in dofs {
-            eliminate_three_toward_root(model, l, rows, k);
-        }
-        return;
-    }
+/// `x ← L⁻ᵀ x` for up to four vectors side by side (`x[i]` holds entry i of each, as a
+/// constraint block's rows, see [`crate::constraint::ConstraintRows::rows`]), each zero outside
+/// `dofs`, a set of dofs closed under taking ancestors (e.g. the dofs that move a body) listed
+/// from leaves to root (descending). The results are zero outside `dofs` as well, so only the
+/// entries of `dofs` are read and written (the others may hold anything). Each step
+/// `x_i −= L_ki x_k` is one four-lane operation: per lane the same operations in the same
+/// order as one vector at a time, so the same results.
+pub fn solve_lt_on_chain_lanes(model: &Model, l: &[f64], x: &mut [f64x4], dofs: &[usize]) {
     for &k in dofs {
-        for x in rows.chunks_exact_mut(nv) {
-            eliminate_toward_root(model, l, x, k);
+        let xk = x[k];
+        if xk.to_array() == [0.0; 4] {
+            // Sparse right-hand sides skip whole branches here.
+            continue;
+        }
+        let (ancestors, row) = factor_row(model, l, k);
+        for (&i, &li) in ancestors.iter().zip(row) {
+            x[i] -= f64x4::splat(li) * xk;
         }
     }
 }
@@ -267,25 +267,6 @@ fn factor_row<'a>(model: &'a Model, l: &'a [f64], k: usize) -> (&'a [usize], &'a
     let ancestors = model.ancestors(k);
     let start = model.dof_ancestor_start[k];
     (ancestors, &l[start..start + ancestors.len()])
-}
-
-/// [`eliminate_toward_root`] on three vectors back to back in `rows` at once (the same
-/// operations on each, so the same results).
-#[inline]
-fn eliminate_three_toward_root(model: &Model, l: &[f64], rows: &mut [f64], k: usize) {
-    let nv = model.nv;
-    let (a, rest) = rows.split_at_mut(nv);
-    let (b, c) = rest.split_at_mut(nv);
-    let (ak, bk, ck) = (a[k], b[k], c[k]);
-    if ak == 0.0 && bk == 0.0 && ck == 0.0 {
-        return;
-    }
-    let (ancestors, row) = factor_row(model, l, k);
-    for (&i, li) in ancestors.iter().zip(row) {
-        a[i] -= li * ak;
-        b[i] -= li * bk;
-        c[i] -= li * ck;
-    }
 }
 
 /// One step of `Lᵀ z = b` (leaves to root): `x_i −= L_ki x_k` for the ancestors i of k.

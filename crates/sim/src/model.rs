@@ -296,6 +296,9 @@ pub struct Model {
     pub collision_pairs: Vec<CollisionPair>,
     /// Radius of a sphere about each geom's centre that bounds it (m); infinite for planes.
     pub geom_rbound: Vec<f64>,
+    /// Each geom's orientation in its body's frame as a matrix (`Geom::quat`), so that
+    /// collision detection does not convert the quaternion every step.
+    pub geom_local_mat: Vec<DMat3>,
     pub nq: usize,
     pub nv: usize,
     /// Reference configuration (MuJoCo's `qpos0`): hinge/slide angles are measured from it.
@@ -324,7 +327,8 @@ pub struct Model {
 }
 
 impl Model {
-    /// Computes the derived collision data (`geom_rbound`, `collision_pairs`) from the geoms,
+    /// Computes the derived collision data (`geom_rbound`, `geom_local_mat`, `collision_pairs`)
+    /// from the geoms,
     /// bodies and excludes, with MuJoCo's filters: contype/conaffinity bitmasks, no pairs
     /// within one rigid body (bodies welded without joints count as one), no parent–child pairs
     /// unless the parent is the world, and the `<contact><exclude>` list.
@@ -340,6 +344,11 @@ impl Model {
                 GeomKind::Ellipsoid => g.size.max_element(),
                 GeomKind::Box => g.size.length(),
             })
+            .collect();
+        self.geom_local_mat = self
+            .geoms
+            .iter()
+            .map(|g| DMat3::from_quat(g.quat))
             .collect();
         // weld[b]: the nearest body at or above b that has joints (0 = welded to the world).
         let mut weld = vec![0usize; self.bodies.len()];

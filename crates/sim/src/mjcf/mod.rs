@@ -271,6 +271,7 @@ impl Loader {
             dof_damping: self.dof_damping,
             collision_pairs: Vec::new(),
             geom_rbound: Vec::new(),
+            geom_local_mat: Vec::new(),
             dof_ancestors: Vec::new(),
             dof_ancestor_start: Vec::new(),
             dof_chain_runs: Vec::new(),
