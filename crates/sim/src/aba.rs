@@ -18,7 +18,7 @@ pub fn forward_dynamics(model: &Model, data: &mut Data, tau: &[f64]) {
     let nv = model.nv;
     for i in 0..nv {
         let v = data.cvel[i];
-        let inertia = data.dof_inertia[i];
+        let inertia = data.dof_inertia[i].to_spatial();
         data.aba_c[i] = data.cdof_dot[i] * data.qd[i];
         data.aba_ia[i] = inertia;
         data.aba_pa[i] = v.cross_force(&inertia.mul_motion(&v));

@@ -17,8 +17,8 @@ use wide::f64x4;
 /// triangles); the other entries of `data.qm` are zero from [`Data::new`] and stay so.
 pub fn mass_matrix(model: &Model, data: &mut Data) {
     let nv = model.nv;
-    // Composite inertias, accumulated leaf to root in the scratch of ABA (free here).
-    let ic = &mut data.aba_ia;
+    // Composite inertias, accumulated leaf to root.
+    let ic = &mut data.composite_inertia;
     ic.copy_from_slice(&data.dof_inertia);
     for i in (0..nv).rev() {
         if let Some(p) = model.dof_parent[i] {

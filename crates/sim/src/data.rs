@@ -4,7 +4,7 @@ use crate::actuation::ServoState;
 use crate::collision::Contact;
 use crate::constraint::ConstraintRows;
 use crate::model::{JointKind, Model};
-use crate::spatial::{SpatialInertia, SpatialVec};
+use crate::spatial::{RigidInertia, SpatialInertia, SpatialVec};
 use glam::{DMat3, DQuat, DVec3};
 
 /// Mutable state of one env. Created by [`Data::new`]; every array has its final size, so a
@@ -34,7 +34,7 @@ pub struct Data {
     /// Body COM positions (m).
     pub xipos: Vec<DVec3>,
     /// Body inertias at the world origin.
-    pub cinert: Vec<SpatialInertia>,
+    pub cinert: Vec<RigidInertia>,
     /// Joint anchors and axes in world coordinates.
     pub xanchor: Vec<DVec3>,
     pub xaxis: Vec<DVec3>,
@@ -42,7 +42,7 @@ pub struct Data {
     pub cdof: Vec<SpatialVec>,
     /// Sum of the inertias of the bodies that move with each dof (`I_i` of the dof tree); zero
     /// for the massless links inside multi-dof joints, which kinematics never writes.
-    pub dof_inertia: Vec<SpatialInertia>,
+    pub dof_inertia: Vec<RigidInertia>,
 
     // --- velocities ---
     /// Spatial velocity of the dof-tree link after dof `i`.
@@ -100,6 +100,8 @@ pub struct Data {
     /// ABA: articulated inertias `I_A`, bias forces `p_A`, `U = I_A S`, `D = Sᵀ U + armature`,
     /// `u = τ − Sᵀ p_A`, velocity-product accelerations `c`.
     pub aba_ia: Vec<SpatialInertia>,
+    /// CRBA: composite inertias `I^c_i`.
+    pub composite_inertia: Vec<RigidInertia>,
     pub aba_pa: Vec<SpatialVec>,
     pub aba_u_vec: Vec<SpatialVec>,
     pub aba_d: Vec<f64>,
@@ -148,11 +150,11 @@ impl Data {
             xquat: vec![DQuat::IDENTITY; nb],
             xmat: vec![DMat3::IDENTITY; nb],
             xipos: vec![DVec3::ZERO; nb],
-            cinert: vec![SpatialInertia::ZERO; nb],
+            cinert: vec![RigidInertia::ZERO; nb],
             xanchor: vec![DVec3::ZERO; nj],
             xaxis: vec![DVec3::Z; nj],
             cdof: vec![SpatialVec::ZERO; nv],
-            dof_inertia: vec![SpatialInertia::ZERO; nv],
+            dof_inertia: vec![RigidInertia::ZERO; nv],
             cvel: vec![SpatialVec::ZERO; nv],
             cdof_dot: vec![SpatialVec::ZERO; nv],
             qm: vec![0.0; nv * nv],
@@ -178,6 +180,7 @@ impl Data {
             rnea_acc: vec![SpatialVec::ZERO; nv],
             rnea_force: vec![SpatialVec::ZERO; nv],
             aba_ia: vec![SpatialInertia::ZERO; nv],
+            composite_inertia: vec![RigidInertia::ZERO; nv],
             aba_pa: vec![SpatialVec::ZERO; nv],
             aba_u_vec: vec![SpatialVec::ZERO; nv],
             aba_d: vec![0.0; nv],

@@ -13,7 +13,7 @@
 
 use crate::data::{quat_from_q, Data};
 use crate::model::{JointKind, Model};
-use crate::spatial::{SpatialInertia, SpatialVec};
+use crate::spatial::{RigidInertia, SpatialVec};
 use glam::{DMat3, DQuat, DVec3};
 
 /// Computes `xpos, xquat, xmat, xipos, cinert, xanchor, xaxis, cdof, dof_inertia` from `q`.
@@ -22,7 +22,7 @@ pub fn forward_kinematics(model: &Model, data: &mut Data) {
     data.xquat[0] = DQuat::IDENTITY;
     data.xmat[0] = DMat3::IDENTITY;
     data.xipos[0] = DVec3::ZERO;
-    data.cinert[0] = SpatialInertia::ZERO;
+    data.cinert[0] = RigidInertia::ZERO;
 
     for b in 1..model.nbody() {
         let body = &model.bodies[b];
@@ -87,14 +87,14 @@ pub fn forward_kinematics(model: &Model, data: &mut Data) {
         data.xipos[b] = com;
         // Rotational inertia about the COM in world axes: R I_body Rᵀ.
         let inertia_world = mat * body.inertia * mat.transpose();
-        data.cinert[b] = SpatialInertia::rigid(body.mass, com, inertia_world);
+        data.cinert[b] = RigidInertia::new(body.mass, com, inertia_world);
     }
 
     // Only the dofs that carry a body's inertia are written; the others (massless links of
     // multi-dof joints) stay zero from `Data::new`.
     for b in 1..model.nbody() {
         if let Some(d) = model.bodies[b].motion_dof {
-            data.dof_inertia[d] = SpatialInertia::ZERO;
+            data.dof_inertia[d] = RigidInertia::ZERO;
         }
     }
     for b in 1..model.nbody() {

@@ -215,6 +215,70 @@ impl SpatialInertia {
     }
 }
 
+/// The spatial inertia of a rigid body (or of rigid bodies summed), in the 13 numbers that
+/// determine it: mass `m`, first moment `h = m c` and `A = I_c − m [c]×²`, the rotational
+/// inertia about the world origin (world axes). As a [`SpatialInertia`], `B = [h]×` and
+/// `C = m 1`; so `I m = [A ω + h × v; m v − h × ω]`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RigidInertia {
+    pub mass: f64,
+    pub h: DVec3,
+    pub a: DMat3,
+}
+
+impl Default for RigidInertia {
+    fn default() -> Self {
+        Self::ZERO
+    }
+}
+
+impl RigidInertia {
+    pub const ZERO: Self = Self {
+        mass: 0.0,
+        h: DVec3::ZERO,
+        a: DMat3::ZERO,
+    };
+
+    /// From mass (kg), world COM (m) and the rotational inertia about the COM in world axes
+    /// (kg·m²), as [`SpatialInertia::rigid`].
+    pub fn new(mass: f64, com: DVec3, inertia_com: DMat3) -> Self {
+        let cx = skew(com);
+        Self {
+            mass,
+            h: com * mass,
+            a: inertia_com - cx * cx * mass,
+        }
+    }
+
+    /// `I m`: the same products as [`SpatialInertia::mul_motion`] of [`Self::to_spatial`]
+    /// without the zeros of `B` and `C`, so the same values.
+    #[inline]
+    pub fn mul_motion(&self, m: &SpatialVec) -> SpatialVec {
+        SpatialVec {
+            ang: self.a * m.ang + self.h.cross(m.lin),
+            lin: m.ang.cross(self.h) + m.lin * self.mass,
+        }
+    }
+
+    /// The general 6×6 form.
+    pub fn to_spatial(&self) -> SpatialInertia {
+        SpatialInertia {
+            a: self.a,
+            b: skew(self.h),
+            c: DMat3::from_diagonal(DVec3::splat(self.mass)),
+        }
+    }
+}
+
+impl AddAssign for RigidInertia {
+    #[inline]
+    fn add_assign(&mut self, o: Self) {
+        self.mass += o.mass;
+        self.h += o.h;
+        self.a += o.a;
+    }
+}
+
 impl Add for SpatialInertia {
     type Output = Self;
     #[inline]
@@ -258,6 +322,26 @@ mod tests {
         let l = ic * w + c.cross(p);
         assert!((h.lin - p).length() < 1e-14);
         assert!((h.ang - l).length() < 1e-14);
+    }
+
+    /// The 13-number form gives the same products as the general one, bit for bit, and sums
+    /// the same way.
+    #[test]
+    fn rigid_form_matches_general_form_exactly() {
+        let ic = DMat3::from_cols(
+            DVec3::new(0.4, 0.01, 0.02),
+            DVec3::new(0.01, 0.3, -0.03),
+            DVec3::new(0.02, -0.03, 0.2),
+        );
+        let mut rigid = RigidInertia::new(2.5, DVec3::new(0.3, -0.2, 1.1), ic);
+        let mut general = SpatialInertia::rigid(2.5, DVec3::new(0.3, -0.2, 1.1), ic);
+        assert_eq!(rigid.to_spatial(), general);
+        let other = (1.7, DVec3::new(-0.6, 0.45, 0.2), ic * 0.5);
+        rigid += RigidInertia::new(other.0, other.1, other.2);
+        general += SpatialInertia::rigid(other.0, other.1, other.2);
+        assert_eq!(rigid.to_spatial(), general);
+        let m = SpatialVec::new(DVec3::new(0.7, -1.2, 0.4), DVec3::new(-0.5, 0.9, 0.1));
+        assert_eq!(rigid.mul_motion(&m), general.mul_motion(&m));
     }
 
     #[test]
