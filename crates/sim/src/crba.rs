@@ -10,12 +10,28 @@ use crate::data::Data;
 use crate::model::Model;
 use wide::f64x4;
 
-/// Fills `data.qm` (full symmetric nv×nv, armature included) and its tree entries
-/// `data.qm_tree`. Needs kinematics.
+/// Fills `data.qm` (full symmetric nv×nv, armature included), and `data.qm_diag` and
+/// `data.qm_tree` as [`mass_matrix_tree`] does. Needs kinematics.
 ///
 /// Only the tree's pattern is written (each dof with itself and its ancestors, both
 /// triangles); the other entries of `data.qm` are zero from [`Data::new`] and stay so.
 pub fn mass_matrix(model: &Model, data: &mut Data) {
+    mass_matrix_tree(model, data);
+    let nv = model.nv;
+    for i in 0..nv {
+        data.qm[i * nv + i] = data.qm_diag[i];
+        let start = model.dof_ancestor_start[i];
+        let ancestors = model.ancestors(i);
+        for (&j, &mij) in ancestors.iter().zip(&data.qm_tree[start..]) {
+            data.qm[i * nv + j] = mij;
+            data.qm[j * nv + i] = mij;
+        }
+    }
+}
+
+/// `M` on the tree's pattern only, what a step needs: the diagonal (armature included) in
+/// `data.qm_diag`, each dof's entries with its ancestors in `data.qm_tree`. Needs kinematics.
+pub fn mass_matrix_tree(model: &Model, data: &mut Data) {
     let nv = model.nv;
     // Composite inertias, accumulated leaf to root.
     let ic = &mut data.composite_inertia;
@@ -28,27 +44,43 @@ pub fn mass_matrix(model: &Model, data: &mut Data) {
     }
     for i in 0..nv {
         let f = ic[i].mul_motion(&data.cdof[i]);
-        data.qm[i * nv + i] = data.cdof[i].dot(&f) + model.dof_armature[i];
+        data.qm_diag[i] = data.cdof[i].dot(&f) + model.dof_armature[i];
         let start = model.dof_ancestor_start[i];
         let ancestors = model.ancestors(i);
         let tree = &mut data.qm_tree[start..start + ancestors.len()];
         for (&j, t) in ancestors.iter().zip(tree) {
-            let mij = data.cdof[j].dot(&f);
-            data.qm[i * nv + j] = mij;
-            data.qm[j * nv + i] = mij;
-            *t = mij;
+            *t = data.cdof[j].dot(&f);
         }
     }
 }
 
-/// Factorises `data.qm` as `M = Lᵀ D L` with `L` unit lower-triangular and with the sparsity of
-/// the dof tree (`L_ki ≠ 0` only for ancestors `i` of `k`). Result in `qld` / `qld_diag`, with
+/// `out = M x` from the diagonal and tree entries of [`mass_matrix_tree`] (`data.qm_diag`,
+/// `data.qm_tree`): each entry `M_ij` (i an ancestor of j or j of i) read once for both
+/// triangles.
+pub fn mass_matrix_times(model: &Model, diag: &[f64], tree: &[f64], x: &[f64], out: &mut [f64]) {
+    for ((o, d), xi) in out.iter_mut().zip(diag).zip(x) {
+        *o = d * xi;
+    }
+    for i in 0..model.nv {
+        let start = model.dof_ancestor_start[i];
+        let ancestors = model.ancestors(i);
+        let mut acc = out[i];
+        for (&j, &mij) in ancestors.iter().zip(&tree[start..]) {
+            acc += mij * x[j];
+            out[j] += mij * x[i];
+        }
+        out[i] = acc;
+    }
+}
+
+/// Factorises `M` (`data.qm_diag` and `data.qm_tree`) as `M = Lᵀ D L` with `L` unit
+/// lower-triangular and with the sparsity of the dof tree (`L_ki ≠ 0` only for ancestors `i` of `k`). Result in `qld` / `qld_diag`, with
 /// `L` in the ancestor-compact layout of [`factor_entry`]. Returns false if a pivot is not
 /// positive (M not positive definite).
 pub fn factor_mass_matrix(model: &Model, data: &mut Data) -> bool {
     load_pattern(
         model,
-        &data.qm,
+        &data.qm_diag,
         &data.qm_tree,
         None,
         &mut data.qld,
@@ -61,7 +93,7 @@ pub fn factor_mass_matrix(model: &Model, data: &mut Data) -> bool {
 pub fn factor_mass_matrix_plus_diagonal(model: &Model, data: &mut Data, extra: &[f64]) -> bool {
     load_pattern(
         model,
-        &data.qm,
+        &data.qm_diag,
         &data.qm_tree,
         Some(extra),
         &mut data.qld,
@@ -86,19 +118,18 @@ pub fn factor_entry(model: &Model, l: &[f64], k: usize, i: usize) -> f64 {
 }
 
 /// The tree pattern of the symmetric `m` (+ `extra` on the diagonal) in the compact layout:
-/// the diagonal into `diag`, each dof's entries with its ancestors (`m_tree`, which
-/// [`mass_matrix`] writes in that layout) into `l`.
+/// the diagonal (`m_diag`) into `diag`, each dof's entries with its ancestors (`m_tree`, which
+/// [`mass_matrix_tree`] writes in that layout) into `l`.
 fn load_pattern(
     model: &Model,
-    m: &[f64],
+    m_diag: &[f64],
     m_tree: &[f64],
     extra: Option<&[f64]>,
     l: &mut [f64],
     diag: &mut [f64],
 ) {
-    let nv = model.nv;
-    for k in 0..nv {
-        diag[k] = m[k * nv + k] + extra.map_or(0.0, |e| e[k]);
+    for k in 0..model.nv {
+        diag[k] = m_diag[k] + extra.map_or(0.0, |e| e[k]);
     }
     l.copy_from_slice(m_tree);
 }
@@ -342,7 +373,7 @@ mod tests {
             ));
             extra[dof] += sigma;
             let mut fresh = Data::new(&model);
-            fresh.qm.copy_from_slice(&data.qm);
+            fresh.qm_diag.copy_from_slice(&data.qm_diag);
             fresh.qm_tree.copy_from_slice(&data.qm_tree);
             assert!(factor_mass_matrix_plus_diagonal(&model, &mut fresh, &extra));
             for k in 0..model.nv {
@@ -363,6 +394,38 @@ mod tests {
 
     /// A chain deeper than `MAX_DEPTH` takes the factorisation's in-place path; its solves
     /// still invert M (M x recovered from the product).
+    /// The tree product `M x`, and `M q̇` as the generalized momentum of the step, agree with
+    /// the dense matrix of [`mass_matrix`].
+    #[test]
+    fn tree_product_and_momentum_match_dense_mass_matrix() {
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../models/amp_humanoid.xml");
+        let model = crate::mjcf::load_file(path).expect("default humanoid");
+        let mut data = Data::new(&model);
+        let nv = model.nv;
+        for (k, q) in data.q.iter_mut().enumerate() {
+            *q = model.qpos0[k] + 0.3 * ((k * 7 % 11) as f64 / 11.0 - 0.5);
+        }
+        crate::kinematics::forward_kinematics(&model, &mut data);
+        mass_matrix(&model, &mut data);
+        let x: Vec<f64> = (0..nv).map(|k| ((k * 5 % 13) as f64 - 6.0) / 7.0).collect();
+        let mut tree = vec![0.0; nv];
+        mass_matrix_times(&model, &data.qm_diag, &data.qm_tree, &x, &mut tree);
+        data.qd.copy_from_slice(&x);
+        crate::velocity::compute_velocities(&model, &mut data);
+        let mut momentum = vec![0.0; nv];
+        crate::rnea::generalized_momentum(&model, &mut data, &mut momentum);
+        for i in 0..nv {
+            let dense: f64 = (0..nv).map(|j| data.qm[i * nv + j] * x[j]).sum();
+            let with_armature = momentum[i] + model.dof_armature[i] * x[i];
+            for (what, got) in [("tree", tree[i]), ("momentum", with_armature)] {
+                assert!(
+                    (got - dense).abs() <= 1e-12 * (1.0 + dense.abs()),
+                    "(M x)[{i}]: {what} {got} vs dense {dense}"
+                );
+            }
+        }
+    }
+
     #[test]
     fn deep_chain_factor_solves_the_mass_matrix() {
         let depth = MAX_DEPTH + 6;

@@ -58,6 +58,10 @@ pub struct Data {
     /// `qld` (row k: `M_ki` for the ancestors i of k, nearest first), which the factorisation
     /// starts from.
     pub qm_tree: Vec<f64>,
+    /// The diagonal of `M` (armature included). With `qm_tree` it is all of `M`: a step writes
+    /// only these two ([`crate::crba::mass_matrix_tree`]); `qm` is filled by
+    /// [`crate::crba::mass_matrix`].
+    pub qm_diag: Vec<f64>,
     /// `L` (strictly lower part, tree-sparse, in the ancestor-compact layout of
     /// [`crate::crba::factor_entry`]) and `D` of `M = Lᵀ D L`.
     pub qld: Vec<f64>,
@@ -159,6 +163,7 @@ impl Data {
             cdof_dot: vec![SpatialVec::ZERO; nv],
             qm: vec![0.0; nv * nv],
             qm_tree: vec![0.0; model.dof_ancestors.len()],
+            qm_diag: vec![0.0; nv],
             qld: vec![0.0; model.dof_ancestors.len()],
             qld_diag: vec![0.0; nv],
             qfrc_bias: vec![0.0; nv],

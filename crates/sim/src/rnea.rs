@@ -54,6 +54,28 @@ pub fn inverse_dynamics(
     }
 }
 
+/// `out = M(q) q̇`, the generalized momentum, as `Σ_b J_bᵀ I_b v_b` over the bodies: each
+/// body's spatial momentum `I_b v_b` (world frame, at the origin) summed from the leaves to
+/// the root and projected on each dof's axis, `(M q̇)_i = S_iᵀ Σ_{b below i} I_b v_b`. No
+/// armature (as [`inverse_dynamics`]). Needs kinematics and velocities; `data.rnea_force` is
+/// its scratch.
+pub fn generalized_momentum(model: &Model, data: &mut Data, out: &mut [f64]) {
+    for i in 0..model.nv {
+        data.rnea_force[i] = if model.bodies[model.dof_body[i]].motion_dof == Some(i) {
+            data.dof_inertia[i].mul_motion(&data.cvel[i])
+        } else {
+            SpatialVec::ZERO
+        };
+    }
+    for i in (0..model.nv).rev() {
+        let f = data.rnea_force[i];
+        out[i] = data.cdof[i].dot(&f);
+        if let Some(p) = model.dof_parent[i] {
+            data.rnea_force[p] += f;
+        }
+    }
+}
+
 /// Fills `data.qfrc_bias` = C(q, q̇) including gravity (MuJoCo's `qfrc_bias`).
 pub fn compute_bias(model: &Model, data: &mut Data) {
     let mut bias = std::mem::take(&mut data.qfrc_bias);

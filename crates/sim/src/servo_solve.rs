@@ -163,10 +163,9 @@ fn factor_hessian(model: &Model, data: &mut Data, h: f64, v: &[f64]) -> bool {
 /// `out = M̂ x` (the tests' reference for Φ; the solve itself needs no product with M̂).
 #[cfg(test)]
 fn mat_vec(model: &Model, data: &Data, x: &[f64], out: &mut [f64]) {
-    let nv = model.nv;
-    for i in 0..nv {
-        let row = &data.qm[i * nv..(i + 1) * nv];
-        out[i] = crate::vecops::dot(row, x) + data.implicit_diag[i] * x[i];
+    crba::mass_matrix_times(model, &data.qm_diag, &data.qm_tree, x, out);
+    for ((o, d), xi) in out.iter_mut().zip(&data.implicit_diag).zip(x) {
+        *o += d * xi;
     }
 }
 

@@ -18,7 +18,7 @@
 use crate::actuation::{compute_actuation, ControlMode};
 use crate::data::Data;
 use crate::model::{ImplicitTerms, JointKind, Model};
-use crate::{collision, constraint, crba, forward, integrate, rnea, servo_solve, vecops};
+use crate::{collision, constraint, crba, forward, integrate, rnea, servo_solve};
 
 /// Largest |q̇| (rad/s or m/s) before a state counts as runaway.
 pub const RUNAWAY_VELOCITY: f64 = 1e3;
@@ -85,7 +85,7 @@ pub fn step(model: &Model, data: &mut Data, ctrl: &[f64], mode: ControlMode, con
 /// actuator terms for controls `data.ctrl`.
 pub(crate) fn dynamics_and_actuation(model: &Model, data: &mut Data, mode: ControlMode, h: f64) {
     forward::position_velocity(model, data);
-    crba::mass_matrix(model, data);
+    crba::mass_matrix_tree(model, data);
     rnea::compute_bias(model, data);
     compute_actuation(model, data, mode, h);
 }
@@ -143,9 +143,12 @@ pub(crate) fn velocity_system(model: &Model, data: &mut Data, h: f64) {
             }
         }
     }
+    // M q̇ first (armature added here), into the M̂ q̇ it becomes below.
+    let mut m_qd_all = std::mem::take(&mut data.servo_residual);
+    rnea::generalized_momentum(model, data, &mut m_qd_all);
+    data.servo_residual = m_qd_all;
     for i in 0..nv {
-        let row = &data.qm[i * nv..(i + 1) * nv];
-        let m_qd = vecops::dot(row, &data.qd);
+        let m_qd = data.servo_residual[i] + model.dof_armature[i] * data.qd[i];
         // M̂ q̇, where the servo Newton solve starts (it saves that solve a product with M̂).
         data.servo_residual[i] = m_qd + data.implicit_diag[i] * data.qd[i];
         // qfrc_passive holds −b q̇ explicitly; add it back since damping is implicit here.

@@ -132,15 +132,11 @@ fn a_step_allocates_nothing() {
     );
 }
 
-/// Kinetic energy ½ q̇ᵀ M q̇ (J) of the state whose mass matrix was computed by the last step.
-fn kinetic_energy(data: &Data, nv: usize) -> f64 {
-    let mut e = 0.0;
-    for i in 0..nv {
-        for j in 0..nv {
-            e += 0.5 * data.qd[i] * data.qm[i * nv + j] * data.qd[j];
-        }
-    }
-    e
+/// Kinetic energy ½ q̇ᵀ M q̇ (J), with the mass matrix of the last step (`qm_diag`, `qm_tree`).
+fn kinetic_energy(model: &Model, data: &Data) -> f64 {
+    let mut m_qd = vec![0.0; model.nv];
+    sim::crba::mass_matrix_times(model, &data.qm_diag, &data.qm_tree, &data.qd, &mut m_qd);
+    0.5 * data.qd.iter().zip(&m_qd).map(|(v, m)| v * m).sum::<f64>()
 }
 
 #[test]
@@ -160,7 +156,7 @@ fn random_pd_targets_for_1000_episodes_stay_healthy() {
             for c in &d.contacts {
                 deepest = deepest.max(-c.dist);
             }
-            max_energy = max_energy.max(kinetic_energy(d, model.nv));
+            max_energy = max_energy.max(kinetic_energy(&model, d));
         }
     }
     let bad: u64 = batch.envs.iter().map(|d| d.bad_state_count).sum();
