@@ -86,7 +86,7 @@ pub fn forward_kinematics(model: &Model, data: &mut Data) {
         let com = pos + mat * body.com;
         data.xipos[b] = com;
         // Rotational inertia about the COM in world axes: R I_body Rᵀ.
-        let inertia_world = mat * body.inertia * mat.transpose();
+        let inertia_world = rotate_inertia(mat, body);
         data.cinert[b] = RigidInertia::new(body.mass, com, inertia_world);
     }
 
@@ -102,6 +102,24 @@ pub fn forward_kinematics(model: &Model, data: &mut Data) {
             data.dof_inertia[d] += data.cinert[b];
         }
     }
+}
+
+/// `R I Rᵀ` for the body's inertia `I` (symmetric): with `I = diag(d)` in the body's axes (most
+/// bodies; `Body::inertia_diagonal`), the sum `Σ_k d_k r_k r_kᵀ` over the columns `r_k` of `R`,
+/// on the six entries of the symmetric result.
+#[inline]
+fn rotate_inertia(r: DMat3, body: &crate::model::Body) -> DMat3 {
+    let Some(d) = body.inertia_diagonal else {
+        return r * body.inertia * r.transpose();
+    };
+    let (c0, c1, c2) = (r.x_axis * d.x, r.y_axis * d.y, r.z_axis * d.z);
+    let entry = |a: usize, b: usize| c0[a] * r.x_axis[b] + c1[a] * r.y_axis[b] + c2[a] * r.z_axis[b];
+    let (xy, xz, yz) = (entry(0, 1), entry(0, 2), entry(1, 2));
+    DMat3::from_cols(
+        DVec3::new(entry(0, 0), xy, xz),
+        DVec3::new(xy, entry(1, 1), yz),
+        DVec3::new(xz, yz, entry(2, 2)),
+    )
 }
 
 /// `p + R x`, skipping the rotation for a joint at the body origin (`x = 0`, most joints).

@@ -185,12 +185,7 @@ impl SpatialInertia {
     /// Rigid-body inertia at the world origin from mass (kg), world COM (m) and the
     /// rotational inertia about the COM in world axes (kg·m²).
     pub fn rigid(mass: f64, com: DVec3, inertia_com: DMat3) -> Self {
-        let cx = skew(com);
-        Self {
-            a: inertia_com - cx * cx * mass,
-            b: cx * mass,
-            c: DMat3::from_diagonal(DVec3::splat(mass)),
-        }
+        RigidInertia::new(mass, com, inertia_com).to_spatial()
     }
 
     /// `I m`.
@@ -240,13 +235,30 @@ impl RigidInertia {
     };
 
     /// From mass (kg), world COM (m) and the rotational inertia about the COM in world axes
-    /// (kg·m²), as [`SpatialInertia::rigid`].
+    /// (kg·m², symmetric; its upper triangle is read).
     pub fn new(mass: f64, com: DVec3, inertia_com: DMat3) -> Self {
-        let cx = skew(com);
+        // −[c]×² = |c|² 1 − c cᵀ (the parallel-axis term), entry by entry on the symmetric A.
+        let h = com * mass;
+        let cc = com.length_squared();
+        let i = |row: usize, col: usize| inertia_com.col(col)[row];
+        let (xx, yy, zz) = (
+            i(0, 0) + mass * cc - h.x * com.x,
+            i(1, 1) + mass * cc - h.y * com.y,
+            i(2, 2) + mass * cc - h.z * com.z,
+        );
+        let (xy, xz, yz) = (
+            i(0, 1) - h.x * com.y,
+            i(0, 2) - h.x * com.z,
+            i(1, 2) - h.y * com.z,
+        );
         Self {
             mass,
-            h: com * mass,
-            a: inertia_com - cx * cx * mass,
+            h,
+            a: DMat3::from_cols(
+                DVec3::new(xx, xy, xz),
+                DVec3::new(xy, yy, yz),
+                DVec3::new(xz, yz, zz),
+            ),
         }
     }
 
