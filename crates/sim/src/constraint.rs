@@ -449,9 +449,10 @@ fn build_rows(model: &Model, data: &mut Data, h: f64, contacts_and_limits: bool)
 
 /// `row_k = dir_kᵀ (J_p,2(p) − J_p,1(p))` for each direction, side by side in `rows` (one
 /// block's entries, see [`ConstraintRows::rows`]): the relative velocity of geom2's body over
-/// geom1's at the contact point along `dir_k` (each dof's point velocity computed once for all
-/// directions). The rows must be zero on the block's dofs when both bodies move; with one
-/// moving body (a ground contact) every entry of its chain is assigned.
+/// geom1's at the contact point p along `dir_k`. Per dof i with motion `S_i = [ω_i; v_i]`,
+/// `dir · (v_i + ω_i × p) = dir · v_i + (p × dir) · ω_i`: six products, each one four-lane
+/// operation for all the rows. The rows must be zero on the block's dofs when both bodies
+/// move; with one moving body (a ground contact) every entry of its chain is assigned.
 fn contact_rows(
     model: &Model,
     cdof: &[SpatialVec],
@@ -462,17 +463,32 @@ fn contact_rows(
     let b1 = model.geoms[c.geom1].body;
     let b2 = model.geoms[c.geom2].body;
     let (d1, d2) = (model.bodies[b1].motion_dof, model.bodies[b2].motion_dof);
-    let along = |vp: DVec3| {
-        let mut lanes = [0.0; 4];
-        for (l, dir) in lanes.iter_mut().zip(dirs) {
-            *l = dir.dot(vp);
+    // Lane r of coefficient k: `sign · dir_r[k]` (k < 3) and `sign · (p × dir_r)[k − 3]`.
+    let coefficients = |sign: f64| {
+        let mut lanes = [[0.0; 4]; 6];
+        for (r, dir) in dirs.iter().enumerate() {
+            let moment = c.pos.cross(*dir);
+            for k in 0..3 {
+                lanes[k][r] = sign * dir[k];
+                lanes[3 + k][r] = sign * moment[k];
+            }
         }
-        f64x4::from(lanes)
+        lanes.map(f64x4::from)
+    };
+    let entry = |k: &[f64x4; 6], s: &SpatialVec| {
+        let lin = k[0] * f64x4::splat(s.lin.x)
+            + k[1] * f64x4::splat(s.lin.y)
+            + k[2] * f64x4::splat(s.lin.z);
+        let ang = k[3] * f64x4::splat(s.ang.x)
+            + k[4] * f64x4::splat(s.ang.y)
+            + k[5] * f64x4::splat(s.ang.z);
+        lin + ang
     };
     if let (Some(_), Some(_)) = (d1, d2) {
         for (body, sign) in [(b2, 1.0), (b1, -1.0)] {
+            let k = coefficients(sign);
             for_each_chain_dof(model, body, |i| {
-                rows[i] += along(cdof[i].velocity_at(c.pos) * sign);
+                rows[i] += entry(&k, &cdof[i]);
             });
         }
         return;
@@ -483,17 +499,9 @@ fn contact_rows(
         (None, Some(d)) => (d, -1.0),
         (None, None) => return,
     };
-    let chain = model.chain(d);
-    if dirs == [DVec3::Z, DVec3::Y, DVec3::NEG_X] {
-        // A level floor's frame: the three products are components of the point velocity.
-        for i in chain {
-            let vp = cdof[i].velocity_at(c.pos) * sign;
-            rows[i] = f64x4::from([vp.z, vp.y, -vp.x, 0.0]);
-        }
-        return;
-    }
-    for i in chain {
-        rows[i] = along(cdof[i].velocity_at(c.pos) * sign);
+    let k = coefficients(sign);
+    for i in model.chain(d) {
+        rows[i] = entry(&k, &cdof[i]);
     }
 }
 

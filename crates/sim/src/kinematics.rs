@@ -113,7 +113,8 @@ fn rotate_inertia(r: DMat3, body: &crate::model::Body) -> DMat3 {
         return r * body.inertia * r.transpose();
     };
     let (c0, c1, c2) = (r.x_axis * d.x, r.y_axis * d.y, r.z_axis * d.z);
-    let entry = |a: usize, b: usize| c0[a] * r.x_axis[b] + c1[a] * r.y_axis[b] + c2[a] * r.z_axis[b];
+    let entry =
+        |a: usize, b: usize| c0[a] * r.x_axis[b] + c1[a] * r.y_axis[b] + c2[a] * r.z_axis[b];
     let (xy, xz, yz) = (entry(0, 1), entry(0, 2), entry(1, 2));
     DMat3::from_cols(
         DVec3::new(entry(0, 0), xy, xz),

@@ -406,7 +406,9 @@ impl Model {
     pub fn finalize_dofs(&mut self) {
         for body in &mut self.bodies {
             let i = body.inertia;
-            let off_diagonal = [i.x_axis.y, i.x_axis.z, i.y_axis.x, i.y_axis.z, i.z_axis.x, i.z_axis.y];
+            let off_diagonal = [
+                i.x_axis.y, i.x_axis.z, i.y_axis.x, i.y_axis.z, i.z_axis.x, i.z_axis.y,
+            ];
             body.inertia_diagonal = off_diagonal
                 .iter()
                 .all(|v| *v == 0.0)
