@@ -228,9 +228,10 @@ impl ConstraintRows {
         let nv = self.nv;
         let bi = self.blocks.len() - 1;
         if zeroed {
+            // Entry by entry over the block's dofs: a dozen stores, too few for `memset` calls.
             let rows = &mut self.rows[bi * nv..(bi + 1) * nv];
-            for &(lo, hi) in &self.runs[runs_start..] {
-                rows[lo..hi].fill(f64x4::ZERO);
+            for &d in &self.dofs[dofs_start..] {
+                rows[d] = f64x4::ZERO;
             }
         }
         self.target[start..start + dim].fill(0.0);
@@ -473,7 +474,8 @@ fn contact_rows(
                 lanes[3 + k][r] = sign * moment[k];
             }
         }
-        lanes.map(f64x4::from)
+        let lane = |k: usize| f64x4::from(lanes[k]);
+        [lane(0), lane(1), lane(2), lane(3), lane(4), lane(5)]
     };
     let entry = |k: &[f64x4; 6], s: &SpatialVec| {
         let lin = k[0] * f64x4::splat(s.lin.x)
