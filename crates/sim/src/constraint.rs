@@ -54,7 +54,10 @@
 //! ```
 //! so a row's velocity and the effect of its impulse cost one sparse dot and one sparse axpy
 //! over its chain (about 13 of the humanoid's 34 dofs for a foot), and `q̇⁺` is recovered with
-//! one `L⁻¹` pass at the end.
+//! one `L⁻¹` pass at the end. A block's rows are stored side by side, one four-lane vector
+//! per dof ([`ConstraintRows::rows`]), so that building `J`, the `L⁻ᵀ` solve, the Delassus
+//! entries, the row velocities and the impulse updates each take one vector operation per dof
+//! for all three rows of a contact.
 
 use crate::collision::Contact;
 use crate::crba;
