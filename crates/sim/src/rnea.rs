@@ -45,13 +45,7 @@ pub fn inverse_dynamics(
             SpatialVec::ZERO
         };
     }
-    for i in (0..model.nv).rev() {
-        let f = data.rnea_force[i];
-        tau[i] = data.cdof[i].dot(&f);
-        if let Some(p) = model.dof_parent[i] {
-            data.rnea_force[p] += f;
-        }
-    }
+    project_toward_root(model, &data.cdof, &mut data.rnea_force, tau);
 }
 
 /// `out = M(q) q̇`, the generalized momentum, as `Σ_b J_bᵀ I_b v_b` over the bodies: each
@@ -67,11 +61,22 @@ pub fn generalized_momentum(model: &Model, data: &mut Data, out: &mut [f64]) {
             SpatialVec::ZERO
         };
     }
+    project_toward_root(model, &data.cdof, &mut data.rnea_force, out);
+}
+
+/// The backward pass of both: leaves to root, `out_i = S_iᵀ f_i`, then `f_parent(i) += f_i`
+/// (`forces` accumulates in place).
+fn project_toward_root(
+    model: &Model,
+    cdof: &[SpatialVec],
+    forces: &mut [SpatialVec],
+    out: &mut [f64],
+) {
     for i in (0..model.nv).rev() {
-        let f = data.rnea_force[i];
-        out[i] = data.cdof[i].dot(&f);
+        let f = forces[i];
+        out[i] = cdof[i].dot(&f);
         if let Some(p) = model.dof_parent[i] {
-            data.rnea_force[p] += f;
+            forces[p] += f;
         }
     }
 }
