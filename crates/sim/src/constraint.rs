@@ -1060,6 +1060,69 @@ mod tests {
         }
     }
 
+    /// The friction disk update obeys Coulomb's law on random 2×2 blocks: a sticking contact
+    /// ends at rest inside the disk; a sliding one has its impulse on the rim, opposite to the
+    /// resulting tangential velocity `v⁺ = w + A λ` (maximal dissipation).
+    #[test]
+    fn friction_block_obeys_coulomb() {
+        let mut s = 0x2545_f491_4f6c_dd1du64;
+        let mut uniform = || {
+            s ^= s << 13;
+            s ^= s >> 7;
+            s ^= s << 17;
+            (s % 1_000_000) as f64 / 1_000_000.0
+        };
+        let (mut sticking, mut sliding) = (0, 0);
+        for _ in 0..2000 {
+            // A = R diag(a1, a2) Rᵀ with a condition number up to 100.
+            let (angle, a1) = (6.3 * uniform(), 0.01 + uniform());
+            let a2 = a1 * (0.01 + 0.99 * uniform());
+            let (c, sn) = (angle.cos(), angle.sin());
+            let off = (a1 - a2) * c * sn;
+            let a = [
+                a1 * c * c + a2 * sn * sn,
+                off,
+                off,
+                a1 * sn * sn + a2 * c * c,
+            ];
+            let det = a[0] * a[3] - a[1] * a[2];
+            let inv = [a[3] / det, -a[1] / det, -a[2] / det, a[0] / det];
+            let v = [uniform() - 0.5, uniform() - 0.5];
+            let old = [0.1 * (uniform() - 0.5), 0.1 * (uniform() - 0.5)];
+            let r = 3.0 * uniform();
+            let l = friction_block(a, inv, v, old, r);
+            let w = [
+                v[0] - (a[0] * old[0] + a[1] * old[1]),
+                v[1] - (a[2] * old[0] + a[3] * old[1]),
+            ];
+            let after = [
+                w[0] + a[0] * l[0] + a[1] * l[1],
+                w[1] + a[2] * l[0] + a[3] * l[1],
+            ];
+            let norm = (l[0] * l[0] + l[1] * l[1]).sqrt();
+            let speed = (after[0] * after[0] + after[1] * after[1]).sqrt();
+            assert!(norm <= r * (1.0 + 1e-12), "|λ| {norm} outside the disk {r}");
+            if speed <= 1e-12 {
+                sticking += 1;
+                continue;
+            }
+            sliding += 1;
+            assert!((norm - r).abs() <= 1e-12 * r, "sliding |λ| {norm}, rim {r}");
+            // λ = −r v⁺/|v⁺|.
+            for k in 0..2 {
+                let expected = -r * after[k] / speed;
+                assert!(
+                    (l[k] - expected).abs() <= 1e-9 * r,
+                    "λ {l:?} against v⁺ {after:?}"
+                );
+            }
+        }
+        assert!(
+            sticking > 100 && sliding > 100,
+            "{sticking} sticking, {sliding} sliding"
+        );
+    }
+
     /// `q̇⁺`, the sweeps used, and each block's kind with its impulses.
     type Solved = (Vec<f64>, usize, Vec<(BlockKind, [f64; 3])>);
 
