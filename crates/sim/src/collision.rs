@@ -416,31 +416,108 @@ fn segment_box(
     if rises_from(l0, l1 - l0) || rises_from(l1, l0 - l1) {
         return;
     }
+    let t = match closest_outside_box(l0, l1, bx.size) {
+        Some(t) => t,
+        None => golden_section_minimum(&dist_at),
+    };
+    let dt = dist_at(t);
+    if dt < d0.min(d1) - 1e-6 && dt - r < margin {
+        sphere_box(p0.lerp(p1, t), r, bx, feature + 2, box_first, emit);
+    }
+}
+
+/// The parameter t ∈ [0, 1] of the point of the segment `l0 + t (l1 − l0)` (box frame) closest
+/// to the box with half sizes `h`, exactly, when the whole segment stays outside the box; None
+/// when it reaches the box. The squared distance `Σ_k max(0, |x_k(t)| − h_k)²` is a convex
+/// piecewise quadratic whose pieces end where a coordinate crosses ±h_k: on each piece the
+/// violated bounds are fixed, `g(t) = Σ (d_k t + l0_k − s_k)²` over them, minimised at
+/// `t = −Σ d_k (l0_k − s_k) / Σ d_k²` (clamped to the piece); the least of the pieces' minima
+/// is the minimum.
+fn closest_outside_box(l0: DVec3, l1: DVec3, h: DVec3) -> Option<f64> {
+    let d = l1 - l0;
+    // Piece ends: 0, 1 and the crossings inside (0, 1), sorted (at most 8).
+    let mut ends = [0.0f64; 8];
+    let mut n = 0;
+    let mut push = |t: f64| {
+        let mut i = n;
+        while i > 0 && ends[i - 1] > t {
+            ends[i] = ends[i - 1];
+            i -= 1;
+        }
+        ends[i] = t;
+        n += 1;
+    };
+    push(0.0);
+    push(1.0);
+    for k in 0..3 {
+        if d[k] != 0.0 {
+            for bound in [-h[k], h[k]] {
+                let t = (bound - l0[k]) / d[k];
+                if t > 0.0 && t < 1.0 {
+                    push(t);
+                }
+            }
+        }
+    }
+    let squared_distance = |t: f64| {
+        let x = l0 + d * t;
+        (x - x.clamp(-h, h)).length_squared()
+    };
+    let mut best = (f64::INFINITY, 0.0);
+    for piece in ends[..n].windows(2) {
+        let (ta, tb) = (piece[0], piece[1]);
+        if tb <= ta {
+            continue;
+        }
+        let mid = l0 + d * (0.5 * (ta + tb));
+        let (mut curvature, mut slope) = (0.0, 0.0);
+        for k in 0..3 {
+            let bound = if mid[k] > h[k] {
+                h[k]
+            } else if mid[k] < -h[k] {
+                -h[k]
+            } else {
+                continue;
+            };
+            curvature += d[k] * d[k];
+            slope += d[k] * (l0[k] - bound);
+        }
+        let t = if curvature > 0.0 {
+            (-slope / curvature).clamp(ta, tb)
+        } else {
+            ta
+        };
+        let g = squared_distance(t);
+        if g < best.0 {
+            best = (g, t);
+        }
+    }
+    (best.0 > 0.0).then_some(best.1)
+}
+
+/// The minimiser on [0, 1] of a convex `f`, by golden-section search (to about 1e-8).
+fn golden_section_minimum(f: &dyn Fn(f64) -> f64) -> f64 {
     let (mut lo, mut hi) = (0.0f64, 1.0f64);
     let g = 0.5 * (5f64.sqrt() - 1.0);
     let mut x1 = hi - g * (hi - lo);
     let mut x2 = lo + g * (hi - lo);
-    let (mut f1, mut f2) = (dist_at(x1), dist_at(x2));
+    let (mut f1, mut f2) = (f(x1), f(x2));
     for _ in 0..40 {
         if f1 < f2 {
             hi = x2;
             x2 = x1;
             f2 = f1;
             x1 = hi - g * (hi - lo);
-            f1 = dist_at(x1);
+            f1 = f(x1);
         } else {
             lo = x1;
             x1 = x2;
             f1 = f2;
             x2 = lo + g * (hi - lo);
-            f2 = dist_at(x2);
+            f2 = f(x2);
         }
     }
-    let t = 0.5 * (lo + hi);
-    let dt = dist_at(t);
-    if dt < d0.min(d1) - 1e-6 && dt - r < margin {
-        sphere_box(p0.lerp(p1, t), r, bx, feature + 2, box_first, emit);
-    }
+    0.5 * (lo + hi)
 }
 
 /// Signed distance (m) from a point in a box's frame to the surface of the box with half
@@ -691,6 +768,54 @@ mod tests {
     /// A capsule pointing away from a box: the distance rises from the near end along the
     /// whole axis, so the end point is the only contact (no interior search), at the distance
     /// a dense sampling finds.
+    /// The exact closest point of a segment outside a box agrees with a dense sampling of the
+    /// segment (never farther than its best sample, closer by at most the sampling step), and
+    /// a segment that reaches the box is left to the search.
+    #[test]
+    fn segment_outside_box_closest_point_matches_sampling() {
+        let mut s = 0x9e37_79b9_7f4a_7c15u64;
+        let mut uniform = |lo: f64, hi: f64| {
+            s ^= s << 13;
+            s ^= s >> 7;
+            s ^= s << 17;
+            lo + (hi - lo) * (s % 1_000_000) as f64 / 1_000_000.0
+        };
+        let (mut outside, mut reaching) = (0, 0);
+        for _ in 0..500 {
+            let h = DVec3::new(uniform(0.05, 0.3), uniform(0.05, 0.3), uniform(0.05, 0.3));
+            let l0 = DVec3::new(uniform(-0.6, 0.6), uniform(-0.6, 0.6), uniform(-0.6, 0.6));
+            let l1 = DVec3::new(uniform(-0.6, 0.6), uniform(-0.6, 0.6), uniform(-0.6, 0.6));
+            let dist = |t: f64| {
+                let x = l0.lerp(l1, t);
+                (x - x.clamp(-h, h)).length()
+            };
+            let samples = 20_000;
+            let sampled = (0..=samples)
+                .map(|i| dist(i as f64 / samples as f64))
+                .fold(f64::INFINITY, f64::min);
+            match closest_outside_box(l0, l1, h) {
+                Some(t) => {
+                    outside += 1;
+                    let exact = dist(t);
+                    let step = (l1 - l0).length() / samples as f64;
+                    assert!(
+                        exact <= sampled + 1e-12,
+                        "exact {exact} > sampled {sampled}"
+                    );
+                    assert!(exact >= sampled - step, "exact {exact} far below {sampled}");
+                }
+                None => {
+                    reaching += 1;
+                    assert!(sampled < 1e-3, "segment {l0} → {l1} kept out at {sampled}");
+                }
+            }
+        }
+        assert!(
+            outside > 100 && reaching > 50,
+            "{outside} outside, {reaching} reaching"
+        );
+    }
+
     #[test]
     fn capsule_pointing_away_touches_with_its_end() {
         let bx = Shape {
