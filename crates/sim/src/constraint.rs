@@ -598,8 +598,7 @@ fn block_velocities(efc: &ConstraintRows, b: &Block, bi: usize, recovery: bool) 
 /// `δ` past the block's `dim` must be zero).
 #[inline]
 fn apply_block_impulse(efc: &mut ConstraintRows, runs: (usize, usize), bi: usize, d: [f64; 3]) {
-    let nv = efc.nv;
-    let y = &efc.rows[bi * nv..(bi + 1) * nv];
+    let y = block_rows(&efc.rows, efc.nv, bi);
     let delta = f64x4::from([d[0], d[1], d[2], 0.0]);
     for &(lo, hi) in &efc.runs[runs.0..runs.1] {
         for ((w, dk), yk) in efc.dual[lo..hi]

@@ -74,7 +74,8 @@ pub fn mass_matrix_times(model: &Model, diag: &[f64], tree: &[f64], x: &[f64], o
 }
 
 /// Factorises `M` (`data.qm_diag` and `data.qm_tree`) as `M = Lᵀ D L` with `L` unit
-/// lower-triangular and with the sparsity of the dof tree (`L_ki ≠ 0` only for ancestors `i` of `k`). Result in `qld` / `qld_diag`, with
+/// lower-triangular and with the sparsity of the dof tree (`L_ki ≠ 0` only for ancestors `i`
+/// of `k`). Result in `qld` / `qld_diag`, with
 /// `L` in the ancestor-compact layout of [`factor_entry`]. Returns false if a pivot is not
 /// positive (M not positive definite).
 pub fn factor_mass_matrix(model: &Model, data: &mut Data) -> bool {
@@ -392,8 +393,6 @@ mod tests {
         }
     }
 
-    /// A chain deeper than `MAX_DEPTH` takes the factorisation's in-place path; its solves
-    /// still invert M (M x recovered from the product).
     /// The tree product `M x`, and `M q̇` as the generalized momentum of the step, agree with
     /// the dense matrix of [`mass_matrix`].
     #[test]
@@ -426,6 +425,8 @@ mod tests {
         }
     }
 
+    /// A chain deeper than `MAX_DEPTH` takes the factorisation's in-place path; its solves
+    /// still invert M (M x recovered from the product).
     #[test]
     fn deep_chain_factor_solves_the_mass_matrix() {
         let depth = MAX_DEPTH + 6;

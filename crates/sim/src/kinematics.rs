@@ -105,13 +105,18 @@ pub fn forward_kinematics(model: &Model, data: &mut Data) {
 }
 
 /// `R I Rᵀ` for the body's inertia `I` (symmetric): with `I = diag(d)` in the body's axes (most
-/// bodies; `Body::inertia_diagonal`), the sum `Σ_k d_k r_k r_kᵀ` over the columns `r_k` of `R`,
-/// on the six entries of the symmetric result.
+/// bodies: their axes are principal), the sum `Σ_k d_k r_k r_kᵀ` over the columns `r_k` of
+/// `R`, on the six entries of the symmetric result.
 #[inline]
 fn rotate_inertia(r: DMat3, body: &crate::model::Body) -> DMat3 {
-    let Some(d) = body.inertia_diagonal else {
-        return r * body.inertia * r.transpose();
-    };
+    let i = body.inertia;
+    let off_diagonal = [
+        i.x_axis.y, i.x_axis.z, i.y_axis.x, i.y_axis.z, i.z_axis.x, i.z_axis.y,
+    ];
+    if off_diagonal.iter().any(|v| *v != 0.0) {
+        return r * i * r.transpose();
+    }
+    let d = DVec3::new(i.x_axis.x, i.y_axis.y, i.z_axis.z);
     let (c0, c1, c2) = (r.x_axis * d.x, r.y_axis * d.y, r.z_axis * d.z);
     let entry =
         |a: usize, b: usize| c0[a] * r.x_axis[b] + c1[a] * r.y_axis[b] + c2[a] * r.z_axis[b];

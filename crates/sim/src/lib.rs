@@ -51,7 +51,6 @@ pub mod rnea;
 pub mod servo_solve;
 pub mod spatial;
 pub mod step;
-pub mod vecops;
 pub mod velocity;
 
 pub use actuation::ControlMode;

@@ -75,9 +75,6 @@ pub struct Body {
     pub com: DVec3,
     /// Rotational inertia about the COM, in body-frame axes (kg·m²).
     pub inertia: DMat3,
-    /// Its diagonal when it is diagonal (the body's axes are principal), which kinematics
-    /// rotates with fewer products; set by [`Model::finalize_dofs`].
-    pub inertia_diagonal: Option<DVec3>,
     /// First joint index and number of joints.
     pub joint_adr: usize,
     pub joint_num: usize,
@@ -401,19 +398,8 @@ impl Model {
         self.collision_pairs = pairs;
     }
 
-    /// Fills `dof_ancestors`/`dof_ancestor_start` and the chain runs from `dof_parent`, and each
-    /// body's `inertia_diagonal`.
+    /// Fills `dof_ancestors`/`dof_ancestor_start` and the chain runs from `dof_parent`.
     pub fn finalize_dofs(&mut self) {
-        for body in &mut self.bodies {
-            let i = body.inertia;
-            let off_diagonal = [
-                i.x_axis.y, i.x_axis.z, i.y_axis.x, i.y_axis.z, i.z_axis.x, i.z_axis.y,
-            ];
-            body.inertia_diagonal = off_diagonal
-                .iter()
-                .all(|v| *v == 0.0)
-                .then(|| DVec3::new(i.x_axis.x, i.y_axis.y, i.z_axis.z));
-        }
         self.dof_ancestors.clear();
         self.dof_ancestor_start.clear();
         for k in 0..self.nv {

@@ -182,12 +182,6 @@ impl SpatialInertia {
         c: DMat3::ZERO,
     };
 
-    /// Rigid-body inertia at the world origin from mass (kg), world COM (m) and the
-    /// rotational inertia about the COM in world axes (kg·m²).
-    pub fn rigid(mass: f64, com: DVec3, inertia_com: DMat3) -> Self {
-        RigidInertia::new(mass, com, inertia_com).to_spatial()
-    }
-
     /// `I m`.
     #[inline]
     pub fn mul_motion(&self, m: &SpatialVec) -> SpatialVec {
@@ -325,7 +319,7 @@ mod tests {
             DVec3::new(0.01, 0.3, -0.03),
             DVec3::new(0.02, -0.03, 0.2),
         );
-        let inertia = SpatialInertia::rigid(m, c, ic);
+        let inertia = RigidInertia::new(m, c, ic);
         let w = DVec3::new(0.7, -1.2, 0.4);
         let v_o = DVec3::new(-0.5, 0.9, 0.1);
         let h = inertia.mul_motion(&SpatialVec::new(w, v_o));
@@ -336,8 +330,8 @@ mod tests {
         assert!((h.ang - l).length() < 1e-14);
     }
 
-    /// The 13-number form gives the same products as the general one, bit for bit, and sums
-    /// the same way.
+    /// The 13-number form is the textbook `A = I_c − m [c]×²`, `B = m [c]×`, `C = m 1`, gives
+    /// the same products as its general form bit for bit, and sums the same way.
     #[test]
     fn rigid_form_matches_general_form_exactly() {
         let ic = DMat3::from_cols(
@@ -345,12 +339,21 @@ mod tests {
             DVec3::new(0.01, 0.3, -0.03),
             DVec3::new(0.02, -0.03, 0.2),
         );
-        let mut rigid = RigidInertia::new(2.5, DVec3::new(0.3, -0.2, 1.1), ic);
-        let mut general = SpatialInertia::rigid(2.5, DVec3::new(0.3, -0.2, 1.1), ic);
-        assert_eq!(rigid.to_spatial(), general);
-        let other = (1.7, DVec3::new(-0.6, 0.45, 0.2), ic * 0.5);
-        rigid += RigidInertia::new(other.0, other.1, other.2);
-        general += SpatialInertia::rigid(other.0, other.1, other.2);
+        let (m, c) = (2.5, DVec3::new(0.3, -0.2, 1.1));
+        let mut rigid = RigidInertia::new(m, c, ic);
+        let mut general = rigid.to_spatial();
+        let cx = skew(c);
+        let textbook = [
+            ic - cx * cx * m,
+            cx * m,
+            DMat3::from_diagonal(DVec3::splat(m)),
+        ];
+        for (got, want) in [general.a, general.b, general.c].iter().zip(textbook) {
+            assert!(got.abs_diff_eq(want, 1e-15), "{got} vs {want}");
+        }
+        let other = RigidInertia::new(1.7, DVec3::new(-0.6, 0.45, 0.2), ic * 0.5);
+        rigid += other;
+        general += other.to_spatial();
         assert_eq!(rigid.to_spatial(), general);
         let m = SpatialVec::new(DVec3::new(0.7, -1.2, 0.4), DVec3::new(-0.5, 0.9, 0.1));
         assert_eq!(rigid.mul_motion(&m), general.mul_motion(&m));
