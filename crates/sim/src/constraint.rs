@@ -311,6 +311,7 @@ pub fn solve_constraints(model: &Model, data: &mut Data, h: f64, contacts_and_li
         efc.prev_keys.clear();
         efc.prev_lambda.clear();
         efc.iterations_used = 0;
+        efc.warm_started = false;
         return;
     }
     let nv = efc.nv;

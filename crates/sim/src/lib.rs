@@ -3,6 +3,8 @@
 //! # Model and Data
 //! [`Model`] is immutable after loading and shared (`Arc<Model>`) by every env; [`Data`] holds
 //! one env's state and all its scratch, sized once, so that the dynamics allocate nothing.
+//! [`State`] is the part of `Data` a step carries to the next: [`batch`] keeps one `State` per
+//! env and steps them in one `Data` per thread.
 //! `q` is MuJoCo's `qpos` (free joint: position, then quaternion w,x,y,z; ball: quaternion;
 //! hinge: angle), `qd` is MuJoCo's `qvel` (free joint: world linear velocity of the body origin,
 //! then angular velocity in the body frame; ball: angular velocity in the child frame).
@@ -50,6 +52,7 @@ pub mod passive;
 pub mod rnea;
 pub mod servo_solve;
 pub mod spatial;
+pub mod state;
 pub mod step;
 pub mod velocity;
 
@@ -57,3 +60,4 @@ pub use actuation::ControlMode;
 pub use batch::Batch;
 pub use data::Data;
 pub use model::Model;
+pub use state::State;

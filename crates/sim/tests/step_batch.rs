@@ -1,44 +1,48 @@
-//! The stepping contract: bit-identical batches for any thread count, no heap allocation per
-//! step, and robustness under random PD targets.
+//! The stepping contract: bit-identical batches for any thread count and against stepping each
+//! env in its own `Data`, no heap allocation per step (alone or in a batch), and robustness
+//! under random PD targets.
 
 mod common_models;
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use sim::model::Model;
-use sim::{Batch, ControlMode, Data};
+use sim::{Batch, ControlMode, Data, State};
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Arc;
 
-/// Counts allocations made on threads whose `COUNTING` flag is set (tests run in parallel, so
-/// other threads' allocations must not count).
+/// Counts allocations made on threads that have a counter set, into that counter (tests run in
+/// parallel, so other threads' allocations must not count, and each test has its own counter).
 struct CountingAllocator;
 
 thread_local! {
-    static COUNTING: Cell<bool> = const { Cell::new(false) };
+    static COUNTER: Cell<Option<&'static AtomicUsize>> = const { Cell::new(None) };
 }
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
+static STEP_ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
+static BATCH_ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
 
-fn counting_here() -> bool {
-    COUNTING.try_with(|c| c.get()).unwrap_or(false)
+fn count_allocation() {
+    if let Some(counter) = COUNTER.try_with(|c| c.get()).ok().flatten() {
+        counter.fetch_add(1, Ordering::Relaxed);
+    }
+}
+
+fn count_here(counter: Option<&'static AtomicUsize>) {
+    COUNTER.with(|c| c.set(counter));
 }
 
 unsafe impl GlobalAlloc for CountingAllocator {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        if counting_here() {
-            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        }
+        count_allocation();
         unsafe { System.alloc(layout) }
     }
     unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
         unsafe { System.dealloc(ptr, layout) }
     }
     unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        if counting_here() {
-            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        }
+        count_allocation();
         unsafe { System.realloc(ptr, layout, new_size) }
     }
 }
@@ -104,6 +108,129 @@ fn batch_results_are_bit_identical_for_1_2_and_4_threads() {
     assert_eq!(one, run_with_threads(4));
 }
 
+/// Bit patterns of everything a batch keeps per env.
+fn state_bits(s: &State) -> Vec<u64> {
+    let mut out: Vec<u64> = [s.time]
+        .iter()
+        .chain(&s.q)
+        .chain(&s.qd)
+        .chain(&s.qacc)
+        .chain(&s.ctrl)
+        .chain(s.warm_lambda.iter().flatten())
+        .copied()
+        .chain(
+            s.contacts
+                .iter()
+                .flat_map(|c| [c.dist, c.pos.x, c.normal.z, c.friction]),
+        )
+        .map(|v| v.to_bits())
+        .collect();
+    out.extend(&s.warm_keys);
+    out.extend([
+        s.bad_state_count,
+        s.contacts.len() as u64,
+        s.solver_sweeps as u64,
+        s.warm_started as u64,
+        s.servo_newton_iterations as u64,
+    ]);
+    out
+}
+
+#[test]
+fn batch_matches_each_env_stepped_in_its_own_data() {
+    // One thread, so all envs share one workspace: anything a step read from its workspace's
+    // past (another env's step) would show here. Falling and lying envs, then random PD
+    // targets, with an env reset midway.
+    let model = humanoid();
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .unwrap();
+    let n = 12;
+    let mut batch = perturbed_batch(&model, n, 7);
+    let mut own: Vec<Data> = batch
+        .envs
+        .iter()
+        .map(|s| {
+            let mut d = Data::new(&model);
+            d.load_state(s);
+            d
+        })
+        .collect();
+    let mut rng = ChaCha8Rng::seed_from_u64(13);
+    for call in 0..50 {
+        let ctrl = if call < 20 {
+            vec![0.0; n * model.nu()]
+        } else {
+            random_targets(&model, &mut rng, n)
+        };
+        let mode = if call < 20 {
+            ControlMode::Torque
+        } else {
+            ControlMode::Native
+        };
+        if call == 30 {
+            batch.envs[3].reset(&model);
+            own[3].reset(&model);
+        }
+        pool.install(|| batch.step(&ctrl, mode, 4));
+        for (i, d) in own.iter_mut().enumerate() {
+            for _ in 0..4 {
+                sim::step::step(
+                    &model,
+                    d,
+                    &ctrl[i * model.nu()..(i + 1) * model.nu()],
+                    mode,
+                    true,
+                );
+            }
+            let mut saved = State::new(&model);
+            d.save_state(&mut saved);
+            assert_eq!(
+                state_bits(&batch.envs[i]),
+                state_bits(&saved),
+                "env {i} after call {call}"
+            );
+        }
+    }
+    assert!(batch.envs.iter().any(|s| !s.contacts.is_empty()));
+}
+
+#[test]
+fn a_batch_step_allocates_nothing_after_the_first() {
+    // Every allocation on the pool's threads counts, and on the calling thread while stepping.
+    let model = humanoid();
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(2)
+        .start_handler(|_| count_here(Some(&BATCH_ALLOCATIONS)))
+        .build()
+        .unwrap();
+    let mut batch = perturbed_batch(&model, 16, 9);
+    let mut rng = ChaCha8Rng::seed_from_u64(29);
+    let ctrls: Vec<Vec<f64>> = (0..60)
+        .map(|_| random_targets(&model, &mut rng, 16))
+        .collect();
+    pool.install(|| {
+        for c in &ctrls[..30] {
+            batch.step(c, ControlMode::Native, 4);
+        }
+    });
+    BATCH_ALLOCATIONS.store(0, Ordering::SeqCst);
+    count_here(Some(&BATCH_ALLOCATIONS));
+    pool.install(|| {
+        for c in &ctrls[30..] {
+            batch.step(c, ControlMode::Native, 4);
+        }
+    });
+    count_here(None);
+    assert!(batch.envs.iter().any(|s| !s.contacts.is_empty()));
+    assert_eq!(
+        BATCH_ALLOCATIONS.load(Ordering::SeqCst),
+        0,
+        "heap allocations during batch steps"
+    );
+}
+
 #[test]
 fn a_step_allocates_nothing() {
     let model = humanoid();
@@ -115,25 +242,28 @@ fn a_step_allocates_nothing() {
     for _ in 0..200 {
         sim::step::step(&model, &mut data, &ctrl, ControlMode::Native, true);
     }
-    ALLOCATIONS.store(0, Ordering::SeqCst);
-    COUNTING.with(|c| c.set(true));
+    STEP_ALLOCATIONS.store(0, Ordering::SeqCst);
+    count_here(Some(&STEP_ALLOCATIONS));
     for _ in 0..200 {
         sim::step::step(&model, &mut data, &ctrl, ControlMode::Native, true);
     }
-    COUNTING.with(|c| c.set(false));
+    count_here(None);
     assert!(
         !data.contacts.is_empty(),
         "the test should exercise contacts"
     );
     assert_eq!(
-        ALLOCATIONS.load(Ordering::SeqCst),
+        STEP_ALLOCATIONS.load(Ordering::SeqCst),
         0,
         "heap allocations during steps"
     );
 }
 
-/// Kinetic energy ½ q̇ᵀ M q̇ (J), with the mass matrix of the last step (`qm_diag`, `qm_tree`).
-fn kinetic_energy(model: &Model, data: &Data) -> f64 {
+/// Kinetic energy ½ q̇ᵀ M(q) q̇ (J) of `state`, with `data` as the workspace.
+fn kinetic_energy(model: &Model, state: &State, data: &mut Data) -> f64 {
+    data.load_state(state);
+    sim::forward::position_velocity(model, data);
+    sim::crba::mass_matrix_tree(model, data);
     let mut m_qd = vec![0.0; model.nv];
     sim::crba::mass_matrix_times(model, &data.qm_diag, &data.qm_tree, &data.qd, &mut m_qd);
     0.5 * data.qd.iter().zip(&m_qd).map(|(v, m)| v * m).sum::<f64>()
@@ -149,6 +279,7 @@ fn random_pd_targets_for_1000_episodes_stay_healthy() {
     let mut rng = ChaCha8Rng::seed_from_u64(23);
     let mut deepest: f64 = 0.0;
     let mut max_energy: f64 = 0.0;
+    let mut work = Data::new(&model);
     for _ in 0..steps / 4 {
         let ctrl = random_targets(&model, &mut rng, episodes);
         batch.step(&ctrl, ControlMode::Native, 4);
@@ -156,7 +287,7 @@ fn random_pd_targets_for_1000_episodes_stay_healthy() {
             for c in &d.contacts {
                 deepest = deepest.max(-c.dist);
             }
-            max_energy = max_energy.max(kinetic_energy(&model, d));
+            max_energy = max_energy.max(kinetic_energy(&model, d, &mut work));
         }
     }
     let bad: u64 = batch.envs.iter().map(|d| d.bad_state_count).sum();

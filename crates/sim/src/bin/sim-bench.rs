@@ -183,9 +183,9 @@ fn run(args: Args) -> Result<String, String> {
             for d in &batch.envs {
                 newton += d.servo_newton_iterations;
                 contacts += d.contacts.len();
-                iterations += d.efc.iterations_used;
-                capped += usize::from(d.efc.iterations_used >= cap);
-                warm += usize::from(d.efc.warm_started);
+                iterations += d.solver_sweeps;
+                capped += usize::from(d.solver_sweeps >= cap);
+                warm += usize::from(d.warm_started);
             }
         }
     });
