@@ -34,7 +34,7 @@ use crate::tensor::write_f32;
 use glam::DVec3;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use sim::{kinematics, velocity, ControlMode, Data, Model};
+use sim::{kinematics, velocity, ControlMode, Data, Model, State};
 use std::sync::Arc;
 
 /// Everything the envs of a session share (read-only during a step).
@@ -87,8 +87,13 @@ pub fn stream(a: u64, b: u64, c: u64) -> ChaCha8Rng {
     ChaCha8Rng::seed_from_u64(mix(mix(mix(a) ^ b) ^ c))
 }
 
-/// Scratch of one rayon task: a second `Data` for reference frames and row buffers.
+/// Scratch of one thread (a session keeps one per thread, so it stays in that core's cache):
+/// the `Data` an env is stepped and measured in, a second one for reference frames, and row
+/// buffers. Nothing in it outlives one env's turn.
 pub struct Scratch {
+    /// The current env's physics: its [`State`] loaded, then stepped, with the kinematics and
+    /// velocities of its current state once [`EnvState::load`] or a step has run.
+    pub work: Data,
     pub refd: Data,
     pub q: Vec<f64>,
     pub qd: Vec<f64>,
@@ -104,6 +109,7 @@ impl Scratch {
     pub fn new(sh: &EnvShared) -> Self {
         let m = &sh.model;
         Scratch {
+            work: Data::new(m),
             refd: Data::new(m),
             q: vec![0.0; m.nq],
             qd: vec![0.0; m.nv],
@@ -173,7 +179,8 @@ fn write_f64(row: &mut [u8], values: impl IntoIterator<Item = f64>) {
 /// One env's state between steps.
 pub struct EnvState {
     pub id: u32,
-    pub data: Data,
+    /// The physics state, stepped in [`Scratch::work`].
+    pub physics: State,
     /// Episodes started so far (the RNG stream index of the next one).
     pub episodes: u64,
     /// Control steps taken in the current episode.
@@ -195,7 +202,7 @@ impl EnvState {
     pub fn new(sh: &EnvShared, id: u32) -> Self {
         EnvState {
             id,
-            data: Data::new(&sh.model),
+            physics: State::new(&sh.model),
             episodes: 0,
             episode_step: 0,
             clip: 0,
@@ -214,7 +221,14 @@ impl EnvState {
         self.t0 + self.episode_step as f64 * sh.cfg.control_dt
     }
 
-    /// Starts a new episode with reference state initialisation.
+    /// Puts this env's physics state into `s.work`, with kinematics and velocities.
+    pub fn load(&self, sh: &EnvShared, s: &mut Scratch) {
+        s.work.load_state(&self.physics);
+        kinematics_and_velocities(&sh.model, &mut s.work);
+    }
+
+    /// Starts a new episode with reference state initialisation (leaves its first state in
+    /// `s.work`, as [`Self::load`] would).
     pub fn begin_episode(&mut self, sh: &EnvShared, s: &mut Scratch) {
         let cfg = &sh.cfg;
         let mut rng = stream(cfg.seed, self.id as u64, self.episodes);
@@ -233,10 +247,10 @@ impl EnvState {
 
         let model = &*sh.model;
         sh.dataset.state_at(clip, t0, &mut s.q, &mut s.qd);
-        self.data.reset(model);
-        self.data.q.copy_from_slice(&s.q);
-        self.data.qd.copy_from_slice(&s.qd);
-        kinematics_and_velocities(model, &mut self.data);
+        self.physics.reset(model);
+        self.physics.q.copy_from_slice(&s.q);
+        self.physics.qd.copy_from_slice(&s.qd);
+        self.load(sh, s);
 
         let k = cfg.global_window;
         let dt = cfg.control_dt;
@@ -244,11 +258,11 @@ impl EnvState {
             s.reference(sh, clip, t0 - (k - 1 - j) as f64 * dt);
             self.history[j] = sh.features.summary(model, &s.refd);
         }
-        self.history[k - 1] = sh.features.summary(model, &self.data);
+        self.history[k - 1] = sh.features.summary(model, &s.work);
         self.head = 0;
         s.reference(sh, clip, t0 - dt);
         sh.features.local(model, &s.refd, &mut self.phi_prev);
-        sh.features.local(model, &self.data, &mut self.phi_cur);
+        sh.features.local(model, &s.work, &mut self.phi_cur);
     }
 
     /// Whether a body that may not touch the ground has a contact (dist < 0) with a geom of the
@@ -275,20 +289,21 @@ impl EnvState {
             .global(&s.window, sh.cfg.control_dt, &mut s.glob);
     }
 
-    /// The observation of the current state into `s.obs` (uses `s.refd` for target frames).
+    /// The observation of the current state (in `s.work`) into `s.obs` (uses `s.refd` for
+    /// target frames).
     fn observation(&self, sh: &EnvShared, s: &mut Scratch) {
         let model = &*sh.model;
         let self_dim = sh.obs.self_dim(model);
         let frame_dim = sh.obs.frame_dim(model);
         let mut obs = std::mem::take(&mut s.obs);
-        sh.obs.write_self(model, &self.data, &mut obs[..self_dim]);
+        sh.obs.write_self(model, &s.work, &mut obs[..self_dim]);
         let t = self.clip_time(sh);
         for f in 0..sh.obs.reference_frames {
             s.reference(sh, self.clip, t + (f + 1) as f64 * sh.cfg.control_dt);
             let start = self_dim + f * frame_dim;
             sh.obs.write_reference_frame(
                 model,
-                &self.data,
+                &s.work,
                 &s.refd,
                 &mut obs[start..start + frame_dim],
             );
@@ -296,8 +311,8 @@ impl EnvState {
         s.obs = obs;
     }
 
-    /// Writes the current state's observation and features into the ordinary rows, and the
-    /// reference index and time.
+    /// Writes the current state's (in `s.work`) observation and features into the ordinary
+    /// rows, and the reference index and time.
     fn write_current(&self, sh: &EnvShared, s: &mut Scratch, row: &mut RowOut) {
         self.observation(sh, s);
         write_f32(row.obs, &s.obs);
@@ -311,11 +326,11 @@ impl EnvState {
         row.ref_time
             .copy_from_slice(&self.clip_time(sh).to_le_bytes());
         if let Some(st) = row.state.as_mut() {
-            write_f64(st.q, self.data.q.iter().copied());
-            write_f64(st.qd, self.data.qd.iter().copied());
+            write_f64(st.q, s.work.q.iter().copied());
+            write_f64(st.qd, s.work.qd.iter().copied());
             write_f64(
                 st.body_pos,
-                self.data.xpos[1..].iter().flat_map(|p| p.to_array()),
+                s.work.xpos[1..].iter().flat_map(|p| p.to_array()),
             );
             s.reference(sh, self.clip, self.clip_time(sh));
             write_f64(
@@ -329,15 +344,16 @@ impl EnvState {
     /// features and errors against the reference; no reward.
     pub fn report(&self, sh: &EnvShared, s: &mut Scratch, row: &mut RowOut) {
         let model = &*sh.model;
+        self.load(sh, s);
         s.reference(sh, self.clip, self.clip_time(sh));
-        self.errors(model, s, row);
+        Self::errors(model, s, row);
         self.write_current(sh, s, row);
     }
 
-    /// Pose error and global error of the current state against `s.refd` (the body positions
-    /// are left in `s.sim_pos` and `s.ref_pos`).
-    fn errors(&self, model: &Model, s: &mut Scratch, row: &mut RowOut) {
-        s.sim_pos.copy_from_slice(&self.data.xpos[1..model.nbody()]);
+    /// Pose error and global error of the current state (in `s.work`) against `s.refd` (the
+    /// body positions are left in `s.sim_pos` and `s.ref_pos`).
+    fn errors(model: &Model, s: &mut Scratch, row: &mut RowOut) {
+        s.sim_pos.copy_from_slice(&s.work.xpos[1..model.nbody()]);
         s.ref_pos.copy_from_slice(&s.refd.xpos[1..model.nbody()]);
         let pose = reference::pose_error(&s.sim_pos, &s.ref_pos);
         let global = reference::global_mean_error(&s.sim_pos, &s.ref_pos);
@@ -353,35 +369,37 @@ impl EnvState {
         let check_contacts = cfg.enable_termination && self.episode_step >= 1;
         let mut fallen = false;
         let mut bad = false;
+        s.work.load_state(&self.physics);
         for _ in 0..cfg.substeps {
-            sim::step::step(model, &mut self.data, &self.ctrl, ControlMode::Native, true);
-            if self.data.bad_state {
+            sim::step::step(model, &mut s.work, &self.ctrl, ControlMode::Native, true);
+            if s.work.bad_state {
                 bad = true;
                 break;
             }
             if check_contacts && !fallen {
-                fallen = Self::touches_ground(model, &self.data, &cfg.contact_allowed);
+                fallen = Self::touches_ground(model, &s.work, &cfg.contact_allowed);
             }
         }
-        kinematics_and_velocities(model, &mut self.data);
+        s.work.save_state(&mut self.physics);
+        kinematics_and_velocities(model, &mut s.work);
         self.episode_step += 1;
 
         // Reward and errors against the reference at the new state's clip time.
         s.reference(sh, self.clip, self.clip_time(sh));
-        let e = tracking_errors(model, &self.data, &s.refd, &sh.obs.key_bodies);
+        let e = tracking_errors(model, &s.work, &s.refd, &sh.obs.key_bodies);
         let (r, comps) = cfg.reward.reward(&e);
         write_f32(row.reward, &[r]);
         write_f32(row.components, &comps);
-        self.errors(model, s, row);
+        Self::errors(model, s, row);
         let off_track = cfg.enable_termination
             && cfg.tracking_termination_m > 0.0
             && reference::global_max_error(&s.sim_pos, &s.ref_pos) > cfg.tracking_termination_m;
 
         // Features of s_{t+1}: Φ_L pair and the window ending at s_{t+1}.
         std::mem::swap(&mut self.phi_prev, &mut self.phi_cur);
-        sh.features.local(model, &self.data, &mut self.phi_cur);
+        sh.features.local(model, &s.work, &mut self.phi_cur);
         let k = self.history.len();
-        self.history[self.head] = sh.features.summary(model, &self.data);
+        self.history[self.head] = sh.features.summary(model, &s.work);
         self.head = (self.head + 1) % k;
 
         let terminated = fallen || off_track || bad;

@@ -17,7 +17,7 @@ use bytes::Bytes;
 use motion::ReferenceSampler;
 use rand::Rng;
 use rayon::prelude::*;
-use sim::batch::balanced_task_len;
+use sim::batch::PerThread;
 use std::sync::Arc;
 
 pub struct Session {
@@ -28,6 +28,9 @@ pub struct Session {
     /// SampleReference calls served from the session's own stream.
     pub sample_calls: u64,
     pub spec: SessionSpec,
+    /// One scratch per thread of the pool that steps the session: the envs keep only their
+    /// own state ([`EnvState`]) and are stepped and measured in these.
+    scratch: PerThread<Scratch>,
 }
 
 /// The response tensors of a Reset or Step, filled row by row.
@@ -278,6 +281,7 @@ impl Session {
             step_count: 0,
             sample_calls: 0,
             spec,
+            scratch: PerThread::new(),
         }
     }
 
@@ -306,20 +310,21 @@ impl Session {
         let sh = &*self.shared;
         let mut out = Outputs::new(sh, n, with_state);
         let rows = out.rows();
+        self.scratch.ensure(|| Scratch::new(sh));
+        let scratch = &self.scratch;
         self.envs
             .par_iter_mut()
             .zip(rows)
             .zip(selected)
-            .with_max_len(balanced_task_len(n))
-            .for_each_init(
-                || Scratch::new(sh),
-                |s, ((env, mut row), sel)| {
+            .with_max_len(1)
+            .for_each(|((env, mut row), sel)| {
+                scratch.with(|s| {
                     if sel {
                         env.begin_episode(sh, s);
                     }
                     env.report(sh, s, &mut row);
-                },
-            );
+                })
+            });
         let steps = self.episode_steps();
         Ok(out.into_response(sh, self.step_count, &steps))
     }
@@ -338,15 +343,15 @@ impl Session {
         debug_assert_eq!(actions.len(), n * nu);
         let mut out = Outputs::new(sh, n, with_state);
         let rows = out.rows();
+        self.scratch.ensure(|| Scratch::new(sh));
+        let scratch = &self.scratch;
+        // One env per rayon task: a falling env costs several times a standing one.
         self.envs
             .par_iter_mut()
             .zip(rows)
             .zip(actions.par_chunks(nu.max(1)))
-            .with_max_len(balanced_task_len(n))
-            .for_each_init(
-                || Scratch::new(sh),
-                |s, ((env, mut row), a)| env.step(sh, a, s, &mut row),
-            );
+            .with_max_len(1)
+            .for_each(|((env, mut row), a)| scratch.with(|s| env.step(sh, a, s, &mut row)));
         self.step_count += 1;
         let steps = self.episode_steps();
         Ok(out.into_response(sh, self.step_count, &steps))

@@ -46,7 +46,7 @@ fn f32s(t: &Option<Tensor>) -> Vec<f32> {
 
 /// Lays env `i` on its back on the ground (root 0.12 m high, pitched 90°), at rest.
 fn lay_down(s: &mut Session, i: usize) {
-    let d = &mut s.envs[i].data;
+    let d = &mut s.envs[i].physics;
     d.q[2] = 0.12;
     let r = DQuat::from_rotation_y(std::f64::consts::FRAC_PI_2);
     sim::data::quat_to_q(r, &mut d.q, 3);
@@ -140,7 +140,7 @@ fn episodes_truncate_at_their_length() {
 fn bad_physics_resets_the_env_and_is_reported() {
     let (mut s, pool) = session(base(3));
     pool.install(|| s.reset(&[], false)).unwrap();
-    s.envs[1].data.qd[10] = f64::NAN;
+    s.envs[1].physics.qd[10] = f64::NAN;
     let r = step(&mut s, &pool);
     assert_eq!(u8s(&r.physics_reset), vec![0, 1, 0]);
     assert_eq!(u8s(&r.terminated), vec![0, 1, 0]);
@@ -195,5 +195,52 @@ fn actions_map_to_pd_targets_over_the_joint_ranges() {
     map.targets(&[7.0; 28], &mut ctrl); // clipped to +1
     for (a, c) in m.actuators.iter().zip(&ctrl) {
         assert!((c - a.ctrl_range.unwrap()[1]).abs() < 1e-12);
+    }
+}
+
+/// The encoded responses of a session of 6 envs stepped with random actions on `threads`
+/// threads (episodes of 5 steps, so envs start new episodes on their own; a partial reset
+/// midway).
+fn responses_with_threads(threads: usize) -> Vec<Vec<u8>> {
+    use prost::Message;
+    use rand::{Rng, SeedableRng};
+    let cfg = SessionConfig {
+        episode_length: 5,
+        ..base(6)
+    };
+    let (mut s, _) = session(cfg);
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .unwrap();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(41);
+    let mut out = vec![pool.install(|| s.reset(&[], true)).unwrap().encode_to_vec()];
+    for k in 0..12 {
+        if k == 6 {
+            out.push(
+                pool.install(|| s.reset(&[2], true))
+                    .unwrap()
+                    .encode_to_vec(),
+            );
+        }
+        let actions: Vec<f64> = (0..6 * 28).map(|_| rng.random_range(-1.0..1.0)).collect();
+        out.push(
+            pool.install(|| s.step(&actions, true))
+                .unwrap()
+                .encode_to_vec(),
+        );
+    }
+    out
+}
+
+#[test]
+fn responses_are_identical_for_1_and_3_threads() {
+    // One thread steps every env in one scratch, three threads in three: a step that read
+    // anything of its scratch from another env's turn would differ.
+    let one = responses_with_threads(1);
+    let three = responses_with_threads(3);
+    assert_eq!(one.len(), three.len());
+    for (k, (a, b)) in one.iter().zip(&three).enumerate() {
+        assert!(a == b, "response {k} differs between 1 and 3 threads");
     }
 }

@@ -12,15 +12,6 @@ use crate::step::step;
 use rayon::prelude::*;
 use std::sync::{Arc, Mutex};
 
-/// The most items per rayon task for `items` unequal items whose tasks need per-task setup
-/// (such as scratch buffers): about 8 tasks per thread, so that an expensive item (a falling
-/// env) cannot hold one thread long after the others ran out of work, while the setup stays a
-/// few dozen times per call. Rayon's default split instead hands each thread runs of about
-/// `items / (2 · threads)`.
-pub fn balanced_task_len(items: usize) -> usize {
-    (items / (8 * rayon::current_num_threads())).max(1)
-}
-
 /// One `T` per thread of a rayon pool, each used only by its own thread: workspaces that
 /// stay in that core's cache across the items it processes, and across calls. Grown (the only
 /// allocation) by [`PerThread::ensure`] when a pool with more threads comes along.
