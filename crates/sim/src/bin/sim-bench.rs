@@ -3,11 +3,15 @@
 //!
 //! `sim-bench MODEL.xml --envs N --threads T --steps S [--mode torque|pd] [--seed K]
 //!  [--iterations N] [--tolerance X] [--stall-sweeps N] [--relaxation W]
-//!  [--relaxation-after N] [--momentum true|false] [--substeps K] [--random-targets]`
+//!  [--relaxation-after N] [--momentum true|false] [--substeps K] [--random-targets]
+//!  [--compare-own-data]`
 //!  (iterations, tolerance, stall sweeps, relaxation and momentum override the solver
 //!  settings; the batch is stepped K physics steps per call with the controls held, as the
 //!  server does per control step, default 1; --random-targets draws new controls in range
-//!  every 4 steps)
+//!  every 4 steps; --compare-own-data also steps a copy of the envs each in a `Data` of its own,
+//!  as the batch did before it kept one `State` per env, alternating batch calls with the
+//!  batch so that both see the same machine load, checks that both end bit-identical, and
+//!  adds "own_data_seconds" and "own_data_steps_per_second")
 //! Every env starts at `qpos0` with small random joint velocities (seeded) and zero controls,
 //! so a humanoid falls and lies on the ground; `dt` = 1/120 s, contacts on. Prints one JSON
 //! line: {"envs", "threads", "steps", "seconds", "steps_per_second", "mean_contacts",
@@ -16,7 +20,8 @@
 //! stopped at the sweep cap and started from the previous impulses: means over every env of
 //! the last physics step of each batch call). Errors → exit 2 with a one-line message.
 
-use sim::{Batch, ControlMode};
+use rayon::prelude::*;
+use sim::{Batch, ControlMode, Data};
 use std::process::ExitCode;
 use std::sync::Arc;
 use std::time::Instant;
@@ -36,6 +41,7 @@ struct Args {
     stall_sweeps: Option<usize>,
     substeps: usize,
     random_targets: bool,
+    compare_own_data: bool,
 }
 
 fn parse(args: &[String]) -> Result<Args, String> {
@@ -54,6 +60,7 @@ fn parse(args: &[String]) -> Result<Args, String> {
         stall_sweeps: None,
         substeps: 1,
         random_targets: false,
+        compare_own_data: false,
     };
     let mut it = args.iter();
     while let Some(a) = it.next() {
@@ -76,6 +83,7 @@ fn parse(args: &[String]) -> Result<Args, String> {
             "--stall-sweeps" => out.stall_sweeps = Some(parse_as(flag, value("a count")?)?),
             "--substeps" => out.substeps = parse_as(flag, value("a count")?)?,
             "--random-targets" => out.random_targets = true,
+            "--compare-own-data" => out.compare_own_data = true,
             "--seed" => out.seed = parse_as(flag, value("a number")?)?,
             "--mode" => {
                 out.mode = match value("torque or pd")?.as_str() {
@@ -161,6 +169,19 @@ fn run(args: Args) -> Result<String, String> {
     }
     // Controls: zero, or with --random-targets new uniform targets within the control ranges
     // every 4 steps (30 Hz over 120 Hz physics), as a learner's random actions.
+    let mut own: Vec<Data> = Vec::new();
+    if args.compare_own_data {
+        own = batch
+            .envs
+            .iter()
+            .map(|state| {
+                let mut d = Data::new(&model);
+                d.load_state(state);
+                d
+            })
+            .collect();
+    }
+    let mut own_seconds = 0.0;
     let mut ctrl = vec![0.0; args.envs * model.nu()];
     let mut contacts = 0usize;
     let mut iterations = 0usize;
@@ -168,7 +189,8 @@ fn run(args: Args) -> Result<String, String> {
     let mut capped = 0usize;
     let mut warm = 0usize;
     let cap = model.opt.solver.iterations;
-    let start = Instant::now();
+    let nu = model.nu().max(1);
+    let mut seconds = 0.0;
     pool.install(|| {
         for s in (0..args.steps).step_by(args.substeps) {
             if args.random_targets && s % 4 == 0 {
@@ -179,7 +201,21 @@ fn run(args: Args) -> Result<String, String> {
                     *c = lo + (hi - lo) * splitmix(&mut rng);
                 }
             }
+            let start = Instant::now();
             batch.step(&ctrl, args.mode, args.substeps);
+            seconds += start.elapsed().as_secs_f64();
+            if args.compare_own_data {
+                let start = Instant::now();
+                own.par_iter_mut()
+                    .zip(ctrl.par_chunks(nu))
+                    .with_max_len(1)
+                    .for_each(|(d, c)| {
+                        for _ in 0..args.substeps {
+                            sim::step::step(&model, d, c, args.mode, true);
+                        }
+                    });
+                own_seconds += start.elapsed().as_secs_f64();
+            }
             for d in &batch.envs {
                 newton += d.servo_newton_iterations;
                 contacts += d.contacts.len();
@@ -189,12 +225,25 @@ fn run(args: Args) -> Result<String, String> {
             }
         }
     });
-    let seconds = start.elapsed().as_secs_f64();
     let total = (args.steps * args.envs) as f64;
+    let mut own_fields = String::new();
+    if args.compare_own_data {
+        let same = own
+            .iter()
+            .zip(&batch.envs)
+            .all(|(d, s)| d.q == s.q && d.qd == s.qd && d.time == s.time);
+        if !same {
+            return Err("the envs stepped in their own Data ended elsewhere than the batch".into());
+        }
+        own_fields = format!(
+            ", \"own_data_seconds\": {own_seconds}, \"own_data_steps_per_second\": {}",
+            total / own_seconds
+        );
+    }
     let samples = ((args.steps / args.substeps) * args.envs).max(1) as f64;
     let bad: u64 = batch.envs.iter().map(|d| d.bad_state_count).sum();
     Ok(format!(
-        "{{\"envs\": {}, \"threads\": {}, \"steps\": {}, \"seconds\": {seconds}, \"steps_per_second\": {}, \"mean_contacts\": {}, \"bad_states\": {bad}, \"mean_solver_sweeps\": {}, \"mean_newton_iterations\": {}, \"capped_solves\": {}, \"warm_started\": {}}}",
+        "{{\"envs\": {}, \"threads\": {}, \"steps\": {}, \"seconds\": {seconds}, \"steps_per_second\": {}, \"mean_contacts\": {}, \"bad_states\": {bad}, \"mean_solver_sweeps\": {}, \"mean_newton_iterations\": {}, \"capped_solves\": {}, \"warm_started\": {}{own_fields}}}",
         args.envs,
         args.threads,
         args.steps,
