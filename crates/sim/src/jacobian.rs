@@ -19,21 +19,20 @@ pub fn point_jacobian(
 ) {
     jac_lin.fill(DVec3::ZERO);
     jac_ang.fill(DVec3::ZERO);
-    let mut d = model.bodies[body].motion_dof;
-    while let Some(i) = d {
+    for_each_chain_dof(model, body, |i| {
         let s = data.cdof[i];
         jac_lin[i] = s.velocity_at(point);
         jac_ang[i] = s.ang;
-        d = model.dof_parent[i];
-    }
+    });
 }
 
-/// Calls `f(dof, S_i)` for every dof that moves `body`, from the body toward the root.
+/// Calls `f(i)` for every dof `i` that moves `body`, from the body toward the root (the body's
+/// motion dof and its ancestors, [`Model::chain`]).
 #[inline]
 pub fn for_each_chain_dof(model: &Model, body: usize, mut f: impl FnMut(usize)) {
-    let mut d = model.bodies[body].motion_dof;
-    while let Some(i) = d {
-        f(i);
-        d = model.dof_parent[i];
+    if let Some(d) = model.bodies[body].motion_dof {
+        for i in model.chain(d) {
+            f(i);
+        }
     }
 }
