@@ -21,6 +21,7 @@ build:
 lint: venv
 	$(CARGO) fmt --all -- --check
 	$(CARGO) clippy --release --workspace --all-targets -- -D warnings
+	RUSTDOCFLAGS="-D warnings" $(CARGO) doc --no-deps --workspace --quiet
 	$(VENV)/bin/ruff check py_client tests bench
 	$(VENV)/bin/ruff format --check py_client tests bench
 
@@ -54,7 +55,8 @@ bench: venv build stubs
 	$(VENV)/bin/pip install --quiet --disable-pip-version-check -r requirements-bench.txt
 	$(CARGO) bench -p sim --bench dynamics
 	$(PY) bench/dynamics_peers.py
-	$(PY) bench/step_peers.py --envs 32
+	$(PY) bench/step_peers.py --envs 32 --repeats 9
+	$(PY) bench/step_peers.py --envs 128 --repeats 9
 	$(PY) bench/physics_accuracy.py
 	$(PY) bench/server_throughput.py
 

@@ -982,7 +982,7 @@ pub struct FootStats {
 }
 
 /// Measures [`FootStats`] of clip `clip` of `lib` over `[0, span]` s, sampled with
-/// [`MotionLibrary::state_at`] at `rate` Hz (speeds by finite differences between samples).
+/// [`crate::library::MotionLibrary::state_at`] at `rate` Hz (speeds by finite differences between samples).
 pub fn foot_stats(
     lib: &crate::library::MotionLibrary,
     clip: usize,

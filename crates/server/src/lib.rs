@@ -5,10 +5,10 @@
 //! - [`service`]: the gRPC handlers (validation, the hand-off to the physics pool, streaming);
 //! - [`registry`]: sessions by id, limits, idle expiry;
 //! - [`session`]: a session's batched Reset / Step / sampling / queries and its spec;
-//! - [`env`]: the imitation env (task logic: step, RSI, termination, auto-reset);
+//! - [`env`](mod@env): the imitation env (task logic: step, RSI, termination, auto-reset);
 //! - [`observation`], [`reward`], [`actions`]: the observation layout, the tracking reward and
 //!   the action map of the env;
-//! - [`reference`]: the dataset, discriminator features and pose-error metrics (motion crate);
+//! - [`reference`](mod@reference): the dataset, discriminator features and pose-error metrics (motion crate);
 //! - [`config`]: session config defaults and validation; [`tensor`]: wire tensors;
 //! - [`dynamics`]: QueryDynamics; [`error`]: status codes.
 //!

@@ -34,11 +34,11 @@
 //!
 //! # How
 //! PGS over blocks: a contact's normal row, then its two tangents as one 2×2 block solved
-//! exactly on the friction disk ([`friction_block`]); limits and friction loss as scalars.
+//! exactly on the friction disk (`friction_block`); limits and friction loss as scalars.
 //! Warm-started from the previous step's impulses of the same constraints (unless that start
 //! would raise the energy), until no impulse changes by more than `tolerance` or the sweeps
 //! stall (`stall_sweeps`). Between sweeps, a momentum step (nonsmooth nonlinear conjugate
-//! gradient, [`accelerate`]; `momentum`) carries the impulses further along the direction of
+//! gradient, `accelerate`; `momentum`) carries the impulses further along the direction of
 //! the last sweeps while their changes shrink and the step lowers the solve's objective,
 //! which cuts the slow, linear convergence of Gauss–Seidel on coupled contacts (two feet on
 //! one chain); the solve ends on a plain sweep. Optionally, sweeps after the first

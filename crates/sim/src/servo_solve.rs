@@ -32,7 +32,7 @@ const MAX_NEWTON_ITERATIONS: usize = 12;
 
 /// `v*` into `data.efc.velocity` and the Hessian at `v*` factored in `data.qld`, given
 /// `data.implicit_diag`, the right-hand side `r` in `data.servo_rhs` and `M̂ q̇` in
-/// `data.servo_residual` (all from [`crate::step::velocity_system`]). Starts from the old
+/// `data.servo_residual` (all from `crate::step::velocity_system`). Starts from the old
 /// velocity `data.qd`. Returns false if a matrix is not positive definite.
 pub fn solve_bounded_servos(model: &Model, data: &mut Data, h: f64) -> bool {
     let nv = model.nv;

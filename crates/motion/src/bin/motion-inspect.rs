@@ -1,7 +1,8 @@
 //! `motion-inspect`: the command-line window into the motion crate used by the Python
 //! cross-checks (JSON in, JSON out).
 //!
-//! `motion-inspect features MODEL.xml < in.json > out.json`
+//! ```text
+//! motion-inspect features MODEL.xml < in.json > out.json
 //!   in:  {"q": [[nq]...], "qd": [[nv]...], "window": k (optional, default 10),
 //!         "dt": s (optional, default 1/30)}
 //!   out: {"local_names", "local": [[...]] (one row per state), "global_names",
@@ -10,18 +11,19 @@
 //!         "body_quat": [[[w,x,y,z]]] (world), "body_local_quat": [[[w,x,y,z]]] (relative to the
 //!         parent; the root's in the world), "key_bodies": [names], "root_body": name}
 //!
-//! `motion-inspect metrics < in.json > out.json`
+//! motion-inspect metrics < in.json > out.json
 //!   in:  {"sim": [[[x,y,z] per body] per step], "ref": same shape,
 //!         "sim_quat"/"ref_quat": [[[w,x,y,z] per body] per step] (optional, body-local)}
 //!   out: {"pose_error", "global_mean_error", "global_max_error", "root_position_error",
 //!         "joint_rotation_error" (if quaternions were given): one value per step,
 //!         "success": bool}
 //!
-//! `motion-inspect clip DATASET MODEL.xml [FPS]`
-//!   DATASET: `default` (the generated walk) or a manifest path (e.g. datasets/walk.yaml).
+//! motion-inspect clip DATASET MODEL.xml [FPS]
+//!   DATASET: default (the generated walk) or a manifest path (e.g. datasets/walk.yaml).
 //!   out: {"clips": [{"name", "weight", "looping", "fps", "duration", "q": [[nq]...],
 //!         "qd": [[nv]...]}]}: each clip's reference states at FPS (default 30 Hz) from t = 0
-//!         to its duration, from `MotionLibrary::state_at`.
+//!         to its duration, from MotionLibrary::state_at.
+//! ```
 //!
 //! Bad input → exit code 2 and one line on stderr.
 

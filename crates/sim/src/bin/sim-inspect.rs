@@ -1,12 +1,13 @@
 //! `sim-inspect`: the command-line window into the dynamics used by the cross-check tests.
 //!
-//! `sim-inspect dynamics MODEL.xml < in.json > out.json`
+//! ```text
+//! sim-inspect dynamics MODEL.xml < in.json > out.json
 //!   in:  {"q": [[nq]...], "qd": [[nv]...], "tau": [[nv]...]}
 //!   out: {"nq", "nv", "nbody", "body_names", "total_mass", "body_pos", "body_quat",
 //!         "mass_matrix", "bias", "passive", "qacc"} with MuJoCo's meanings (xpos, xquat, qM,
 //!         qfrc_bias, qfrc_passive, unconstrained qacc with qfrc_applied = tau).
 //!
-//! `sim-inspect rollout MODEL.xml < in.json > out.json`
+//! sim-inspect rollout MODEL.xml < in.json > out.json
 //!   in:  {"q0": [nq], "qd0": [nv], "dt": s, "steps": N, "mode": "torque"|"pd",
 //!         "ctrl": [[nu]...] (one row per step, or one row held throughout),
 //!         "contacts": true|false, "record_every": k}
@@ -16,6 +17,7 @@
 //!         every actuator; "pd": position targets of the model's `position` actuators.
 //!         Optional "integrator": "implicit_pd" (default: damping, springs and kp implicit) or
 //!         "mujoco_euler" (damping and kv implicit, as MuJoCo's Euler/implicitfast).
+//! ```
 //!
 //! Bad input → exit code 2 and one line on stderr.
 
