@@ -12,11 +12,12 @@ holds the standing pose with the PD servos ("pd").
   no-op MuJoCo call) and mujoco.rollout with 1 and 2 threads (C loop, no Python overhead).
 
 Each number is the best of `--repeats` interleaved rounds (this machine is shared and its
-speed drifts from run to run). Within a round ours and MuJoCo's rollout run back to back
-(1 thread, then 2), so the median over the rounds of each round's own ratio ("paired") is a
-second estimate that slow phases of the machine, which hit both members of a pair alike, move
-less than they move a ratio of two bests taken minutes apart. Prints a markdown table;
-`--json PATH` also writes the numbers.
+speed drifts from run to run). Within a round MuJoCo's mj_step loop, ours on 1 thread and
+MuJoCo's rollout on 1 thread run back to back, then ours and the rollout on 2 threads, so the
+median over the rounds of each round's own ratio ("paired": ours against the rollout, and on
+1 thread also against mj_step) is a second estimate that slow phases of the machine, which
+hit both members of a pair alike, move less than they move a ratio of two bests taken minutes
+apart. Prints a markdown table; `--json PATH` also writes the numbers.
 """
 
 from __future__ import annotations
@@ -134,16 +135,17 @@ def main() -> None:
     for mode in ("torque", "pd"):
         label = "falling and lying (no actuation)" if mode == "torque" else "standing on PD servos"
         best = dict(o1=0.0, o2=0.0, py=0.0, r1=0.0, r2=0.0)
-        paired_1t, paired_2t = [], []
+        paired_1t, paired_2t, paired_py = [], [], []
         for _ in range(args.repeats):
             round_ = dict(
+                py=mujoco_python_loop(mode, args.steps, 8),
                 o1=ours(args.envs, 1, args.steps, mode)["steps_per_second"],
                 r1=mujoco_rollout(mode, args.steps, args.envs, 1),
                 o2=ours(args.envs, 2, args.steps, mode)["steps_per_second"],
                 r2=mujoco_rollout(mode, args.steps, args.envs, 2),
-                py=mujoco_python_loop(mode, args.steps, 8),
             )
             best = {k: max(best[k], round_[k]) for k in best}
+            paired_py.append(round_["o1"] / round_["py"])
             paired_1t.append(round_["o1"] / round_["r1"])
             paired_2t.append(round_["o2"] / round_["r2"])
         o1, o2, py, r1, r2 = (best[k] for k in ("o1", "o2", "py", "r1", "r2"))
@@ -155,21 +157,25 @@ def main() -> None:
                 mujoco_mj_step=py,
                 mujoco_rollout_1t=r1,
                 mujoco_rollout_2t=r2,
+                paired_ratios_mj_step=paired_py,
                 paired_ratios_1t=paired_1t,
                 paired_ratios_2t=paired_2t,
             )
         )
     print(f"machine: {platform.processor() or platform.machine()}, {MODEL.name}, dt = 1/120 s")
     print(
-        "| scenario | ours 1 thread | MuJoCo mj_step | MuJoCo rollout 1 thread | ratio 1t "
-        "| paired 1t | ours 2 threads | MuJoCo rollout 2 threads | ratio 2t | paired 2t |"
+        "| scenario | ours 1 thread | MuJoCo mj_step | paired vs mj_step "
+        "| MuJoCo rollout 1 thread | ratio 1t | paired 1t "
+        "| ours 2 threads | MuJoCo rollout 2 threads | ratio 2t | paired 2t |"
     )
-    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for r in rows:
+        pp = r["paired_ratios_mj_step"]
         p1 = r["paired_ratios_1t"]
         p2 = r["paired_ratios_2t"]
         print(
             f"| {r['scenario']} | {r['ours_1t']:,.0f} | {r['mujoco_mj_step']:,.0f} | "
+            f"{statistics.median(pp):.2f} ({min(pp):.2f}–{max(pp):.2f}) | "
             f"{r['mujoco_rollout_1t']:,.0f} | {r['ours_1t'] / r['mujoco_rollout_1t']:.2f} | "
             f"{statistics.median(p1):.2f} ({min(p1):.2f}–{max(p1):.2f}) | "
             f"{r['ours_2t']:,.0f} | {r['mujoco_rollout_2t']:,.0f} | "
