@@ -3,8 +3,8 @@
 //! A step reads only [`State`]'s fields of [`Data`] from before it: everything else in `Data`
 //! (kinematics, mass matrix, factor, constraint rows, solver scratch) is recomputed from them.
 //! So many envs can share one `Data` per thread as their workspace, each keeping only a
-//! `State` of about 2 kB between steps: [`Data::load_state`] before its steps,
-//! [`Data::save_state`] after. The results are bit-identical to stepping each env in its own
+//! `State` of a few kB (about 8 kB allocated for the humanoid) between steps:
+//! [`Data::load_state`] before its steps, [`Data::save_state`] after. The results are bit-identical to stepping each env in its own
 //! `Data` (tested), and the workspace stays in the core's cache while the states are streamed
 //! (a `Data` touches about 50 kB per step; 128 envs with one each leave the 1 MB L2 between
 //! two turns of an env).
