@@ -341,10 +341,10 @@ impl EnvState {
     }
 
     /// Reports the current state without stepping (rows of a Reset response): observation,
-    /// features and errors against the reference; no reward.
+    /// features and errors against the reference; no reward. The state must be in `s.work`
+    /// ([`Self::load`], or [`Self::begin_episode`] which leaves it there).
     pub fn report(&self, sh: &EnvShared, s: &mut Scratch, row: &mut RowOut) {
         let model = &*sh.model;
-        self.load(sh, s);
         s.reference(sh, self.clip, self.clip_time(sh));
         Self::errors(model, s, row);
         self.write_current(sh, s, row);

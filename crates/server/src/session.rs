@@ -321,6 +321,8 @@ impl Session {
                 scratch.with(|s| {
                     if sel {
                         env.begin_episode(sh, s);
+                    } else {
+                        env.load(sh, s);
                     }
                     env.report(sh, s, &mut row);
                 })

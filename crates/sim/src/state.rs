@@ -89,13 +89,6 @@ impl State {
     }
 }
 
-/// Copies `src` into `dst`, which keeps its capacity (no allocation once `dst` has grown to
-/// the largest length seen).
-fn copy_vec<T: Copy>(dst: &mut Vec<T>, src: &[T]) {
-    dst.clear();
-    dst.extend_from_slice(src);
-}
-
 impl Data {
     /// Makes this `Data` continue from `state`: after it, a step gives bit for bit what it gives
     /// on the `Data` that `state` was saved from.
@@ -106,11 +99,11 @@ impl Data {
         self.qacc.copy_from_slice(&state.qacc);
         self.qfrc_applied.copy_from_slice(&state.qfrc_applied);
         self.ctrl.copy_from_slice(&state.ctrl);
-        copy_vec(&mut self.efc.prev_keys, &state.warm_keys);
-        copy_vec(&mut self.efc.prev_lambda, &state.warm_lambda);
+        self.efc.prev_keys.clone_from(&state.warm_keys);
+        self.efc.prev_lambda.clone_from(&state.warm_lambda);
         self.bad_state = state.bad_state;
         self.bad_state_count = state.bad_state_count;
-        copy_vec(&mut self.contacts, &state.contacts);
+        self.contacts.clone_from(&state.contacts);
         self.contacts_dropped = state.contacts_dropped;
         self.efc.iterations_used = state.solver_sweeps;
         self.efc.warm_started = state.warm_started;
@@ -118,19 +111,20 @@ impl Data {
     }
 
     /// Saves what the next step needs (and the last step's outputs) into `state`. Allocates
-    /// only while `state`'s vectors are shorter than this model's sizes.
+    /// only while `state`'s vectors are shorter than this model's sizes (`Vec::clone_from`
+    /// keeps the destination's buffer).
     pub fn save_state(&self, state: &mut State) {
         state.time = self.time;
-        copy_vec(&mut state.q, &self.q);
-        copy_vec(&mut state.qd, &self.qd);
-        copy_vec(&mut state.qacc, &self.qacc);
-        copy_vec(&mut state.qfrc_applied, &self.qfrc_applied);
-        copy_vec(&mut state.ctrl, &self.ctrl);
-        copy_vec(&mut state.warm_keys, &self.efc.prev_keys);
-        copy_vec(&mut state.warm_lambda, &self.efc.prev_lambda);
+        state.q.clone_from(&self.q);
+        state.qd.clone_from(&self.qd);
+        state.qacc.clone_from(&self.qacc);
+        state.qfrc_applied.clone_from(&self.qfrc_applied);
+        state.ctrl.clone_from(&self.ctrl);
+        state.warm_keys.clone_from(&self.efc.prev_keys);
+        state.warm_lambda.clone_from(&self.efc.prev_lambda);
         state.bad_state = self.bad_state;
         state.bad_state_count = self.bad_state_count;
-        copy_vec(&mut state.contacts, &self.contacts);
+        state.contacts.clone_from(&self.contacts);
         state.contacts_dropped = self.contacts_dropped;
         state.solver_sweeps = self.efc.iterations_used;
         state.warm_started = self.efc.warm_started;
