@@ -13,6 +13,13 @@
 //!     loop: false            # optional; default: the file's loop flag, or false with a range
 //!     name: walk_part        # optional; default: the file stem
 //!     format: deepmimic      # optional; default from the extension (.txt/.json: deepmimic)
+//!     category: walk         # optional, informational (walk, run, dance, ...); not used
+//! excluded:                  # optional: files left out of the dataset; never loaded
+//!   - file: ${SHARED_DATA}/cmu_asf_amc/07_05-walk.amc
+//!     skeleton: ${SHARED_DATA}/cmu_asf_amc/07-walk.asf   # optional, as in clips
+//!     reason: "the retargeted feet slide"   # required, not empty: why it is left out
+//!     name: slow_walk        # optional
+//!     category: walk         # optional
 //! ```
 //!
 //! `${NAME}` in a `file` is replaced by the environment variable `NAME` when it is set, else by
@@ -23,6 +30,10 @@
 //! (`.glb`/`.gltf`, optional `animation: NAME`) are retargeted with [`crate::retarget`]
 //! (optional `map: FILE` for a mapping file). The project's own generated clip is named by
 //! `file: builtin:default_walk`.
+//!
+//! `category` and the whole `excluded` list are kept in the parsed [`Manifest`] for tools and
+//! readers; loading ignores them (an excluded file is neither read nor checked to exist). An
+//! excluded entry must say why in `reason`.
 //!
 //! Errors name the manifest and the line of the offending entry.
 
@@ -48,6 +59,9 @@ pub struct Manifest {
     #[serde(default)]
     pub fps: Option<f64>,
     pub clips: Vec<ClipEntry>,
+    /// Files left out of the dataset, each with its reason (never loaded).
+    #[serde(default)]
+    pub excluded: Vec<ExcludedEntry>,
 }
 
 /// One `clips` entry.
@@ -77,6 +91,28 @@ pub struct ClipEntry {
     /// BVH, ASF/AMC, glTF: a retargeting mapping file (see [`crate::retarget::mapping`]).
     #[serde(default)]
     pub map: Option<String>,
+    /// Motion category (walk, run, dance, ...); informational, loading ignores it.
+    #[serde(default)]
+    pub category: Option<String>,
+}
+
+/// One `excluded` entry: a file that is not part of the dataset, and why. Nothing of it is
+/// loaded or checked beyond its `reason` (which [`parse`] requires, non-empty).
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct ExcludedEntry {
+    pub file: String,
+    /// Why the file is left out; required and not empty (after trimming).
+    #[serde(default)]
+    pub reason: Option<String>,
+    /// ASF/AMC: the skeleton of an `.amc` motion, as in `clips`.
+    #[serde(default)]
+    pub skeleton: Option<String>,
+    #[serde(default)]
+    pub name: Option<String>,
+    /// Motion category, as in `clips`.
+    #[serde(default)]
+    pub category: Option<String>,
 }
 
 fn one() -> f64 {
@@ -96,6 +132,44 @@ fn line_of(text: &str, needle: &str) -> usize {
     text.lines()
         .position(|l| l.contains(needle))
         .map_or(0, |i| i + 1)
+}
+
+/// 1-based line of the first line after line `after` (1-based; 0 = from the start) containing
+/// `needle` (0 if none).
+fn line_of_after(text: &str, after: usize, needle: &str) -> usize {
+    text.lines()
+        .skip(after)
+        .position(|l| l.contains(needle))
+        .map_or(0, |i| after + i + 1)
+}
+
+/// Every excluded entry has a non-empty `reason`.
+fn check_excluded(m: &Manifest, text: &str, file: &Path) -> Result<(), MotionError> {
+    let start = text
+        .lines()
+        .position(|l| l.starts_with("excluded:"))
+        .unwrap_or(0);
+    let mut after = start;
+    for (i, entry) in m.excluded.iter().enumerate() {
+        let line = line_of_after(text, after, &entry.file);
+        after = after.max(line);
+        let has_reason = entry
+            .reason
+            .as_deref()
+            .is_some_and(|r| !r.trim().is_empty());
+        if !has_reason {
+            return Err(manifest_error(
+                file,
+                line,
+                format!(
+                    "excluded[{i}] {:?}: reason is missing or empty (say why the file is left \
+                     out)",
+                    entry.file
+                ),
+            ));
+        }
+    }
+    Ok(())
 }
 
 /// Parses manifest text; `file` is used in error messages.
@@ -126,6 +200,7 @@ pub fn parse(text: &str, file: &Path) -> Result<Manifest, MotionError> {
             ));
         }
     }
+    check_excluded(&m, text, file)?;
     Ok(m)
 }
 
@@ -277,4 +352,95 @@ fn load_entry(
             .map_err(|e| MotionError::Config(e.to_string()))?;
     }
     Ok(clip)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const TEXT: &str = "\
+clips:
+  - file: builtin:default_walk
+    category: walk
+  - file: b.txt
+excluded:
+  - file: c.amc
+    reason: \"joint limits\"
+    skeleton: c.asf
+    name: c_walk
+    category: walk
+  - file: d.txt
+    reason: too short
+";
+
+    #[test]
+    fn categories_and_excluded_entries_parse() {
+        let m = parse(TEXT, Path::new("m.yaml")).unwrap();
+        assert_eq!(m.clips[0].category.as_deref(), Some("walk"));
+        assert_eq!(m.clips[1].category, None);
+        assert_eq!(
+            m.excluded,
+            vec![
+                ExcludedEntry {
+                    file: "c.amc".into(),
+                    reason: Some("joint limits".into()),
+                    skeleton: Some("c.asf".into()),
+                    name: Some("c_walk".into()),
+                    category: Some("walk".into()),
+                },
+                ExcludedEntry {
+                    file: "d.txt".into(),
+                    reason: Some("too short".into()),
+                    skeleton: None,
+                    name: None,
+                    category: None,
+                },
+            ]
+        );
+        // Without the key: no exclusions.
+        let m = parse("clips:\n  - file: a.txt\n", Path::new("m.yaml")).unwrap();
+        assert!(m.excluded.is_empty());
+    }
+
+    #[test]
+    fn an_excluded_entry_needs_a_reason() {
+        let cases = [
+            // (text, line of the entry)
+            ("clips:\n  - file: a.txt\nexcluded:\n  - file: x.txt\n", 4),
+            (
+                "clips:\n  - file: a.txt\nexcluded:\n  - file: y.txt\n    reason: ok\n  - file: x.txt\n    reason: \"  \"\n",
+                6,
+            ),
+            (
+                "clips:\n  - file: x.txt\nexcluded:\n  - file: x.txt\n    reason: \"\"\n",
+                4,
+            ),
+        ];
+        for (text, line) in cases {
+            let e = parse(text, Path::new("m.yaml")).unwrap_err().to_string();
+            assert!(e.starts_with(&format!("m.yaml:{line}: ")), "{text:?}: {e}");
+            assert!(e.contains("\"x.txt\"") && e.contains("reason"), "{e}");
+        }
+        let e = parse(
+            "clips:\n  - file: a.txt\nexcluded:\n  - file: x.txt\n    reason: r\n    weight: 1\n",
+            Path::new("m.yaml"),
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("weight"), "unknown fields are refused: {e}");
+    }
+
+    #[test]
+    fn loading_ignores_categories_and_excluded_files() {
+        let xml = concat!(env!("CARGO_MANIFEST_DIR"), "/../../models/amp_humanoid.xml");
+        let model = Arc::new(sim::mjcf::load_file(xml).unwrap());
+        let dir = std::env::temp_dir().join(format!("manifest-unit-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("m.yaml");
+        let text = "clips:\n  - file: builtin:default_walk\n    category: walk\nexcluded:\n  - file: does_not_exist.txt\n    reason: missing on purpose\n";
+        std::fs::write(&path, text).unwrap();
+        let lib = load_library(&path, model).unwrap();
+        assert_eq!(lib.num_clips(), 1);
+        assert_eq!(lib.clip(0).name, "default_walk");
+    }
 }

@@ -45,6 +45,9 @@ pub struct EnvConfig {
     pub tracking_termination_m: f64,
     /// Where episodes start: the session's clip weights, or the dataset's.
     pub episode_clips: ClipWeights,
+    /// Fixed episode starts, one per env: (clip index, clip time in s) where every episode of
+    /// that env starts. Empty = reference state initialisation (`episode_clips`, uniform time).
+    pub fixed_starts: Vec<(usize, f64)>,
     pub reference_frames_in_obs: usize,
     pub global_window: usize,
 }
@@ -120,6 +123,7 @@ pub fn resolve(
         )));
     }
     let episode_clips = episode_clip_weights(&cfg.clip_weights, dataset)?;
+    let fixed_starts = fixed_starts(cfg, dataset)?;
     if cfg.reference_frames_in_obs > MAX_REFERENCE_FRAMES {
         return Err(ApiError::invalid(format!(
             "reference_frames_in_obs must be at most {MAX_REFERENCE_FRAMES}, got {}",
@@ -173,6 +177,7 @@ pub fn resolve(
         rsi_start_at_zero_prob: p0,
         tracking_termination_m: tracking_m,
         episode_clips,
+        fixed_starts,
         reference_frames_in_obs: cfg.reference_frames_in_obs as usize,
         global_window: global_window as usize,
     };
@@ -205,6 +210,47 @@ fn episode_clip_weights(weights: &[f64], dataset: &Dataset) -> Result<ClipWeight
         )));
     }
     ClipWeights::new(weights).map_err(|e| ApiError::invalid(format!("clip_weights: {e}")))
+}
+
+/// The fixed episode starts of `cfg.start_clips` and `cfg.start_times` (both empty: none;
+/// else one of each per env, each clip of `dataset` and each time within that clip).
+fn fixed_starts(cfg: &SessionConfig, dataset: &Dataset) -> Result<Vec<(usize, f64)>, ApiError> {
+    let (clips, times) = (&cfg.start_clips, &cfg.start_times);
+    if clips.is_empty() && times.is_empty() {
+        return Ok(Vec::new());
+    }
+    let n = cfg.num_envs as usize;
+    for (field, len) in [("start_clips", clips.len()), ("start_times", times.len())] {
+        if len != n {
+            return Err(ApiError::invalid(format!(
+                "{field} has {len} values; the session has {n} envs, one value each (start_clips \
+                 and start_times both empty = reference state initialisation)"
+            )));
+        }
+    }
+    let nc = dataset.num_clips();
+    let mut starts = Vec::with_capacity(n);
+    for (i, (&c, &t)) in clips.iter().zip(times).enumerate() {
+        let clip = c as usize;
+        if clip >= nc {
+            return Err(ApiError::invalid(format!(
+                "start_clips[{i}] (env {i}) = {c} is not a clip of dataset \"{}\": clip indices \
+                 are in [0, {}]",
+                dataset.name,
+                nc - 1
+            )));
+        }
+        let duration = dataset.clip_duration(clip);
+        if !(t.is_finite() && (0.0..=duration).contains(&t)) {
+            return Err(ApiError::invalid(format!(
+                "start_times[{i}] (env {i}) = {t} s is outside clip {c} (\"{}\"): times are in \
+                 [0, {duration}] s",
+                dataset.clip_name(clip)
+            )));
+        }
+        starts.push((clip, t));
+    }
+    Ok(starts)
 }
 
 /// The bodies allowed to touch the ground by default: the feet (bodies whose name contains

@@ -20,7 +20,9 @@
 //! # Reference state initialisation (RSI)
 //! An episode draws, from a ChaCha8 stream seeded by (session seed, env id, episode number),
 //! a clip by weight, a start time uniform in [0, duration) — or t = 0 with probability
-//! `rsi_start_at_zero_prob` — and starts from the reference state (q, q̇) there. The feature
+//! `rsi_start_at_zero_prob` — and starts from the reference state (q, q̇) there. An env with a
+//! fixed start (`SessionConfig.start_clips` / `start_times`, [`EnvConfig::fixed_starts`])
+//! starts every episode from the reference state at its own clip and time instead. The feature
 //! history is filled with reference frames at t0 − (k−1)·dt … t0 − dt, so windows never mix
 //! episodes; Φ_L(s_{t−1}) of the first state is that of the reference at t0 − dt.
 //! Results depend only on the seed, never on the number of threads.
@@ -227,18 +229,26 @@ impl EnvState {
         kinematics_and_velocities(&sh.model, &mut s.work);
     }
 
-    /// Starts a new episode with reference state initialisation (leaves its first state in
-    /// `s.work`, as [`Self::load`] would).
+    /// Starts a new episode with reference state initialisation, or at the env's fixed start
+    /// (`EnvConfig::fixed_starts`); leaves its first state in `s.work`, as [`Self::load`]
+    /// would.
     pub fn begin_episode(&mut self, sh: &EnvShared, s: &mut Scratch) {
         let cfg = &sh.cfg;
         let mut rng = stream(cfg.seed, self.id as u64, self.episodes);
         self.episodes += 1;
+        // Drawn with a fixed start too: every episode takes the same three numbers.
         let (u_clip, u_time, u_zero): (f64, f64, f64) = (rng.random(), rng.random(), rng.random());
-        let clip = cfg.episode_clips.sample(u_clip);
-        let t0 = if u_zero < cfg.rsi_start_at_zero_prob {
-            0.0
-        } else {
-            u_time * sh.dataset.clip_duration(clip)
+        let (clip, t0) = match cfg.fixed_starts.get(self.id as usize) {
+            Some(&start) => start,
+            None => {
+                let clip = cfg.episode_clips.sample(u_clip);
+                let t0 = if u_zero < cfg.rsi_start_at_zero_prob {
+                    0.0
+                } else {
+                    u_time * sh.dataset.clip_duration(clip)
+                };
+                (clip, t0)
+            }
         };
         self.clip = clip;
         self.t0 = t0;

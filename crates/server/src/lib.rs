@@ -39,7 +39,7 @@ use crate::reference::Dataset;
 use crate::registry::{Limits, Registry};
 use crate::service::{RolloutService, ServerState};
 use std::future::Future;
-use std::path::Path;
+use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::Duration;
 use tokio::net::TcpListener;
@@ -55,8 +55,9 @@ pub const DEFAULT_MODEL_NAME: &str = "amp_humanoid";
 pub struct ServerConfig {
     /// MJCF file; None = the embedded default humanoid.
     pub model_path: Option<std::path::PathBuf>,
-    /// Dataset manifest; None = the motion crate's default clip.
-    pub dataset_manifest: Option<std::path::PathBuf>,
+    /// Dataset manifests, one dataset each (named after the file's stem); the first is the
+    /// default of sessions that name none. Empty = the motion crate's default clip only.
+    pub dataset_manifests: Vec<std::path::PathBuf>,
     /// Physics threads (rayon pool).
     pub threads: usize,
     pub limits: Limits,
@@ -70,7 +71,7 @@ impl Default for ServerConfig {
     fn default() -> Self {
         ServerConfig {
             model_path: None,
-            dataset_manifest: None,
+            dataset_manifests: Vec::new(),
             threads: std::thread::available_parallelism()
                 .map(|n| n.get())
                 .unwrap_or(1),
@@ -81,7 +82,7 @@ impl Default for ServerConfig {
     }
 }
 
-/// Loads the model and dataset and builds the physics pool.
+/// Loads the model and the datasets and builds the physics pool.
 pub fn build_state(cfg: &ServerConfig) -> Result<Arc<ServerState>, String> {
     let (model, model_name) = match &cfg.model_path {
         None => (
@@ -100,10 +101,7 @@ pub fn build_state(cfg: &ServerConfig) -> Result<Arc<ServerState>, String> {
     reference::Features::new(&model, config::DEFAULT_GLOBAL_WINDOW as usize)
         .map_err(|e| format!("the model does not fit the AMP features: {e}"))?;
     let model = Arc::new(model);
-    let dataset = match &cfg.dataset_manifest {
-        None => Dataset::default_walk(model.clone())?,
-        Some(p) => Dataset::from_manifest(Path::new(p), model.clone())?,
-    };
+    let datasets = load_datasets(&cfg.dataset_manifests, &model)?;
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(cfg.threads.max(1))
         .thread_name(|i| format!("physics-{i}"))
@@ -112,10 +110,39 @@ pub fn build_state(cfg: &ServerConfig) -> Result<Arc<ServerState>, String> {
     Ok(Arc::new(ServerState {
         model_name,
         model,
-        dataset: Arc::new(dataset),
+        datasets,
         registry: Registry::new(cfg.limits.clone()),
         pool: Arc::new(pool),
     }))
+}
+
+/// One dataset per manifest in `manifests` (the default walk alone when empty), in order.
+/// Two manifests whose datasets would have the same name are refused before any is loaded.
+fn load_datasets(
+    manifests: &[PathBuf],
+    model: &Arc<sim::Model>,
+) -> Result<Vec<Arc<Dataset>>, String> {
+    if manifests.is_empty() {
+        return Ok(vec![Arc::new(Dataset::default_walk(model.clone())?)]);
+    }
+    for (i, path) in manifests.iter().enumerate() {
+        let name = Dataset::manifest_name(path);
+        if let Some(first) = manifests[..i]
+            .iter()
+            .find(|p| Dataset::manifest_name(p) == name)
+        {
+            return Err(format!(
+                "dataset manifests {} and {} both give a dataset named \"{name}\" (a dataset is \
+                 named after its manifest's file stem); rename one",
+                first.display(),
+                path.display()
+            ));
+        }
+    }
+    manifests
+        .iter()
+        .map(|p| Dataset::from_manifest(p, model.clone()).map(Arc::new))
+        .collect()
 }
 
 /// The env needs a free-joint root (body 1) and `position` actuators.

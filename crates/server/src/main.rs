@@ -1,10 +1,11 @@
 //! `server`: the gRPC rollout service (`cargo run --release -p server`).
 //!
 //! Serves the embedded default humanoid and the default dataset on 127.0.0.1:50051 unless told
-//! otherwise; prints `listening on ADDR` once bound (and writes ADDR to `--port-file`), and
+//! otherwise (`--dataset MANIFEST`, repeatable: one dataset per manifest, the first the
+//! default); prints `listening on ADDR` once bound (and writes ADDR to `--port-file`), and
 //! shuts down gracefully on SIGINT or SIGTERM.
 
-use clap::Parser;
+use clap::{ArgAction, Parser};
 use server::registry::Limits;
 use server::ServerConfig;
 use std::net::SocketAddr;
@@ -29,9 +30,11 @@ struct Cli {
     /// MJCF model file (default: the embedded models/amp_humanoid.xml).
     #[arg(long)]
     model: Option<PathBuf>,
-    /// Motion dataset manifest (default: the motion crate's default clip).
-    #[arg(long)]
-    dataset: Option<PathBuf>,
+    /// Motion dataset manifest; repeat for several datasets (each named after its file's
+    /// stem, the names distinct; the first is the default of sessions that name none).
+    /// Default: the motion crate's default clip only.
+    #[arg(long, value_name = "MANIFEST", action = ArgAction::Append)]
+    dataset: Vec<PathBuf>,
     /// Most envs in one session.
     #[arg(long, default_value_t = 4096)]
     max_envs: u32,
@@ -125,7 +128,7 @@ fn run(cli: Cli) -> Result<(), String> {
     }
     let cfg = ServerConfig {
         model_path: cli.model.clone(),
-        dataset_manifest: cli.dataset.clone(),
+        dataset_manifests: cli.dataset.clone(),
         threads: cli.threads.unwrap_or(ServerConfig::default().threads),
         limits,
         shutdown_timeout: seconds("shutdown-timeout", cli.shutdown_timeout)?,
@@ -154,7 +157,7 @@ fn run(cli: Cli) -> Result<(), String> {
             %addr,
             threads = cfg.threads,
             model = %state.model_name,
-            dataset = %state.dataset.name,
+            datasets = %state.dataset_names().join(","),
             max_envs = cfg.limits.max_envs_per_session,
             "serving"
         );

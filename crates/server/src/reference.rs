@@ -35,11 +35,17 @@ impl Dataset {
     pub fn from_manifest(path: &Path, model: Arc<Model>) -> Result<Self, String> {
         let lib = MotionLibrary::from_manifest(path, model)
             .map_err(|e| format!("dataset manifest {}: {e}", path.display()))?;
-        let name = path
-            .file_stem()
+        Ok(Dataset {
+            name: Self::manifest_name(path),
+            lib,
+        })
+    }
+
+    /// The name of the dataset of the manifest at `path`: the file's stem.
+    pub fn manifest_name(path: &Path) -> String {
+        path.file_stem()
             .map(|s| s.to_string_lossy().into_owned())
-            .unwrap_or_else(|| "dataset".into());
-        Ok(Dataset { name, lib })
+            .unwrap_or_else(|| "dataset".into())
     }
 
     pub fn num_clips(&self) -> usize {

@@ -35,12 +35,46 @@ pub const VERSION: &str = concat!(
 pub struct ServerState {
     pub model_name: String,
     pub model: Arc<Model>,
-    pub dataset: Arc<Dataset>,
+    /// The served datasets, at least one, with distinct names; the first is the default.
+    pub datasets: Vec<Arc<Dataset>>,
     pub registry: Registry,
     pub pool: Arc<rayon::ThreadPool>,
 }
 
 impl ServerState {
+    /// The default dataset (the first served): that of sessions whose config names none.
+    pub fn default_dataset(&self) -> &Arc<Dataset> {
+        &self.datasets[0]
+    }
+
+    /// The served dataset named `name`, if any.
+    pub fn dataset(&self, name: &str) -> Option<&Arc<Dataset>> {
+        self.datasets.iter().find(|d| d.name == name)
+    }
+
+    /// Names of the served datasets, the default first.
+    pub fn dataset_names(&self) -> Vec<String> {
+        self.datasets.iter().map(|d| d.name.clone()).collect()
+    }
+
+    /// The dataset a session config asks for: `name`, or the default when empty.
+    pub fn session_dataset(&self, name: &str) -> Result<&Arc<Dataset>, ApiError> {
+        if name.is_empty() {
+            return Ok(self.default_dataset());
+        }
+        self.dataset(name).ok_or_else(|| {
+            let names: Vec<String> = self
+                .datasets
+                .iter()
+                .map(|d| format!("\"{}\"", d.name))
+                .collect();
+            ApiError::invalid(format!(
+                "dataset \"{name}\" is not served here; datasets: [{}] (empty = the default)",
+                names.join(", ")
+            ))
+        })
+    }
+
     /// Runs `f` on the physics pool (from a blocking thread, never on a runtime worker).
     pub async fn physics<T, F>(&self, f: F) -> Result<T, ApiError>
     where
@@ -70,7 +104,7 @@ impl RolloutService {
         ServerInfo {
             version: VERSION.into(),
             models: vec![s.model_name.clone()],
-            datasets: vec![s.dataset.name.clone()],
+            datasets: s.dataset_names(),
             max_envs_per_session: l.max_envs_per_session,
             max_sessions: l.max_sessions,
             max_message_bytes: l.max_message_bytes as u64,
@@ -91,17 +125,12 @@ impl RolloutService {
                 cfg.model, st.model_name
             )));
         }
-        if !cfg.dataset.is_empty() && cfg.dataset != st.dataset.name {
-            return Err(ApiError::invalid(format!(
-                "dataset \"{}\" is not served here; datasets: [\"{}\"] (empty = the default)",
-                cfg.dataset, st.dataset.name
-            )));
-        }
+        let dataset = st.session_dataset(&cfg.dataset)?.clone();
         let limits = &st.registry.limits;
         let (env_cfg, mut filled) =
-            config::resolve(&cfg, &st.model, &st.dataset, limits.max_envs_per_session)?;
+            config::resolve(&cfg, &st.model, &dataset, limits.max_envs_per_session)?;
         filled.model = st.model_name.clone();
-        filled.dataset = st.dataset.name.clone();
+        filled.dataset = dataset.name.clone();
         let reservation = st.registry.reserve(env_cfg.num_envs)?;
 
         let model = if (st.model.opt.timestep - env_cfg.physics_dt).abs() > 1e-12 {
@@ -111,9 +140,7 @@ impl RolloutService {
         } else {
             st.model.clone()
         };
-        let shared = Arc::new(
-            EnvShared::new(model, st.dataset.clone(), env_cfg).map_err(ApiError::internal)?,
-        );
+        let shared = Arc::new(EnvShared::new(model, dataset, env_cfg).map_err(ApiError::internal)?);
         let bytes = response_bytes(&shared, shared.cfg.num_envs);
         if bytes > limits.max_message_bytes as u64 {
             return Err(ApiError::exhausted(format!(

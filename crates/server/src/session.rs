@@ -245,6 +245,7 @@ pub fn build_spec(id: &str, sh: &EnvShared, filled: SessionConfig, max_bytes: u6
             .map(|c| ds.clip_name(c).to_string())
             .collect(),
         clip_durations: (0..ds.num_clips()).map(|c| ds.clip_duration(c)).collect(),
+        clip_loops: (0..ds.num_clips()).map(|c| ds.clip_looping(c)).collect(),
         body_names: m.bodies[1..].iter().map(|b| b.name.clone()).collect(),
         key_bodies: sh
             .obs

@@ -1,11 +1,15 @@
 //! The imitation env through the library API (no gRPC): termination, truncation, physics
 //! resets, auto-reset rows, the action map.
 
+mod common;
+
 use glam::DQuat;
 use server::pb::{SessionConfig, StepResponse, Tensor};
+use server::service::ServerState;
 use server::session::{build_spec, Session};
 use server::{build_state, ServerConfig};
 use std::sync::Arc;
+use tonic::Code;
 
 fn session(cfg: SessionConfig) -> (Session, Arc<rayon::ThreadPool>) {
     let state = build_state(&ServerConfig {
@@ -13,13 +17,44 @@ fn session(cfg: SessionConfig) -> (Session, Arc<rayon::ThreadPool>) {
         ..Default::default()
     })
     .unwrap();
-    let (env_cfg, filled) =
-        server::config::resolve(&cfg, &state.model, &state.dataset, 4096).unwrap();
+    session_in(&state, cfg)
+}
+
+/// A session on the default dataset of `state`.
+fn session_in(state: &ServerState, cfg: SessionConfig) -> (Session, Arc<rayon::ThreadPool>) {
+    let dataset = state.default_dataset();
+    let (env_cfg, filled) = server::config::resolve(&cfg, &state.model, dataset, 4096).unwrap();
     let sh = Arc::new(
-        server::env::EnvShared::new(state.model.clone(), state.dataset.clone(), env_cfg).unwrap(),
+        server::env::EnvShared::new(state.model.clone(), dataset.clone(), env_cfg).unwrap(),
     );
     let spec = build_spec("t", &sh, filled, 0);
     (Session::new("t".into(), sh, spec), state.pool.clone())
+}
+
+/// A server state whose one dataset, `walk_jog`, has two clips: the DeepMimic walk (0) and
+/// jog (1).
+fn walk_jog_state() -> Arc<ServerState> {
+    let dir = common::tmp_dir("walk-jog");
+    let manifest = common::deepmimic_manifest(
+        &dir,
+        "walk_jog.yaml",
+        &["humanoid3d_walk", "humanoid3d_jog"],
+    );
+    build_state(&ServerConfig {
+        threads: 2,
+        dataset_manifests: vec![manifest],
+        ..Default::default()
+    })
+    .unwrap()
+}
+
+fn f64s(t: &Option<Tensor>) -> Vec<f64> {
+    t.as_ref()
+        .unwrap()
+        .data
+        .chunks_exact(8)
+        .map(|c| f64::from_le_bytes(c.try_into().unwrap()))
+        .collect()
 }
 
 fn u8s(t: &Option<Tensor>) -> Vec<u8> {
@@ -243,4 +278,162 @@ fn responses_are_identical_for_1_and_3_threads() {
     for (k, (a, b)) in one.iter().zip(&three).enumerate() {
         assert!(a == b, "response {k} differs between 1 and 3 threads");
     }
+}
+
+#[test]
+fn fixed_starts_start_every_episode_at_their_clip_and_time() {
+    let state = walk_jog_state();
+    let ds = state.default_dataset();
+    assert_eq!(state.dataset_names(), vec!["walk_jog"]);
+    let (d0, d1) = (ds.clip_duration(0), ds.clip_duration(1));
+    let clips = vec![1, 0, 1];
+    let times = vec![0.0, 0.5 * d0, d1];
+    let cfg = SessionConfig {
+        episode_length: 3,
+        enable_termination: false,
+        // RSI would start every episode on clip 0 at t = 0: the fixed starts win.
+        clip_weights: vec![1.0, 0.0],
+        rsi_start_at_zero_prob: 1.0,
+        start_clips: clips.clone(),
+        start_times: times.clone(),
+        ..base(3)
+    };
+    let (mut s, pool) = session_in(&state, cfg);
+    let echoed = s.spec.config.clone().unwrap();
+    assert_eq!(echoed.start_clips, clips);
+    assert_eq!(echoed.start_times, times);
+    let want_clips: Vec<i32> = clips.iter().map(|&c| c as i32).collect();
+
+    let r = pool.install(|| s.reset(&[], false)).unwrap();
+    assert_eq!(i32s(&r.ref_clip), want_clips);
+    assert_eq!(f64s(&r.ref_time), times);
+    for e in f32s(&r.pose_error) {
+        assert!(e.abs() < 1e-6, "pose error at a fixed start {e}");
+    }
+    let dt = s.shared.cfg.control_dt;
+    for episode in 1..=2 {
+        let r = step(&mut s, &pool);
+        assert_eq!(i32s(&r.ref_clip), want_clips);
+        let after: Vec<f64> = times.iter().map(|t| t + dt).collect();
+        assert_eq!(f64s(&r.ref_time), after, "episode {episode}, step 1");
+        step(&mut s, &pool);
+        // The third step truncates; every env starts over at its fixed start.
+        let r = step(&mut s, &pool);
+        assert_eq!(u8s(&r.truncated), vec![1, 1, 1], "episode {episode}");
+        assert_eq!(i32s(&r.episode_step), vec![0, 0, 0]);
+        assert_eq!(i32s(&r.ref_clip), want_clips, "episode {episode}");
+        assert_eq!(f64s(&r.ref_time), times, "episode {episode}");
+    }
+    // A partial reset starts at the fixed start too.
+    step(&mut s, &pool);
+    let r = pool.install(|| s.reset(&[1], false)).unwrap();
+    assert_eq!(i32s(&r.ref_clip), want_clips);
+    assert_eq!(
+        f64s(&r.ref_time),
+        vec![times[0] + dt, times[1], times[2] + dt]
+    );
+}
+
+#[test]
+fn a_fixed_start_gives_the_state_that_rsi_gives_at_its_clip_and_time() {
+    use prost::Message;
+    let state = walk_jog_state();
+    let cfg = SessionConfig {
+        episode_length: 4,
+        ..base(4)
+    };
+    let (mut rsi, pool) = session_in(&state, cfg.clone());
+    let r = pool.install(|| rsi.reset(&[], true)).unwrap();
+    let clips: Vec<u32> = i32s(&r.ref_clip).iter().map(|&c| c as u32).collect();
+    let times = f64s(&r.ref_time);
+    assert!(clips.contains(&0) && clips.contains(&1), "{clips:?}");
+    let fixed_cfg = SessionConfig {
+        start_clips: clips,
+        start_times: times,
+        ..cfg
+    };
+    let (mut fixed, _) = session_in(&state, fixed_cfg);
+    let f = pool.install(|| fixed.reset(&[], true)).unwrap();
+    assert!(
+        r.encode_to_vec() == f.encode_to_vec(),
+        "reset responses differ"
+    );
+    let actions = vec![0.1; 4 * 28];
+    let a = pool.install(|| rsi.step(&actions, true)).unwrap();
+    let b = pool.install(|| fixed.step(&actions, true)).unwrap();
+    assert!(
+        a.encode_to_vec() == b.encode_to_vec(),
+        "step responses differ"
+    );
+}
+
+#[test]
+fn bad_fixed_starts_are_invalid_arguments_naming_field_env_value_and_range() {
+    let state = walk_jog_state();
+    let ds = state.default_dataset();
+    let (d0, d1) = (ds.clip_duration(0), ds.clip_duration(1));
+    assert!(d0 != d1, "the walk and the jog have the same duration {d0}");
+    // A time within the longer clip but past the end of the shorter one.
+    let (short, d_short, d_long) = if d0 < d1 { (0, d0, d1) } else { (1, d1, d0) };
+    let between = 0.5 * (d_short + d_long);
+    let cfg = |clips: Vec<u32>, times: Vec<f64>| SessionConfig {
+        start_clips: clips,
+        start_times: times,
+        ..base(2)
+    };
+    let cases: Vec<(SessionConfig, String)> = vec![
+        (
+            cfg(vec![0, 1], vec![]),
+            "start_times has 0 values; the session has 2 envs".into(),
+        ),
+        (
+            cfg(vec![], vec![0.0, 0.0]),
+            "start_clips has 0 values; the session has 2 envs".into(),
+        ),
+        (
+            cfg(vec![0, 1, 0], vec![0.0, 0.0, 0.0]),
+            "start_clips has 3 values; the session has 2 envs".into(),
+        ),
+        (
+            cfg(vec![0, 1], vec![0.0]),
+            "start_times has 1 values; the session has 2 envs".into(),
+        ),
+        (
+            cfg(vec![0, 2], vec![0.0, 0.0]),
+            "start_clips[1] (env 1) = 2 is not a clip of dataset \"walk_jog\": clip indices are \
+             in [0, 1]"
+                .into(),
+        ),
+        (
+            cfg(vec![1, 0], vec![-0.5, 0.0]),
+            format!(
+                "start_times[0] (env 0) = -0.5 s is outside clip 1 (\"humanoid3d_jog\"): times \
+                 are in [0, {d1}] s"
+            ),
+        ),
+        (
+            cfg(vec![0, short], vec![0.0, between]),
+            format!("start_times[1] (env 1) = {between} s is outside clip {short}"),
+        ),
+        (
+            cfg(vec![0, 0], vec![0.0, f64::NAN]),
+            format!("start_times[1] (env 1) = NaN s is outside clip 0 (\"humanoid3d_walk\"): times are in [0, {d0}] s"),
+        ),
+        (
+            cfg(vec![0, 0], vec![f64::INFINITY, 0.0]),
+            format!("start_times[0] (env 0) = inf s is outside clip 0 (\"humanoid3d_walk\"): times are in [0, {d0}] s"),
+        ),
+    ];
+    for (cfg, want) in cases {
+        let e = server::config::resolve(&cfg, &state.model, ds, 4096).unwrap_err();
+        assert_eq!(e.code, Code::InvalidArgument, "{}", e.message);
+        assert!(
+            e.message.contains(&want),
+            "want {want:?} in {:?}",
+            e.message
+        );
+    }
+    // The ends of a clip are starts.
+    let ok = cfg(vec![short, 1 - short], vec![d_short, 0.0]);
+    assert!(server::config::resolve(&ok, &state.model, ds, 4096).is_ok());
 }

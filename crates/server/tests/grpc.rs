@@ -1,6 +1,8 @@
 //! End-to-end tests of the gRPC service in-process: a server on port 0 of the loopback
 //! interface, stopped through a oneshot channel, and the generated tonic client.
 
+mod common;
+
 use server::pb::rollout_client::RolloutClient;
 use server::pb::*;
 use server::registry::Limits;
@@ -623,4 +625,119 @@ async fn reflection_lists_the_services() {
         assert!(names.iter().any(|n| n == want), "{want} not in {names:?}");
     }
     srv.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn several_datasets_serve_sessions_on_each() {
+    let dir = common::tmp_dir("datasets");
+    let walk = common::deepmimic_manifest(&dir, "walk.yaml", &["humanoid3d_walk"]);
+    let jog = common::deepmimic_manifest(&dir, "jog.yaml", &["humanoid3d_jog"]);
+    let cfg = ServerConfig {
+        dataset_manifests: vec![walk, jog],
+        ..small_config()
+    };
+    let srv = TestServer::start(cfg).await;
+    let mut c = srv.client().await;
+    let info = c
+        .get_server_info(GetServerInfoRequest {})
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!(info.datasets, vec!["walk", "jog"], "the default first");
+
+    // (SessionConfig.dataset, the dataset served, its clip)
+    let cases = [
+        ("", "walk", "humanoid3d_walk"),
+        ("walk", "walk", "humanoid3d_walk"),
+        ("jog", "jog", "humanoid3d_jog"),
+    ];
+    let mut samples = Vec::new();
+    for (asked, served, clip) in cases {
+        let cfg = SessionConfig {
+            dataset: asked.into(),
+            ..session_config(2, 5)
+        };
+        let spec = create(&mut c, cfg).await;
+        let id = spec.session_id.clone();
+        assert_eq!(spec.config.as_ref().unwrap().dataset, served, "{asked:?}");
+        assert_eq!(spec.clip_names, vec![clip], "{asked:?}");
+        c.reset(ResetRequest {
+            session_id: id.clone(),
+            env_ids: vec![],
+            return_state: false,
+        })
+        .await
+        .unwrap();
+        c.step(StepRequest {
+            session_id: id.clone(),
+            actions: Some(actions(2, 28, |_, _| 0.0)),
+            return_state: false,
+        })
+        .await
+        .unwrap();
+        let q = c
+            .query_reference(QueryReferenceRequest {
+                session_id: id.clone(),
+                clip: 0,
+                times: vec![0.1],
+            })
+            .await
+            .unwrap()
+            .into_inner();
+        assert_eq!(q.clip_names, vec![clip], "{asked:?}");
+        let s = c
+            .sample_reference(SampleReferenceRequest {
+                session_id: id.clone(),
+                num_samples: 8,
+                seed: 9,
+                local_only: true,
+            })
+            .await
+            .unwrap()
+            .into_inner();
+        samples.push(s.local_pairs.unwrap().data);
+        c.close_session(CloseSessionRequest { session_id: id })
+            .await
+            .unwrap();
+    }
+    // Reference samples come from the session's dataset.
+    assert_eq!(samples[0], samples[1], "the default is the first dataset");
+    assert_ne!(samples[0], samples[2], "a jog session samples the jog");
+
+    let st = c
+        .create_session(CreateSessionRequest {
+            config: Some(SessionConfig {
+                dataset: "nope".into(),
+                ..session_config(2, 5)
+            }),
+        })
+        .await
+        .unwrap_err();
+    assert_eq!(st.code(), Code::InvalidArgument);
+    assert_eq!(
+        st.message(),
+        "dataset \"nope\" is not served here; datasets: [\"walk\", \"jog\"] (empty = the default)"
+    );
+    srv.stop().await;
+}
+
+#[test]
+fn datasets_of_the_same_name_are_refused_naming_both_manifests() {
+    let dir = common::tmp_dir("same-name");
+    for sub in ["a", "b"] {
+        std::fs::create_dir_all(dir.join(sub)).unwrap();
+    }
+    let a = common::deepmimic_manifest(&dir.join("a"), "walk.yaml", &["humanoid3d_walk"]);
+    let b = common::deepmimic_manifest(&dir.join("b"), "walk.yaml", &["humanoid3d_jog"]);
+    let cfg = ServerConfig {
+        dataset_manifests: vec![a.clone(), b.clone()],
+        ..small_config()
+    };
+    let Err(e) = server::build_state(&cfg) else {
+        panic!("two datasets named \"walk\" were accepted");
+    };
+    for want in [a.display().to_string(), b.display().to_string()] {
+        assert!(e.contains(&want), "{want} not in: {e}");
+    }
+    assert!(e.contains("\"walk\""), "{e}");
 }

@@ -49,12 +49,12 @@ fn main() -> Result<(), String> {
             ..Default::default()
         };
         let (env_cfg, filled) =
-            server::config::resolve(&config, &state.model, &state.dataset, u32::MAX)
+            server::config::resolve(&config, &state.model, state.default_dataset(), u32::MAX)
                 .map_err(|e| e.message)?;
         let control_dt = env_cfg.control_dt;
         let shared = Arc::new(server::env::EnvShared::new(
             state.model.clone(),
-            state.dataset.clone(),
+            state.default_dataset().clone(),
             env_cfg,
         )?);
         let spec = server::session::build_spec("bench", &shared, filled, 0);
