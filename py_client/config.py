@@ -172,6 +172,14 @@ class DiscConfig:
 class AdaptiveConfig:
     """Algorithm 1: adaptive reward weighting (see discriminators/adaptive.py)."""
 
+    rule: str = doc(
+        "relative",
+        "alpha update: relative (the paper's, (L_disc - L_pose) / (L_disc + L_pose)) | "
+        "normalized (scale-free: each loss over its own first value, alpha a bounded sigmoid)",
+    )
+    gain: float = doc(
+        2.0, "kappa of the normalized rule: alpha* = lo + (hi - lo) sigmoid(kappa imb)"
+    )
     alpha_init: float = doc(0.5, "initial alpha, the weight of the discriminator reward")
     alpha_step: float = doc(0.05, "eta: alpha change per iteration at full imbalance")
     alpha_min: float = doc(0.1, "lower bound of alpha")
@@ -209,10 +217,15 @@ class Config:
     )
     eval_envs: int = doc(
         16,
-        "envs of the evaluation (clips start at t = 0); on a dataset of several clips, "
-        "max(1, round(eval_envs * weight)) per clip, one session each",
+        "evaluation episodes spread over the dataset: clip c gets max(ceil(duration / "
+        "episode), round(eval_envs * weight), 1), starting at times that tile the clip",
     )
     eval_steps: int = doc(150, "control steps of one deterministic evaluation episode")
+    eval_datasets: list[str] = doc(
+        [],
+        "more datasets evaluated at every evaluation besides the training dataset (logged as "
+        "eval/<name>/...); the server train.py starts serves them too",
+    )
     checkpoint_every: int = doc(
         25, "checkpoint every this many iterations (and at the end); envs are re-seeded then"
     )
@@ -377,6 +390,11 @@ def validate(cfg: Config) -> None:
             "need 0 <= adaptive.alpha_min <= alpha_init <= alpha_max <= 1",
         ),
         (0 <= cfg.adaptive.loss_ema < 1, "adaptive.loss_ema must be in [0, 1)"),
+        (
+            cfg.adaptive.rule in ("relative", "normalized"),
+            f"adaptive.rule must be relative or normalized, got {cfg.adaptive.rule!r}",
+        ),
+        (cfg.adaptive.gain > 0, "adaptive.gain must be > 0"),
         (cfg.hier.window >= 2, "hier.window must be >= 2"),
         (cfg.hier.weight_temperature > 0, "hier.weight_temperature must be > 0"),
         (0 < cfg.hier.w_local_init < 1, "hier.w_local_init must be in (0, 1)"),

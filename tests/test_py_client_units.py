@@ -25,7 +25,11 @@ from py_client.config import (  # noqa: E402
     to_dict,
 )
 from py_client.discriminators import make_discriminator  # noqa: E402
-from py_client.discriminators.adaptive import adaptive_alpha_step  # noqa: E402
+from py_client.discriminators.adaptive import (  # noqa: E402
+    adaptive_alpha_step,
+    normalized_alpha_step,
+    normalized_alpha_target,
+)
 from py_client.discriminators.base import (  # noqa: E402
     DiscNet,
     bce_loss,
@@ -319,6 +323,75 @@ def test_adaptive_discriminator_reward_and_alpha_update():
     torch.testing.assert_close(total, (1 - want) * torch.ones(64) + want * parts["style"])
     disc.end_iteration()
     assert float(disc.pose_loss_ema) == pytest.approx(0.4)
+
+
+def test_normalized_alpha_target_hand_computed():
+    # equal relative progress: alpha* = alpha_init, whatever the losses' scales
+    assert normalized_alpha_target(0.3, 0.3, 2.0, 0.5, 0.1, 0.9) == pytest.approx(0.5)
+    assert normalized_alpha_target(1.0, 1.0, 2.0, 0.3, 0.1, 0.9) == pytest.approx(0.3)
+    # rho_pose 0.2, rho_disc 1.0: imb = 0.8 / 1.2 = 2/3, alpha* = 0.1 + 0.8 sigmoid(4/3)
+    want = 0.1 + 0.8 / (1 + np.exp(-4 / 3))
+    assert normalized_alpha_target(0.2, 1.0, 2.0, 0.5, 0.1, 0.9) == pytest.approx(want)
+    # the extremes stay strictly inside the bounds: 0.1 + 0.8 sigmoid(+-2)
+    assert normalized_alpha_target(0.0, 1.0, 2.0, 0.5, 0.1, 0.9) == pytest.approx(
+        0.1 + 0.8 / (1 + np.exp(-2)), abs=1e-7
+    )
+    assert normalized_alpha_target(1.0, 0.0, 2.0, 0.5, 0.1, 0.9) == pytest.approx(
+        0.1 + 0.8 / (1 + np.exp(2)), abs=1e-7
+    )
+    # the step toward the target is limited to eta
+    assert normalized_alpha_step(0.5, 0.2, 1.0, 0.05, 2.0, 0.5, 0.1, 0.9) == pytest.approx(0.55)
+    assert normalized_alpha_step(0.5, 1.0, 1.0, 0.05, 2.0, 0.5, 0.1, 0.9) == pytest.approx(0.5)
+
+
+def _alpha_trajectory(rule: str, pose_losses, disc_losses) -> list[float]:
+    """alpha after each iteration of an AdaptiveDiscriminator fed these per-iteration losses."""
+    cfg = Config()
+    cfg.algo = "adaptive"
+    cfg.adaptive.rule = rule
+    disc = make_discriminator(cfg, local_dim=2, global_dim=0)
+    out = []
+    for lp, ld in zip(pose_losses, disc_losses, strict=True):
+        disc._pending = (float(lp), float(ld))
+        out.append(disc.end_iteration()["alpha"])
+    return out
+
+
+def test_normalized_rule_stays_inside_where_the_papers_saturates():
+    n = 300
+    # What the runs showed: a residual policy's pose loss near 0.1 (slowly improving), the
+    # discriminator's near 0.95 (it separates policy and reference easily).
+    pose = 0.12 * 0.995 ** np.arange(n) + 0.03
+    disc = np.full(n, 0.95) + 0.01 * np.sin(np.arange(n) / 7)
+    relative = _alpha_trajectory("relative", pose, disc)
+    assert relative[49] == pytest.approx(0.9)  # the paper's rule: at its bound within 50
+    normalized = _alpha_trajectory("normalized", pose, disc)
+    assert all(0.15 < a < 0.85 for a in normalized), (min(normalized), max(normalized))
+    # Scale-free: the same losses in other units give the same alpha.
+    scaled = _alpha_trajectory("normalized", 10 * pose, 0.1 * disc)
+    np.testing.assert_allclose(scaled, normalized, atol=1e-6)
+    # Constant losses of any sizes: no relative progress either way, alpha stays put.
+    flat = _alpha_trajectory("normalized", np.full(n, 0.1), np.full(n, 0.95))
+    np.testing.assert_allclose(flat, 0.5, atol=1e-9)
+    assert _alpha_trajectory("relative", np.full(n, 0.1), np.full(n, 0.95))[-1] == 0.9
+    # A pose loss that rises again (the paper's "error increases over time") moves weight
+    # back to the pose reward: alpha falls below its start.
+    rising = np.concatenate([np.full(50, 0.1), np.linspace(0.1, 0.3, 100), np.full(150, 0.3)])
+    back = _alpha_trajectory("normalized", rising, np.full(n, 0.95))
+    assert back[-1] < 0.35
+
+
+def test_adaptive_checkpoint_without_first_value_buffers_loads():
+    cfg = Config()
+    cfg.algo = "adaptive"
+    disc = make_discriminator(cfg, local_dim=2, global_dim=0)
+    state = {
+        k: v
+        for k, v in disc.state_dict().items()
+        if k not in ("pose_loss_first", "disc_loss_first")
+    }
+    disc.load_state_dict(state)
+    assert torch.isnan(disc.pose_loss_first)
 
 
 # --------------------------------------------------------------------------------------------

@@ -25,9 +25,32 @@ eta = ``adaptive.alpha_step``. The relative imbalance is in [-1, 1], so alpha mo
 eta per iteration: when the pose loss is the larger one alpha falls (weight moves to the pose
 reward), when the discriminator loss is the larger one alpha rises (weight moves to style).
 The bounds keep both rewards in play.
+
+That rule (``adaptive.rule: relative``, the paper's, the default) compares the two losses in
+their own units, which are not the same: with a well-trained discriminator L_disc sits near 1
+while the residual policy's L_pose is near 0.1, so the imbalance is persistently positive and
+alpha runs into alpha_max within ~50 iterations whatever the policy does. It measures the
+scales, not the balance.
+
+The repaired rule (``adaptive.rule: normalized``) is scale-free: each smoothed loss is measured
+in units of its own first value (rho = L~ / L~_first, so rho = 1 where the objective started
+and rho -> 0 as it is solved), and alpha is a bounded function of the normalised difference,
+approached at most eta per iteration:
+
+    imb    = (rho_disc - rho_pose) / (rho_disc + rho_pose + 1e-8)          in [-1, 1]
+    alpha* = alpha_min + (alpha_max - alpha_min) sigmoid(kappa imb + theta_0)
+    alpha <- alpha + clip(alpha* - alpha, -eta, eta)
+
+kappa = ``adaptive.gain``; theta_0 = logit((alpha_init - alpha_min) / (alpha_max - alpha_min)),
+so alpha* = alpha_init when both objectives made the same relative progress. Multiplying
+either loss by a constant changes nothing. Weight moves to the objective that lags behind in
+relative terms (the one whose rho is larger), and alpha* stays strictly inside the bounds:
+with kappa = 2 and the defaults, alpha* is in [0.195, 0.805].
 """
 
 from __future__ import annotations
+
+import math
 
 import torch
 
@@ -43,6 +66,34 @@ def adaptive_alpha_step(
     return float(min(hi, max(lo, alpha + step * imbalance)))
 
 
+def normalized_alpha_target(
+    pose_ratio: float, disc_ratio: float, gain: float, alpha_init: float, lo: float, hi: float
+) -> float:
+    """alpha* = lo + (hi - lo) sigmoid(gain imb + theta_0) with imb = (rho_d - rho_p) /
+    (rho_d + rho_p + 1e-8) and theta_0 = logit((alpha_init - lo) / (hi - lo))."""
+    if hi <= lo:
+        return lo
+    imbalance = (disc_ratio - pose_ratio) / (disc_ratio + pose_ratio + 1e-8)
+    u0 = min(max((alpha_init - lo) / (hi - lo), 1e-6), 1 - 1e-6)
+    theta = gain * imbalance + math.log(u0 / (1 - u0))
+    return lo + (hi - lo) / (1 + math.exp(-theta))
+
+
+def normalized_alpha_step(
+    alpha: float,
+    pose_ratio: float,
+    disc_ratio: float,
+    step: float,
+    gain: float,
+    alpha_init: float,
+    lo: float,
+    hi: float,
+) -> float:
+    """alpha moved toward ``normalized_alpha_target`` by at most `step`."""
+    target = normalized_alpha_target(pose_ratio, disc_ratio, gain, alpha_init, lo, hi)
+    return float(alpha + min(step, max(-step, target - alpha)))
+
+
 class AdaptiveDiscriminator(AMPDiscriminator):
     """AMP's discriminator with the alpha-weighted reward of Algorithm 1."""
 
@@ -55,7 +106,18 @@ class AdaptiveDiscriminator(AMPDiscriminator):
         # Smoothed losses; NaN until the first update.
         self.register_buffer("pose_loss_ema", torch.tensor(float("nan"), dtype=torch.float64))
         self.register_buffer("disc_loss_ema", torch.tensor(float("nan"), dtype=torch.float64))
+        # normalized rule: the smoothed losses' first values (their scales); NaN until then.
+        self.register_buffer("pose_loss_first", torch.tensor(float("nan"), dtype=torch.float64))
+        self.register_buffer("disc_loss_first", torch.tensor(float("nan"), dtype=torch.float64))
         self._pending: tuple[float, float] | None = None
+
+    def load_state_dict(self, state_dict, strict: bool = True, assign: bool = False):
+        """Checkpoints written before the normalized rule lack its first-value buffers: they
+        load as NaN (set at the next update), as in a fresh run."""
+        state = dict(state_dict)
+        for name in ("pose_loss_first", "disc_loss_first"):
+            state.setdefault(name, torch.tensor(float("nan"), dtype=torch.float64))
+        return super().load_state_dict(state, strict=strict, assign=assign)
 
     @torch.no_grad()
     def total_reward(self, r_task: torch.Tensor, feats: dict) -> tuple[torch.Tensor, dict]:
@@ -80,13 +142,33 @@ class AdaptiveDiscriminator(AMPDiscriminator):
         else:
             self.pose_loss_ema.mul_(m).add_((1 - m) * pose_loss)
             self.disc_loss_ema.mul_(m).add_((1 - m) * disc_loss)
-        new = adaptive_alpha_step(
-            float(self.alpha),
-            float(self.pose_loss_ema),
-            float(self.disc_loss_ema),
-            self.acfg.alpha_step,
-            self.acfg.alpha_min,
-            self.acfg.alpha_max,
-        )
+        a = self.acfg
+        out = {"pose_loss": pose_loss, "disc_loss": disc_loss}
+        if a.rule == "relative":
+            new = adaptive_alpha_step(
+                float(self.alpha),
+                float(self.pose_loss_ema),
+                float(self.disc_loss_ema),
+                a.alpha_step,
+                a.alpha_min,
+                a.alpha_max,
+            )
+        else:
+            if torch.isnan(self.pose_loss_first):
+                self.pose_loss_first.fill_(max(float(self.pose_loss_ema), 1e-8))
+                self.disc_loss_first.fill_(max(float(self.disc_loss_ema), 1e-8))
+            pose_ratio = float(self.pose_loss_ema / self.pose_loss_first)
+            disc_ratio = float(self.disc_loss_ema / self.disc_loss_first)
+            new = normalized_alpha_step(
+                float(self.alpha),
+                pose_ratio,
+                disc_ratio,
+                a.alpha_step,
+                a.gain,
+                a.alpha_init,
+                a.alpha_min,
+                a.alpha_max,
+            )
+            out.update({"pose_ratio": pose_ratio, "disc_ratio": disc_ratio})
         self.alpha.fill_(new)
-        return {"alpha": new, "pose_loss": pose_loss, "disc_loss": disc_loss}
+        return {"alpha": new, **out}
