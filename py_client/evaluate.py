@@ -1,25 +1,30 @@
 """Evaluate a checkpoint: pose-error table, .glb export and a GIF beside the reference.
 
-    python py_client/evaluate.py RUN_DIR_OR_CHECKPOINT [--server HOST:PORT] [--envs N]
-        [--steps T] [--out DIR] [--no-gif] [--no-glb]
+    python py_client/evaluate.py RUN_DIR_OR_CHECKPOINT [--dataset NAME] [--server HOST:PORT]
+        [--envs N] [--steps T] [--out DIR] [--no-gif] [--no-glb]
 
-Evaluation protocol (also used by train.py every ``eval_every`` iterations): separate
-sessions whose clips start at t = 0 (``rsi_start_at_zero_prob`` = 1), without early
-termination, run the DETERMINISTIC policy (the Gaussian's mean) for ``eval_steps`` control
-steps. On a dataset of several clips the evaluation is clip-balanced: one session per clip
-(``SessionConfig.clip_weights`` one-hot) with max(1, round(eval_envs * w_c)) envs, w_c the
-dataset's weight. (A random draw of clips, as training does, gave e.g. 4 / 3 / 9 envs of 16
-to three equal clips, so the overall number mostly measured one clip.) Reported, in metres
-(DESIGN.md):
+Evaluation protocol (also used by train.py every ``eval_every`` iterations, on the training
+dataset and on each of ``eval_datasets``): one session whose envs start at fixed points
+(``SessionConfig.start_clips`` / ``start_times``) that tile every clip of the dataset, without
+early termination, runs the DETERMINISTIC policy (the Gaussian's mean) for ``eval_steps``
+control steps (L = eval_steps / control_hz seconds). Clip c of duration D_c gets
+
+    n_c = max(ceil(D_c / L), round(eval_envs * w_c), 1)
+
+episodes (w_c the dataset's normalised weight), so a 66 s walk is covered end to end and not
+only its first L seconds: a looping clip's episodes start at t_i = i D_c / n_c, a non-looping
+clip's at t_i = i (D_c - L) / (n_c - 1) (all at 0 when D_c <= L), and the steps of an episode
+past the end of a non-looping clip (where the reference stands still) are not counted. Any
+dataset the server serves can be evaluated (``--dataset``), including clips the policy never
+saw. Reported, in metres (DESIGN.md):
 
 - pose error: the server's e_pose = mean over joints of the root-relative position error,
-  averaged over steps and the envs of each clip, then over clips with the dataset's weights;
+  averaged over the counted steps and the episodes of each clip, then over clips with the
+  dataset's weights;
 - global error: mean global body position error, averaged likewise;
-- success rate: fraction of envs whose global error stays <= 0.5 m at every step, per clip,
-  averaged over clips likewise.
+- success rate: fraction of episodes whose global error stays <= 0.5 m at every counted step,
+  per clip, averaged over clips likewise.
 
-Envs of one clip start in the same state and run the same deterministic policy, so they agree
-(the physics is deterministic); more than one env per clip only confirms that.
 Per-clip rows use the clip index the server reports for each env (StepResponse.ref_clip).
 The export records env 0 with ``return_state``: the simulated world body positions and the
 reference's at the same clip time (StepResponse.body_pos / ref_body_pos), written to
@@ -31,6 +36,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
@@ -47,9 +53,38 @@ from py_client.config import REPO_ROOT, Config  # noqa: E402
 SUCCESS_THRESHOLD_M = 0.5
 
 
+def episode_starts(
+    durations: list[float],
+    loops: list[bool],
+    weights: list[float],
+    eval_envs: int,
+    episode_s: float,
+) -> tuple[list[int], list[float]]:
+    """(clip, start time in s) of every evaluation episode: n_c = max(ceil(D_c / L),
+    round(eval_envs * w_c), 1) per clip of positive weight, spread over the clip (see the
+    module docs)."""
+    w = np.asarray(weights if weights else [1.0] * len(durations), np.float64)
+    w = w / w.sum()
+    clips: list[int] = []
+    times: list[float] = []
+    for c, (d, loop) in enumerate(zip(durations, loops, strict=True)):
+        if w[c] <= 0.0:
+            continue
+        n = max(math.ceil(d / episode_s - 1e-9), round(eval_envs * w[c]), 1)
+        if loop:
+            ts = [i * d / n for i in range(n)]
+        else:
+            span = max(0.0, d - episode_s)
+            ts = [i * span / (n - 1) for i in range(n)] if n > 1 else [0.0]
+        clips += [c] * n
+        times += ts
+    return clips, times
+
+
 @dataclass
 class EvalResult:
-    """Per-step, per-env errors of one evaluation (arrays [T, N], metres)."""
+    """Per-step, per-env errors of one evaluation (arrays [T, N], metres; NaN = a step past
+    the end of a non-looping clip, not counted)."""
 
     pose_error: np.ndarray
     global_error: np.ndarray
@@ -57,19 +92,22 @@ class EvalResult:
     clip_names: list[str]
     control_dt: float
     clip_weights: list[float] = field(default_factory=list)  # dataset weights ([] = equal)
+    start_times: np.ndarray | None = None  # [N] clip time where each episode started, s
+    dataset: str = ""
     body_pos: np.ndarray | None = None  # [T, nbody, 3] env 0, world, m (when recorded)
     ref_body_pos: np.ndarray | None = None  # [T, nbody, 3] env 0's reference
     body_names: list[str] = field(default_factory=list)
 
     def success(self) -> np.ndarray:
-        """[N] bool: the global error stayed <= 0.5 m throughout."""
-        return self.global_error.max(0) <= SUCCESS_THRESHOLD_M
+        """[N] bool: the global error stayed <= 0.5 m throughout (the counted steps)."""
+        return np.nanmax(self.global_error, 0) <= SUCCESS_THRESHOLD_M
 
     def env_means(self) -> dict[str, np.ndarray]:
-        """[N] float64 per env: pose and global error averaged over the steps, success."""
+        """[N] float64 per env: pose and global error averaged over the counted steps,
+        success."""
         return {
-            "pose_error": self.pose_error.mean(0, dtype=np.float64),
-            "global_error": self.global_error.mean(0, dtype=np.float64),
+            "pose_error": np.nanmean(self.pose_error.astype(np.float64), 0),
+            "global_error": np.nanmean(self.global_error.astype(np.float64), 0),
             "success_rate": self.success().astype(np.float64),
         }
 
@@ -92,11 +130,11 @@ class EvalResult:
         # The server's errors are float32; every mean accumulates in float64 (`env_means`), so
         # the summary and `per_clip` agree to rounding.
         out = {key: self.clip_mean(values) for key, values in self.env_means().items()}
-        out["pose_error_max"] = float(self.pose_error.max())
+        out["pose_error_max"] = float(np.nanmax(self.pose_error))
         return out
 
     def per_clip(self) -> list[dict]:
-        """One row per clip seen: name, envs, pose error, global error, success rate."""
+        """One row per clip seen: name, episodes, pose error, global error, success rate."""
         means = {key: self._by_clip(values) for key, values in self.env_means().items()}
         rows = []
         for c in means["pose_error"]:
@@ -109,44 +147,51 @@ class EvalResult:
 
 @torch.no_grad()
 def run_evaluation(
-    client: RolloutClient, cfg: Config, ppo, obs_norm, record: bool = False, seed: int = 0
+    client: RolloutClient,
+    cfg: Config,
+    ppo,
+    obs_norm,
+    record: bool = False,
+    seed: int = 0,
+    dataset: str | None = None,
 ) -> EvalResult:
-    """Run the deterministic policy on fresh evaluation sessions, one per clip of a dataset of
-    several clips (see the module docs)."""
+    """Run the deterministic policy on one evaluation session whose episodes tile every clip
+    of `dataset` (None = the training dataset ``cfg.env.dataset``; see the module docs)."""
     from py_client.train import derived_seed, session_config
     from py_client.vec_env import RolloutVecEnv
 
     config = session_config(cfg, derived_seed(cfg.seed, seed, 7), True)
+    if dataset is not None:
+        config.dataset = dataset
+    # A one-env probe session tells the clips, their durations, loops and weights.
+    config.num_envs = 1
+    probe = RolloutVecEnv(client, config)
+    spec = probe.spec
+    probe.close()
+    durations = list(spec.clip_durations)
+    loops = list(spec.clip_loops) or [True] * len(durations)
+    weights = list(spec.config.clip_weights)
+    episode_s = cfg.eval_steps / spec.config.control_hz
+    clips, times = episode_starts(durations, loops, weights, cfg.eval_envs, episode_s)
+    config.num_envs = len(clips)
+    config.start_clips.extend(clips)
+    config.start_times.extend(times)
     env = RolloutVecEnv(client, config)
-    weights = list(env.spec.config.clip_weights)
-    if len(weights) <= 1:
-        return _evaluate_session(env, cfg, ppo, obs_norm, record, weights)
-    env.close()
-    parts = []
-    for c, w in enumerate(weights):
-        if w <= 0.0:
-            continue
-        config.num_envs = max(1, round(cfg.eval_envs * w))
-        del config.clip_weights[:]
-        config.clip_weights.extend([1.0 if k == c else 0.0 for k in range(len(weights))])
-        env = RolloutVecEnv(client, config)
-        parts.append(_evaluate_session(env, cfg, ppo, obs_norm, record and not parts, weights))
-    first = parts[0]
-    return EvalResult(
-        pose_error=np.concatenate([p.pose_error for p in parts], axis=1),
-        global_error=np.concatenate([p.global_error for p in parts], axis=1),
-        clip_of_env=np.concatenate([p.clip_of_env for p in parts]),
-        clip_names=first.clip_names,
-        control_dt=first.control_dt,
-        clip_weights=weights,
-        body_pos=first.body_pos,
-        ref_body_pos=first.ref_body_pos,
-        body_names=first.body_names,
-    )
+    res = _evaluate_session(env, cfg, ppo, obs_norm, record, weights, durations, loops, times)
+    res.dataset = spec.config.dataset
+    return res
 
 
 def _evaluate_session(
-    env, cfg: Config, ppo, obs_norm, record: bool, clip_weights: list[float]
+    env,
+    cfg: Config,
+    ppo,
+    obs_norm,
+    record: bool,
+    clip_weights: list[float],
+    durations: list[float],
+    loops: list[bool],
+    start_times: list[float],
 ) -> EvalResult:
     """Run one evaluation session for ``eval_steps`` steps, then close it."""
     from py_client.train import reference_action
@@ -158,8 +203,13 @@ def _evaluate_session(
         clip_of_env = np.array(info["ref_clip"], np.int64)
         if clip_of_env.size != env.num_envs:
             clip_of_env = np.full(env.num_envs, -1)
+        # Steps past the end of a non-looping clip are not counted (NaN): after step k the
+        # clip time is t0 + (k + 1) dt (ref_time, except at the last step, where the env is
+        # truncated and ref_time is already the next episode's).
+        end = np.array([math.inf if loops[c] else durations[c] for c in clip_of_env])
+        t0 = np.asarray(start_times, np.float64)
         pose, glob, sim_pos, ref_pos = [], [], [], []
-        for _ in range(cfg.eval_steps):
+        for k in range(cfg.eval_steps):
             if record:  # the state the action is taken in (before the step)
                 sim_pos.append(np.array(info["body_pos"][0]))
                 ref_pos.append(np.array(info["ref_body_pos"][0]))
@@ -168,8 +218,9 @@ def _evaluate_session(
             if ref_action is not None:
                 action = action + ref_action(obs)
             obs, _, _, _, info = env.step(action)
-            pose.append(np.array(info["pose_error"]))
-            glob.append(np.array(info["global_error"]))
+            past = t0 + (k + 1) * env.control_dt > end + 1e-6
+            pose.append(np.where(past, np.nan, np.array(info["pose_error"], np.float64)))
+            glob.append(np.where(past, np.nan, np.array(info["global_error"], np.float64)))
     finally:
         env.close()
     return EvalResult(
@@ -179,6 +230,7 @@ def _evaluate_session(
         clip_names=env.clip_names,
         control_dt=env.control_dt,
         clip_weights=clip_weights,
+        start_times=t0,
         body_pos=np.stack(sim_pos) if record else None,
         ref_body_pos=np.stack(ref_pos) if record else None,
         body_names=env.body_names,
@@ -290,6 +342,11 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("checkpoint", type=Path, help="checkpoint file or run directory")
     p.add_argument("--server", default="", help="HOST:PORT of a running server")
+    p.add_argument(
+        "--dataset",
+        default="",
+        help="dataset to evaluate on (datasets/NAME.yaml; default: the run's training dataset)",
+    )
     p.add_argument("--envs", type=int, default=0, help="evaluation envs (0 = config eval_envs)")
     p.add_argument("--steps", type=int, default=0, help="control steps (0 = config eval_steps)")
     p.add_argument("--out", type=Path, default=None, help="output folder (default <run>/eval)")
@@ -300,6 +357,8 @@ def main(argv: list[str] | None = None) -> int:
     state = ckpt.load(args.checkpoint)
     cfg = from_dict(state["config"])
     cfg.server = args.server or ""
+    if args.dataset:
+        cfg.eval_datasets = [args.dataset]
     if args.envs:
         cfg.eval_envs = args.envs
     if args.steps:
@@ -313,12 +372,16 @@ def main(argv: list[str] | None = None) -> int:
         env.close()
         restore(learner, state)
         record = not (args.no_gif and args.no_glb)
-        result = run_evaluation(client, cfg, learner.ppo, learner.obs_norm, record=record)
+        result = run_evaluation(
+            client, cfg, learner.ppo, learner.obs_norm, record, dataset=args.dataset or None
+        )
         print(f"checkpoint {state['path']} (iteration {state['iteration']})")
+        print(f"dataset {result.dataset}: {len(result.clip_of_env)} episodes")
         print(format_table(result))
         report = {
             "checkpoint": state["path"],
             "iteration": state["iteration"],
+            "dataset": result.dataset,
             **result.summary(),
             "per_clip": result.per_clip(),
         }

@@ -25,8 +25,9 @@ from pathlib import Path
 REPO_ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_BINARY = REPO_ROOT / "target" / "release" / "server"
 
-#: How long a start-up may take before it is abandoned, s.
-STARTUP_TIMEOUT_S = 60.0
+#: How long a start-up may take before it is abandoned, s (a server that retargets a dataset
+#: of CMU clips on load takes tens of seconds on a busy 2-core machine).
+STARTUP_TIMEOUT_S = 180.0
 
 
 def _die_with_parent() -> None:  # runs in the child between fork and exec

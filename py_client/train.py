@@ -187,17 +187,29 @@ def session_config(
     return msg
 
 
-def dataset_args(cfg: Config) -> list[str]:
-    """Server arguments that serve ``env.dataset``: a server process serves one dataset,
-    the default clip ('' or 'default_walk') or the manifest datasets/<name>.yaml."""
-    name = cfg.env.dataset
-    if name in ("", "default_walk"):
-        return []
+def manifest_path(name: str) -> Path:
+    """datasets/<name>.yaml, or FileNotFoundError listing the known datasets."""
     manifest = REPO_ROOT / "datasets" / f"{name}.yaml"
     if not manifest.is_file():
         known = sorted(p.stem for p in (REPO_ROOT / "datasets").glob("*.yaml"))
         raise FileNotFoundError(f"dataset {name!r}: no {manifest}; known datasets: {known}")
-    return ["--dataset", str(manifest)]
+    return manifest
+
+
+def dataset_args(cfg: Config) -> list[str]:
+    """Server arguments that serve ``env.dataset`` (the server's default, first) and
+    ``eval_datasets``: the default clip ('' or 'default_walk') or manifests datasets/<name>.yaml."""
+    names = [cfg.env.dataset, *cfg.eval_datasets]
+    if not cfg.eval_datasets and names[0] in ("", "default_walk"):
+        return []
+    args: list[str] = []
+    seen: set[str] = set()
+    for name in names:
+        name = "default" if name in ("", "default_walk") else name
+        if name not in seen:
+            seen.add(name)
+            args += ["--dataset", str(manifest_path(name))]
+    return args
 
 
 def connect_server(cfg: Config) -> tuple[RolloutClient, ServerProcess | None]:
@@ -542,6 +554,22 @@ def clip_scalars(rollout: Rollout, spec) -> dict:
     return out
 
 
+def evaluate_all(client: RolloutClient, cfg: Config, learner: Learner) -> dict:
+    """Evaluation scalars: the training dataset's as eval/<metric>, each of
+    ``cfg.eval_datasets`` as eval/<name>/<metric> (py_client/evaluate.py)."""
+    from py_client.evaluate import run_evaluation
+
+    own = run_evaluation(client, cfg, learner.ppo, learner.obs_norm).summary()
+    out = {f"eval/{k}": v for k, v in own.items()}
+    for name in cfg.eval_datasets:
+        res = own
+        if name != cfg.env.dataset:  # the training dataset's is not run twice
+            res = run_evaluation(client, cfg, learner.ppo, learner.obs_norm, dataset=name)
+            res = res.summary()
+        out.update({f"eval/{name}/{k}": v for k, v in res.items()})
+    return out
+
+
 # ============================================================================================
 # 8. Checkpoint
 # ============================================================================================
@@ -601,8 +629,6 @@ def restore(learner: Learner, state: dict) -> None:
 def train(cfg: Config, client: RolloutClient, run_dir: Path, resume: dict | None) -> dict:
     """Run iterations until ``cfg.iterations`` (or the time budget); returns the last
     iteration's scalars (with the last evaluation's under 'eval/...')."""
-    from py_client.evaluate import run_evaluation
-
     torch.set_num_threads(cfg.torch_threads)
     start = int(resume["iteration"]) if resume else 0
     step = int(resume["global_step"]) if resume else 0
@@ -643,8 +669,7 @@ def train(cfg: Config, client: RolloutClient, run_dir: Path, resume: dict | None
     iteration = start
     try:
         if cfg.eval_every and start == 0:  # the untrained policy: the curves' first point
-            res = run_evaluation(client, cfg, learner.ppo, learner.obs_norm)
-            last_eval = {f"eval/{k}": v for k, v in res.summary().items()}
+            last_eval = evaluate_all(client, cfg, learner)
             logger.write("eval.jsonl", 0, 0, {**last_eval, "perf/wall_time_s": 0.0})
         while iteration < cfg.iterations:
             if cfg.time_budget_s and wall_before + time.monotonic() - t0 >= cfg.time_budget_s:
@@ -708,8 +733,7 @@ def train(cfg: Config, client: RolloutClient, run_dir: Path, resume: dict | None
                 cfg.time_budget_s and wall_before + time.monotonic() - t0 >= cfg.time_budget_s
             )
             if cfg.eval_every and (iteration % cfg.eval_every == 0 or is_last):
-                res = run_evaluation(client, cfg, learner.ppo, learner.obs_norm)
-                last_eval = {f"eval/{k}": v for k, v in res.summary().items()}
+                last_eval = evaluate_all(client, cfg, learner)
                 wall = {"perf/wall_time_s": scalars["perf/wall_time_s"]}
                 logger.write("eval.jsonl", iteration, step, {**last_eval, **wall})
             if bar is not None:

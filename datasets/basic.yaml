@@ -1,0 +1,41 @@
+# Dataset `basic`: the HumanEva-like side of the study (docs/study.md), a small mix of basic
+# actions on models/amp_humanoid.xml: the plain walks (DeepMimic walk, long walks 1 and 2, CMU
+# 02_01 and 07_05), jog and run (DeepMimic jog and run, CMU 09_06), punch and kick. Equal
+# weights per clip (half of the episode starts on walks, as HumanEva is mostly locomotion and
+# gestures). Every clip is also in `general`; CMU clips are retargeted on load. Format and
+# ${SHARED_DATA}: as in general.yaml.
+vars:
+  SHARED_DATA: ../../shared/data
+clips:
+  - file: ${SHARED_DATA}/deepmimic/humanoid3d_walk.txt
+    weight: 1.000000
+    category: walk
+  - file: ${SHARED_DATA}/deepmimic/long/humanoid3d_long_walk1.txt
+    weight: 1.000000
+    category: walk
+  - file: ${SHARED_DATA}/deepmimic/long/humanoid3d_long_walk2.txt
+    weight: 1.000000
+    category: walk
+  - file: ${SHARED_DATA}/bvh_cmu/02_01.bvh   # keypoints 2.12 cm mean / 6.2 cm max, max hinge step 0.25 rad
+    weight: 1.000000
+    category: walk
+  - file: ${SHARED_DATA}/cmu_asf_amc/07_05-walk.amc   # keypoints 2.42 cm mean / 9.2 cm max, max hinge step 0.61 rad
+    skeleton: ${SHARED_DATA}/cmu_asf_amc/07-walk.asf
+    weight: 1.000000
+    category: walk
+  - file: ${SHARED_DATA}/deepmimic/humanoid3d_jog.txt
+    weight: 1.000000
+    category: run
+  - file: ${SHARED_DATA}/deepmimic/humanoid3d_run.txt
+    weight: 1.000000
+    category: run
+  - file: ${SHARED_DATA}/cmu_asf_amc/09_06-run.amc   # keypoints 1.73 cm mean / 3.3 cm max, max hinge step 0.18 rad
+    skeleton: ${SHARED_DATA}/cmu_asf_amc/09-run.asf
+    weight: 1.000000
+    category: run
+  - file: ${SHARED_DATA}/deepmimic/more_skills/humanoid3d_punch.txt
+    weight: 1.000000
+    category: strike
+  - file: ${SHARED_DATA}/deepmimic/humanoid3d_kick.txt
+    weight: 1.000000
+    category: strike

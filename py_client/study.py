@@ -1,0 +1,378 @@
+"""Run the AMP study (configs/study.yaml) as Ray Tune trials, resumably, and write its report.
+
+    python py_client/study.py [--spec configs/study.yaml] [--name NAME] [--address ADDR]
+        [--phases pilot,grid,residual_off] [--configs baseline,alg1] [--seeds N]
+        [--iterations N] [--set KEY=VALUE ...] [--cpus-per-trial N] [--report-only]
+        [--publish]
+
+Each trial is one ``train.py`` run (its own server process, its own run directory under
+``runs/study/<name>/runs/<phase>__<config>_s<seed>/``). The study resumes at two levels, so a
+grid can be completed over several invocations, days apart:
+
+- Ray Tune's experiment (``runs/study/<name>/tune/<experiment>``) is restored with
+  ``Tuner.restore`` when it exists (finished trials are not started again), and
+- each trial resumes its own run from the run's last checkpoint (``train.py --resume``), or,
+  when its run has finished (``done.json``), returns the recorded result at once.
+
+Ray runs locally by default (``ray.init`` on this machine's cores, no dashboard); with
+``--address`` it joins a cluster (every node needs this checkout, built, at the same path, and
+``runs/study`` on a shared filesystem). A trial asks for ``--cpus-per-trial`` cores (default
+2: on this 2-core machine one trial at a time); its server gets as many physics threads.
+
+Outputs in ``runs/study/<name>/``: ``spec.yaml`` (the study as run), ``results.csv`` (one row
+per finished run), the figures (``fig5_*.png``, ``fig7.png``, ``pilot.png``, ``alpha.png``,
+``residual.png``) and ``report.md`` (py_client/study_report.py). ``--publish`` also copies the
+figures to docs/img/ and the report into docs/study.md (between its markers).
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import hashlib
+import json
+import os
+import shutil
+import subprocess
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import yaml
+
+REPO_ROOT = Path(__file__).resolve().parent.parent
+if str(REPO_ROOT) not in sys.path:
+    sys.path.insert(0, str(REPO_ROOT))
+
+DEFAULT_SPEC = REPO_ROOT / "configs" / "study.yaml"
+STUDY_ROOT = REPO_ROOT / "runs" / "study"
+
+
+# --------------------------------------------------------------------------------------------
+# The study's trials
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass
+class Trial:
+    """One train.py run of the study."""
+
+    phase: str  # pilot | grid | an ablation's name
+    config: str  # the config's name in the spec
+    seed: int
+    algo: str
+    dataset: str
+    iterations: int
+    overrides: dict = field(default_factory=dict)  # train.py --set KEY=VALUE
+
+    @property
+    def name(self) -> str:
+        return f"{self.phase}__{self.config}_s{self.seed}"
+
+
+def load_spec(path: Path) -> dict:
+    """The study spec (configs/study.yaml's format), checked."""
+    spec = yaml.safe_load(Path(path).read_text())
+    if not isinstance(spec, dict):
+        raise ValueError(f"{path}: a study spec must be a mapping")
+    for key in ("name", "seeds", "iterations", "eval_dataset", "configs"):
+        if key not in spec:
+            raise ValueError(f"{path}: missing key {key!r}")
+    for name, c in spec["configs"].items():
+        if not isinstance(c, dict) or "algo" not in c or "dataset" not in c:
+            raise ValueError(f"{path}: config {name!r} needs algo and dataset")
+    for key in ("reference",):
+        if spec.get(key) and spec[key] not in spec["configs"]:
+            raise ValueError(f"{path}: {key} names unknown config {spec[key]!r}")
+    for phase, a in (spec.get("ablations") or {}).items():
+        if phase in ("pilot", "grid"):
+            raise ValueError(f"{path}: an ablation may not be called {phase!r}")
+        if a.get("config") not in spec["configs"]:
+            raise ValueError(f"{path}: ablation {phase!r} names unknown config {a.get('config')!r}")
+    return spec
+
+
+def trials_of(spec: dict) -> list[Trial]:
+    """Every trial, in running order: pilot, grid (seed by seed), ablations."""
+    configs = spec["configs"]
+    common = dict(spec.get("common") or {})
+    common["eval_datasets"] = [spec["eval_dataset"]]
+
+    def make(phase: str, name: str, seed: int, iterations: int, extra: dict | None) -> Trial:
+        c = configs[name]
+        overrides = {**common, **(c.get("set") or {}), **(extra or {})}
+        return Trial(phase, name, int(seed), c["algo"], c["dataset"], int(iterations), overrides)
+
+    out: list[Trial] = []
+    pilot = spec.get("pilot") or {}
+    for name in pilot.get("configs", []):
+        for seed in pilot.get("seeds", [0]):
+            out.append(make("pilot", name, seed, spec["iterations"] * pilot["budget_factor"], None))
+    for seed in spec["seeds"]:
+        for name in configs:
+            out.append(make("grid", name, seed, spec["iterations"], None))
+    for phase, a in (spec.get("ablations") or {}).items():
+        for seed in a.get("seeds", spec["seeds"]):
+            out.append(make(phase, a["config"], seed, spec["iterations"], a.get("set")))
+    return out
+
+
+def apply_cli(spec: dict, args: argparse.Namespace) -> dict:
+    """The spec with the command line's restrictions and overrides applied."""
+    spec = copy.deepcopy(spec)
+    if args.name:
+        spec["name"] = args.name
+    if args.iterations:
+        spec["iterations"] = args.iterations
+    if args.seeds:
+        spec["seeds"] = list(spec["seeds"])[: args.seeds]
+        for a in (spec.get("ablations") or {}).values():
+            a["seeds"] = [s for s in a.get("seeds", spec["seeds"]) if s in spec["seeds"]]
+        if spec.get("pilot"):
+            spec["pilot"]["seeds"] = list(spec["pilot"].get("seeds", [0]))[: args.seeds]
+    if args.configs:
+        keep = args.configs.split(",")
+        unknown = [c for c in keep if c not in spec["configs"]]
+        if unknown:
+            raise SystemExit(f"--configs: unknown {unknown}; known: {list(spec['configs'])}")
+        spec["configs"] = {k: v for k, v in spec["configs"].items() if k in keep}
+        if spec.get("pilot"):
+            spec["pilot"]["configs"] = [c for c in spec["pilot"]["configs"] if c in keep]
+        spec["ablations"] = {
+            k: v for k, v in (spec.get("ablations") or {}).items() if v["config"] in keep
+        }
+    if args.phases:
+        phases = args.phases.split(",")
+        known = ["pilot", "grid", *(spec.get("ablations") or {})]
+        unknown = [p for p in phases if p not in known]
+        if unknown:
+            raise SystemExit(f"--phases: unknown {unknown}; known: {known}")
+        if "pilot" not in phases:
+            spec["pilot"] = {}
+        if "grid" not in phases:
+            spec["_skip_grid"] = True
+        spec["ablations"] = {k: v for k, v in (spec.get("ablations") or {}).items() if k in phases}
+    for item in args.set:
+        key, _, value = item.partition("=")
+        spec.setdefault("common", {})[key] = yaml.safe_load(value)
+    return spec
+
+
+def selected_trials(spec: dict) -> list[Trial]:
+    trials = trials_of(spec)
+    if spec.get("_skip_grid"):
+        trials = [t for t in trials if t.phase != "grid"]
+    return trials
+
+
+# --------------------------------------------------------------------------------------------
+# One trial: a resumable train.py run
+# --------------------------------------------------------------------------------------------
+
+
+def _set_args(overrides: dict) -> list[str]:
+    out = []
+    for key, value in overrides.items():
+        out += ["--set", f"{key}={json.dumps(value)}"]
+    return out
+
+
+def train_command(trial: Trial, run_dir: Path, cpus: int) -> list[str]:
+    """train.py's command line: a resume when the run has a checkpoint, else a fresh start."""
+    from py_client import checkpoint as ckpt
+
+    train = [sys.executable, str(REPO_ROOT / "py_client" / "train.py")]
+    if ckpt.latest(run_dir) is not None:
+        return [*train, "--resume", str(run_dir), "--iterations", str(trial.iterations)]
+    overrides = {"env.server_threads": cpus, **trial.overrides}
+    return [
+        *train,
+        "--algo",
+        trial.algo,
+        "--dataset",
+        trial.dataset,
+        "--seed",
+        str(trial.seed),
+        "--iterations",
+        str(trial.iterations),
+        "--run-dir",
+        str(run_dir),
+        *_set_args(overrides),
+    ]
+
+
+def run_trial(trial: Trial, study_dir: Path, cpus: int, report=None) -> dict:
+    """Run (or resume, or skip) one trial; returns its summary row (study_report.summarize).
+    `report(dict)` is called with each new evaluation while train.py runs."""
+    from py_client import checkpoint as ckpt
+    from py_client.server_process import _die_with_parent
+    from py_client.study_report import read_jsonl, summarize_run
+
+    run_dir = study_dir / "runs" / trial.name
+    done = run_dir / "done.json"
+    if done.is_file():
+        return {**json.loads(done.read_text()), "skipped": True}
+    if run_dir.exists() and ckpt.latest(run_dir) is None:
+        shutil.rmtree(run_dir)  # a start that died before its first checkpoint: start again
+    run_dir.mkdir(parents=True, exist_ok=True)
+    (run_dir / "trial.json").write_text(json.dumps(asdict(trial), indent=2))
+    cmd = train_command(trial, run_dir, cpus)
+    state_path = run_dir / "trial_state.json"
+    state = json.loads(state_path.read_text()) if state_path.is_file() else {"starts": []}
+    started = time.time()
+    state["starts"].append({"time": time.strftime("%Y-%m-%dT%H:%M:%S"), "command": cmd})
+    state_path.write_text(json.dumps(state, indent=2))
+    seen = len(read_jsonl(run_dir / "eval.jsonl"))
+    with open(run_dir / "train.log", "a") as log:
+        proc = subprocess.Popen(
+            cmd,
+            cwd=REPO_ROOT,
+            stdout=log,
+            stderr=subprocess.STDOUT,
+            stdin=subprocess.DEVNULL,
+            preexec_fn=_die_with_parent if sys.platform.startswith("linux") else None,
+        )
+        try:
+            while proc.poll() is None:
+                time.sleep(2.0)
+                rows = read_jsonl(run_dir / "eval.jsonl")
+                for row in rows[seen:]:
+                    if report is not None:
+                        report({k.replace("/", "_"): v for k, v in row.items()})
+                seen = max(seen, len(rows))
+        finally:
+            if proc.poll() is None:
+                proc.terminate()
+                proc.wait(30)
+    state["starts"][-1]["seconds"] = time.time() - started
+    state["starts"][-1]["returncode"] = proc.returncode
+    state_path.write_text(json.dumps(state, indent=2))
+    if proc.returncode != 0:
+        tail = (run_dir / "train.log").read_text().splitlines()[-15:]
+        raise RuntimeError(
+            f"trial {trial.name}: train.py exited with {proc.returncode}; "
+            f"log {run_dir / 'train.log'}:\n" + "\n".join(tail)
+        )
+    summary = summarize_run(run_dir, trial_spec=asdict(trial))
+    summary["trial_seconds"] = sum(s.get("seconds", 0.0) for s in state["starts"])
+    tmp = done.with_suffix(".tmp")
+    tmp.write_text(json.dumps(summary, indent=2))
+    tmp.replace(done)
+    return summary
+
+
+def tune_trainable(config: dict) -> None:
+    """Ray Tune's function trainable: one trial from its param space entry."""
+    from ray import tune
+
+    trial = Trial(**config["trial"])
+    summary = run_trial(
+        trial, Path(config["study_dir"]), int(config["cpus"]), report=lambda row: tune.report(row)
+    )
+    tune.report({k: v for k, v in summary.items() if isinstance(v, (int, float, str, bool))})
+
+
+# --------------------------------------------------------------------------------------------
+# The study through Ray Tune
+# --------------------------------------------------------------------------------------------
+
+
+def experiment_name(trials: list[Trial]) -> str:
+    """Tune experiment of this exact trial list: a changed grid is a new experiment (the
+    trials it shares with an old one still skip or resume through their run directories)."""
+    key = json.dumps([asdict(t) for t in trials], sort_keys=True)
+    return "tune_" + hashlib.sha1(key.encode()).hexdigest()[:10]
+
+
+def run_study(spec: dict, study_dir: Path, address: str, cpus: int) -> None:
+    import ray
+    from ray import tune
+
+    trials = selected_trials(spec)
+    if not trials:
+        raise SystemExit("no trials selected")
+    os.environ["PYTHONPATH"] = os.pathsep.join(
+        [str(REPO_ROOT), *filter(None, [os.environ.get("PYTHONPATH")])]
+    )
+    os.environ.setdefault("RAY_CHDIR_TO_TRIAL_DIR", "0")
+    os.environ.setdefault("TUNE_DISABLE_AUTO_CALLBACK_LOGGERS", "1")
+    if address:
+        ray.init(
+            address=address,
+            runtime_env={"env_vars": {"PYTHONPATH": str(REPO_ROOT)}},
+            include_dashboard=False,
+        )
+    else:
+        ray.init(num_cpus=os.cpu_count() or 1, include_dashboard=False, log_to_driver=False)
+    try:
+        storage = (study_dir / "tune").resolve()
+        name = experiment_name(trials)
+        path = storage / name
+        trainable = tune.with_resources(tune_trainable, {"cpu": cpus})
+        if tune.Tuner.can_restore(str(path)):
+            print(f"study: restoring {path}", file=sys.stderr)
+            tuner = tune.Tuner.restore(
+                str(path), trainable, resume_unfinished=True, resume_errored=True
+            )
+        else:
+            params = {
+                "trial": tune.grid_search([asdict(t) for t in trials]),
+                "study_dir": str(study_dir.resolve()),
+                "cpus": cpus,
+            }
+            tuner = tune.Tuner(
+                trainable,
+                param_space=params,
+                tune_config=tune.TuneConfig(max_concurrent_trials=None),
+                run_config=tune.RunConfig(
+                    name=name,
+                    storage_path=str(storage),
+                    verbose=1,
+                    failure_config=tune.FailureConfig(max_failures=1),
+                ),
+            )
+        results = tuner.fit()
+        errors = [r for r in results if r.error is not None]
+        for r in errors:
+            print(f"study: a trial failed: {r.error}", file=sys.stderr)
+    finally:
+        ray.shutdown()
+
+
+def main(argv: list[str] | None = None) -> int:
+    from py_client import study_report
+
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument("--spec", type=Path, default=DEFAULT_SPEC, help="study spec (YAML)")
+    p.add_argument("--name", default="", help="study name (default: the spec's)")
+    p.add_argument("--root", type=Path, default=STUDY_ROOT, help="folder of the studies")
+    p.add_argument("--address", default="", help="Ray cluster address ('' = local Ray)")
+    p.add_argument("--phases", default="", help="comma list of pilot, grid, ablation names")
+    p.add_argument("--configs", default="", help="comma list of configs (default: all)")
+    p.add_argument("--seeds", type=int, default=0, help="only the first N seeds")
+    p.add_argument("--iterations", type=int, default=0, help="override the budget")
+    p.add_argument("--set", action="append", default=[], help="train.py override for all runs")
+    p.add_argument("--cpus-per-trial", type=int, default=2, help="cores one trial asks Ray for")
+    p.add_argument("--report-only", action="store_true", help="only write the report")
+    p.add_argument("--publish", action="store_true", help="also write docs/study.md, docs/img")
+    args = p.parse_args(argv)
+
+    spec = apply_cli(load_spec(args.spec), args)
+    study_dir = args.root / spec["name"]
+    study_dir.mkdir(parents=True, exist_ok=True)
+    spec_path = study_dir / "spec.yaml"
+    stored = {k: v for k, v in spec.items() if not k.startswith("_")}
+    if not args.report_only:
+        spec_path.write_text(yaml.safe_dump(stored, sort_keys=False))
+        run_study(spec, study_dir, args.address, args.cpus_per_trial)
+    trials = selected_trials(spec)
+    report = study_report.write_report(study_dir, spec, trials)
+    print(f"study: {report}", file=sys.stderr)
+    if args.publish:
+        study_report.publish(study_dir, REPO_ROOT / "docs")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
