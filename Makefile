@@ -6,7 +6,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 CARGO ?= cargo
 
-.PHONY: train test venv build lint rust-test py-test stubs bench clean
+.PHONY: train test venv build lint rust-test py-test stubs bench clean study
 
 $(VENV)/.installed: requirements.txt
 	python3 -m venv $(VENV)
@@ -62,3 +62,8 @@ bench: venv build stubs
 
 clean:
 	rm -rf target $(VENV)
+
+# The study (docs/study.md): the grid of configs/study.yaml as Ray Tune trials, resumable
+# (run it again to continue); results in runs/study/amp_study/. Not part of the tests.
+study: venv build stubs
+	$(PY) py_client/study.py
