@@ -11,6 +11,7 @@ time_budget_s: 0.0
 eval_every: 25
 eval_envs: 16
 eval_steps: 150
+eval_datasets: []            # more datasets evaluated beside the training one (eval/<name>/...)
 checkpoint_every: 25
 keep_checkpoints: 3
 torch_threads: 1
@@ -60,6 +61,8 @@ disc:
   style_weight: 0.5
 
 adaptive:
+  rule: relative              # the paper's; normalized = the scale-free repair (docs/study.md)
+  gain: 2.0
   alpha_init: 0.5
   alpha_step: 0.05
   alpha_min: 0.1

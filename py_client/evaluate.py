@@ -12,9 +12,9 @@ control steps (L = eval_steps / control_hz seconds). Clip c of duration D_c gets
     n_c = max(ceil(D_c / L), round(eval_envs * w_c), 1)
 
 episodes (w_c the dataset's normalised weight), so a 66 s walk is covered end to end and not
-only its first L seconds: a looping clip's episodes start at t_i = i D_c / n_c, a non-looping
-clip's at t_i = i (D_c - L) / (n_c - 1) (all at 0 when D_c <= L), and the steps of an episode
-past the end of a non-looping clip (where the reference stands still) are not counted. Any
+only its first L seconds: a looping clip's episodes start at t_i = i D_c / n_c, a
+non-looping clip's at t_i = i (D_c - L) / (n_c - 1) (one episode at 0 when D_c <= L), and the
+steps past the end of a non-looping clip (where the reference stands still) are not counted. Any
 dataset the server serves can be evaluated (``--dataset``), including clips the policy never
 saw. Reported, in metres (DESIGN.md):
 
@@ -73,10 +73,10 @@ def episode_starts(
         n = max(math.ceil(d / episode_s - 1e-9), round(eval_envs * w[c]), 1)
         if loop:
             ts = [i * d / n for i in range(n)]
-        else:
+        else:  # (a clip no longer than an episode: one episode, identical ones would agree)
             span = max(0.0, d - episode_s)
-            ts = [i * span / (n - 1) for i in range(n)] if n > 1 else [0.0]
-        clips += [c] * n
+            ts = [i * span / (n - 1) for i in range(n)] if n > 1 and span > 0 else [0.0]
+        clips += [c] * len(ts)
         times += ts
     return clips, times
 

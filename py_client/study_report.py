@@ -505,10 +505,12 @@ END = "<!-- study-report:end -->"
 
 
 def publish(study_dir: Path, docs: Path) -> None:
-    """Copy the figures to docs/img/study_<name> and the report into docs/study.md between
-    BEGIN and END (the hand-written text around them is kept)."""
+    """Copy results.csv to docs/study_results.csv, the figures to docs/img/study_<name> and the
+    report into docs/study.md between BEGIN and END (the hand-written text around them is
+    kept)."""
     img = docs / "img"
     img.mkdir(parents=True, exist_ok=True)
+    shutil.copyfile(study_dir / "results.csv", docs / "study_results.csv")
     body = (study_dir / "report.md").read_text()
     for fig in re.findall(r"!\[[^\]]*\]\(([^)]+)\)", body):
         shutil.copyfile(study_dir / fig, img / f"study_{fig}")

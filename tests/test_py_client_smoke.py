@@ -200,10 +200,12 @@ def test_resume_with_failure_weighted_clips_reproduces_the_next_iteration(walk_s
         assert mb[key] == value, f"{key}: resumed {mb[key]!r} != uninterrupted {value!r}"
 
 
-def test_evaluation_is_clip_balanced_and_deterministic(walk_server):
-    """With three equal clips and eval_envs = 7, every clip gets round(7/3) = 2 envs of its
-    own session; envs of one clip start alike and run the deterministic policy, so their
-    errors agree exactly; the summary is the mean over clips with the dataset's weights."""
+def test_evaluation_tiles_every_clip_and_is_deterministic(walk_server):
+    """Three looping clips (1.27, 4.0 and 1.68 s), episodes of L = 12 steps = 0.4 s and
+    eval_envs = 7: clip c gets max(ceil(D_c / L), round(7 / 3), 1) = 4, 10 and 5 episodes at
+    t_i = i D_c / n_c, which start where planned (the server's ref_time at the first step);
+    the same checkpoint evaluates to the same bytes twice; the summary is the mean over clips
+    with the dataset's weights."""
     from py_client.config import Config
     from py_client.evaluate import run_evaluation
     from py_client.train import build_learner, session_config
@@ -213,14 +215,19 @@ def test_evaluation_is_clip_balanced_and_deterministic(walk_server):
     cfg.env.dataset, cfg.eval_envs, cfg.eval_steps = "walk", 7, 12
     client = RolloutClient(walk_server)
     env = RolloutVecEnv(client, session_config(cfg, 1, True))
+    durations = list(env.clip_durations)
     learner = build_learner(cfg, env)
     env.close()
     res = run_evaluation(client, cfg, learner.ppo, learner.obs_norm)
-    assert res.clip_of_env.tolist() == [0, 0, 1, 1, 2, 2]
+    assert res.clip_of_env.tolist() == [0] * 4 + [1] * 10 + [2] * 5
+    want = [i * durations[c] / n for c, n in enumerate((4, 10, 5)) for i in range(n)]
+    np.testing.assert_allclose(res.start_times, want, rtol=1e-12)
     assert res.clip_weights == pytest.approx([1 / 3] * 3)
-    for c in range(3):
-        a, b = res.pose_error[:, 2 * c], res.pose_error[:, 2 * c + 1]
-        np.testing.assert_array_equal(a, b)
+    assert not np.isnan(res.pose_error).any()  # looping clips: every step counts
+    again = run_evaluation(client, cfg, learner.ppo, learner.obs_norm)
+    np.testing.assert_array_equal(again.pose_error, res.pose_error)
+    # Episodes that start at different phases of a clip see different errors.
+    assert len(set(res.pose_error[-1, :4].tolist())) > 1
     # The summary weights each clip's mean by the dataset weights the server echoes.
     per_clip = np.array([row["pose_error"] for row in res.per_clip()])
     w = np.asarray(res.clip_weights, np.float64)

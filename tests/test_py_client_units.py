@@ -722,6 +722,39 @@ def test_clip_reweighting_off_and_degenerate_cases():
         ClipReweighter(1.5)
 
 
+def test_evaluation_episode_starts_tile_each_clip():
+    from py_client.evaluate import episode_starts
+
+    # L = 5 s. A 66 s non-looping walk: ceil(66 / 5) = 14 episodes from 0 to 61 s, the last
+    # ending at the clip's end; a 1.2 s loop: round(16 * 0.25) = 4 episodes a quarter apart;
+    # a 3 s non-looping clip shorter than L: one episode at 0; weight 0: none.
+    clips, times = episode_starts(
+        [66.0, 1.2, 3.0, 9.0], [False, True, False, True], [0.5, 0.25, 0.25, 0.0], 16, 5.0
+    )
+    assert clips == [0] * 14 + [1] * 4 + [2]
+    np.testing.assert_allclose(times[:14], np.linspace(0.0, 61.0, 14))
+    np.testing.assert_allclose(times[14:18], [0.0, 0.3, 0.6, 0.9])
+    assert times[18] == 0.0
+    # No weights: equal; at least one episode per clip.
+    clips, times = episode_starts([1.0, 2.0], [True, True], [], 0, 5.0)
+    assert clips == [0, 1] and times == [0.0, 0.0]
+
+
+def test_evaluation_does_not_count_steps_past_a_clip_end():
+    from py_client.evaluate import EvalResult
+
+    # env 1's clip ended after the first step (NaN): its mean is over the counted step only,
+    # and its success ignores the uncounted 0.9 m.
+    pose = np.array([[0.1, 0.2], [0.3, np.nan]])
+    glob = np.array([[0.2, 0.2], [0.3, np.nan]])
+    res = EvalResult(pose, glob, np.array([0, 1]), ["a", "b"], 1 / 30, [0.5, 0.5])
+    per = {row["clip"]: row for row in res.per_clip()}
+    assert per["a"]["pose_error"] == pytest.approx(0.2)
+    assert per["b"]["pose_error"] == pytest.approx(0.2)
+    assert res.summary()["success_rate"] == 1.0
+    assert res.summary()["pose_error_max"] == pytest.approx(0.3)
+
+
 def test_evaluation_summary_weighs_clips_by_the_dataset():
     from py_client.evaluate import EvalResult
 

@@ -275,6 +275,18 @@ def test_smoke_study_through_ray_writes_results_and_resumes(tmp_path):
     assert {p: p.read_text() for p in metrics} == metrics
     for state in (study / "runs").glob("*/trial_state.json"):
         assert len(json.loads(state.read_text())["starts"]) == 1
+    # --publish: the report between the markers of docs/study.md, figures and CSV beside it
+    from py_client.study_report import BEGIN, END, publish
+
+    docs = tmp_path / "docs"
+    docs.mkdir()
+    (docs / "study.md").write_text(f"# Study\n\nhand-written\n\n{BEGIN}\nold\n{END}\n\nmore\n")
+    publish(study, docs)
+    text = (docs / "study.md").read_text()
+    assert "hand-written" in text and "more" in text and "old" not in text
+    assert "2 of 2 runs finished" in text and "](img/study_fig5.png)" in text
+    assert (docs / "img" / "study_fig5.png").is_file()
+    assert (docs / "study_results.csv").read_text() == (study / "results.csv").read_text()
 
 
 def test_a_trial_resumes_its_run_from_the_last_checkpoint(tmp_path):
