@@ -211,8 +211,27 @@ def run_trial(trial: Trial, study_dir: Path, cpus: int, report=None) -> dict:
 
     run_dir = study_dir / "runs" / trial.name
     done = run_dir / "done.json"
+    stored = run_dir / "trial.json"
+    if stored.is_file():
+        before = json.loads(stored.read_text())
+        now = asdict(trial)
+        if {k: v for k, v in before.items() if k != "iterations"} != {
+            k: v for k, v in now.items() if k != "iterations"
+        }:
+            raise ValueError(
+                f"{run_dir} holds a run of another trial spec ({before}); this study asks for "
+                f"{now}: use another study --name, or remove that run directory"
+            )
+        if before["iterations"] > trial.iterations:
+            raise ValueError(
+                f"{run_dir} ran {before['iterations']} iterations, more than this study's "
+                f"{trial.iterations}: use another study --name"
+            )
     if done.is_file():
-        return {**json.loads(done.read_text()), "skipped": True}
+        result = json.loads(done.read_text())
+        if result["iterations"] >= trial.iterations:
+            return {**result, "skipped": True}
+        done.unlink()  # a larger budget: the finished run continues from its checkpoint
     if run_dir.exists() and ckpt.latest(run_dir) is None:
         shutil.rmtree(run_dir)  # a start that died before its first checkpoint: start again
     run_dir.mkdir(parents=True, exist_ok=True)

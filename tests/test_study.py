@@ -309,3 +309,11 @@ def test_a_trial_resumes_its_run_from_the_last_checkpoint(tmp_path):
     assert len(starts) == 2 and "--resume" in starts[1]["command"]
     iterations = [json.loads(x)["iteration"] for x in (run / "metrics.jsonl").open()]
     assert iterations == [1, 2, 3]
+    # Finished: skipped. A larger budget continues it; another spec in its folder is refused.
+    assert run_trial(longer, study, cpus=2)["skipped"] is True
+    other = Trial("grid", "baseline", 0, "amp", "walk", 3, {**common, "ppo.gamma": 0.9})
+    with pytest.raises(ValueError, match="another trial spec"):
+        run_trial(other, study, cpus=2)
+    shorter = Trial("grid", "baseline", 0, "amp", "walk", 2, common)
+    with pytest.raises(ValueError, match="more than this study"):
+        run_trial(shorter, study, cpus=2)
