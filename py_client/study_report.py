@@ -175,6 +175,16 @@ def _band(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 # --------------------------------------------------------------------------------------------
 
 
+def _plot_seeds(ax, rows: list[dict], key: str, label: str, style: str = "-", alpha=0.15):
+    """Mean over the runs' curves of `key` against env steps (M) with its 95 % band."""
+    steps, vals = _seed_curves(rows, key)
+    if not steps.size:
+        return
+    mean, half = _band(vals)
+    line = ax.plot(steps / 1e6, mean, style, label=f"{label} (n={vals.shape[0]})")[0]
+    ax.fill_between(steps / 1e6, mean - half, mean + half, alpha=alpha, color=line.get_color())
+
+
 def _plt():
     import matplotlib
 
@@ -205,14 +215,7 @@ def figure_panels(rows, spec, ds: str, path: Path) -> bool:
             (eval_key(ds, "pose_error"), ds, "-"),
             ("eval/pose_error", f"own ({c['dataset']})", "--"),
         ):
-            steps, vals = _seed_curves(runs, key)
-            if not steps.size:
-                continue
-            mean, half = _band(vals)
-            line = ax.plot(steps / 1e6, mean, style, label=label)[0]
-            ax.fill_between(
-                steps / 1e6, mean - half, mean + half, alpha=0.2, color=line.get_color()
-            )
+            _plot_seeds(ax, runs, key, label, style, alpha=0.2)
         ax.axhline(spec.get("threshold_m", 0.05), color="grey", lw=0.6, ls=":")
         ax.set_title(f"{name}: {c['algo']} on {c['dataset']} (n={len(runs)})", fontsize=9)
         ax.set_xlabel("env steps (M)")
@@ -235,13 +238,9 @@ def figure_all(rows, spec, ds: str, path: Path) -> bool:
     plt = _plt()
     fig, ax = plt.subplots(figsize=(7.5, 4.5))
     for name in configs:
-        steps, vals = _seed_curves(_runs(rows, "grid", name), eval_key(ds, "pose_error"))
-        if not steps.size:
-            continue
-        mean, half = _band(vals)
         ls = "--" if spec["configs"][name]["dataset"] != "general" else "-"
-        line = ax.plot(steps / 1e6, mean, ls, label=f"{name} (n={vals.shape[0]})")[0]
-        ax.fill_between(steps / 1e6, mean - half, mean + half, alpha=0.12, color=line.get_color())
+        runs = _runs(rows, "grid", name)
+        _plot_seeds(ax, runs, eval_key(ds, "pose_error"), name, ls, alpha=0.12)
     ax.axhline(spec.get("threshold_m", 0.05), color="grey", lw=0.6, ls=":")
     ax.set_yscale("log")
     ax.set_xlabel("env steps (M)")
@@ -262,7 +261,7 @@ def figure_pilot(rows, spec, ds: str, path: Path) -> bool:
         return False
     plt = _plt()
     fig, ax = plt.subplots(figsize=(7.5, 4.2))
-    budget = spec["iterations"] * 4096 / 1e6
+    budget = spec["iterations"] * steps_per_iteration(runs) / 1e6
     for r in runs:
         rows_ = read_jsonl(Path(r["run_dir"]) / "eval.jsonl")
         for key, style, label in (
@@ -328,14 +327,7 @@ def figure_ablation(rows, spec, ds: str, path: Path) -> bool:
         seeds = {r["seed"] for r in arm}
         ref = [r for r in _runs(rows, "grid", a["config"]) if r["seed"] in seeds]
         for label, group in ((a["config"], ref), (a.get("label", phase), arm)):
-            steps, vals = _seed_curves(group, eval_key(ds, "pose_error"))
-            if not steps.size:
-                continue
-            mean, half = _band(vals)
-            line = ax.plot(steps / 1e6, mean, label=f"{label} (n={vals.shape[0]})")[0]
-            ax.fill_between(
-                steps / 1e6, mean - half, mean + half, alpha=0.15, color=line.get_color()
-            )
+            _plot_seeds(ax, group, eval_key(ds, "pose_error"), label)
     ax.set_yscale("log")
     ax.set_xlabel("env steps (M)")
     ax.set_ylabel(f"pose error on {ds} (m)")
@@ -356,14 +348,19 @@ def _fmt(x: float, digits: int = 3) -> str:
     return "n/a" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.{digits}f}"
 
 
+def steps_per_iteration(rows) -> float:
+    """Env steps of one iteration, from the finished runs (NaN if none)."""
+    per = [r["samples"] / r["iterations"] for r in rows if r["iterations"]]
+    return float(per[0]) if per else math.nan
+
+
 def results_table(rows, spec) -> list[str]:
     ref = spec.get("reference") or next(iter(spec["configs"]))
     ds_ref = spec.get("dataset_reference") or {}
+    ds = spec["eval_dataset"]
     lines = [
-        "| config | algo | dataset | runs | walk_eval pose error (m) | own-dataset pose error (m) "
-        "| success (walk_eval) | vs "
-        + ref
-        + ": diff (m), p | vs same-dataset baseline: diff (m), p "
+        f"| config | algo | dataset | runs | {ds} pose error (m) | own-dataset pose error (m) "
+        f"| success ({ds}) | vs {ref}: diff (m), p | vs same-dataset baseline: diff (m), p "
         "| samples to first reach (M) | wall per run (min) |",
         "|---|---|---|---:|---|---|---|---|---|---|---:|",
     ]
@@ -420,8 +417,8 @@ def per_run_table(rows) -> list[str]:
 def pilot_lines(rows, spec, ds: str) -> list[str]:
     """Where each pilot curve is at the grid's budget: value and slope there and at its end."""
     out = []
-    budget = spec["iterations"] * 4096
     for r in [r for r in rows if r["phase"] == "pilot"]:
+        budget = spec["iterations"] * r["samples"] / r["iterations"]
         s, v = curve(read_jsonl(Path(r["run_dir"]) / "eval.jsonl"), eval_key(ds, "pose_error"))
         if not s.size:
             continue
@@ -476,13 +473,15 @@ def write_report(study_dir: Path, spec: dict, trials) -> Path:
     }
     n_grid = sum(1 for t in trials if t.phase == "grid")
     d_grid = sum(1 for r in rows if r["phase"] == "grid")
+    per_it = steps_per_iteration(rows)
+    steps = "" if math.isnan(per_it) else f" = {spec['iterations'] * per_it:,.0f} env steps"
     lines = [
         f"# Study `{spec['name']}`",
         "",
         f"{len(rows)} of {len(trials)} runs finished ({d_grid} of {n_grid} grid runs). Budget: "
-        f"{spec['iterations']} iterations x 4096 = {spec['iterations'] * 4096 / 1e6:.2f} M env "
-        f"steps per grid run; seeds {spec['seeds']}; evaluation on `{ds}` and on each run's own "
-        "dataset; means over seeds with 95 % Student-t intervals; tests: Welch's t-test.",
+        f"{spec['iterations']} iterations{steps} per grid run; seeds {spec['seeds']}; "
+        f"evaluation on `{ds}` and on each run's own dataset; means over seeds with 95 % "
+        "Student-t intervals; tests: Welch's t-test.",
         "",
     ]
     if pending:
@@ -490,8 +489,10 @@ def write_report(study_dir: Path, spec: dict, trials) -> Path:
         lines += [f"- {p['trial']}: {p['iteration']} / {p['iterations']}" for p in pending]
         lines.append("")
     lines += ["## Final pose error, by config (grid)", "", *results_table(rows, spec), ""]
-    lines += ["## Pilot: the baselines at 3x the budget", "", *pilot_lines(rows, spec, ds), ""]
-    lines += ["## Ablations", "", *ablation_lines(rows, spec), ""]
+    factor = (spec.get("pilot") or {}).get("budget_factor", 3)
+    pilot = pilot_lines(rows, spec, ds) or ["No pilot run has finished."]
+    lines += [f"## Pilot: the baselines at {factor}x the budget", "", *pilot, ""]
+    lines += ["## Ablations", "", *(ablation_lines(rows, spec) or ["None in this study."]), ""]
     lines += ["## Every run", "", *per_run_table(rows), ""]
     lines += ["## Figures", ""]
     lines += [f"![{k}]({k})" for k, ok in figs.items() if ok]
