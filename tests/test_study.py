@@ -37,11 +37,14 @@ RETARGET = REPO / "target" / "release" / "retarget"
 
 
 def _t_cdf(x: float, df: float) -> float:
-    """Student-t CDF by trapezoidal integration of its density (NumPy only, no SciPy)."""
-    grid = np.linspace(-60.0, x, 400_001)
-    log_c = math.lgamma((df + 1) / 2) - math.lgamma(df / 2) - 0.5 * math.log(df * math.pi)
-    pdf = np.exp(log_c - (df + 1) / 2 * np.log1p(grid**2 / df))
-    return float(np.trapezoid(pdf, grid))
+    """Student-t CDF by trapezoidal integration (NumPy only, no SciPy). With t = sqrt(df)
+    tan(phi) the density (1 + t^2/df)^(-(df+1)/2) dt becomes cos(phi)^(df-1) dphi on
+    (-pi/2, pi/2): bounded and smooth, so no tail is cut off."""
+    full = np.linspace(-math.pi / 2, math.pi / 2, 400_001)
+    part = np.linspace(-math.pi / 2, math.atan(x / math.sqrt(df)), 400_001)
+    return float(
+        np.trapezoid(np.cos(part) ** (df - 1), part) / np.trapezoid(np.cos(full) ** (df - 1), full)
+    )
 
 
 def _t_quantile(p: float, df: float) -> float:
