@@ -230,6 +230,8 @@ def run_trial(trial: Trial, study_dir: Path, cpus: int, report=None) -> dict:
     if done.is_file():
         result = json.loads(done.read_text())
         if result["iterations"] >= trial.iterations:
+            if not (run_dir / "final_eval").is_dir():  # finished before final evaluations
+                final_evaluations(trial, run_dir)
             return {**result, "skipped": True}
         done.unlink()  # a larger budget: the finished run continues from its checkpoint
     if run_dir.exists() and ckpt.latest(run_dir) is None:
@@ -273,12 +275,35 @@ def run_trial(trial: Trial, study_dir: Path, cpus: int, report=None) -> dict:
             f"trial {trial.name}: train.py exited with {proc.returncode}; "
             f"log {run_dir / 'train.log'}:\n" + "\n".join(tail)
         )
+    final_evaluations(trial, run_dir)
     summary = summarize_run(run_dir, trial_spec=asdict(trial))
     summary["trial_seconds"] = sum(s.get("seconds", 0.0) for s in state["starts"])
     tmp = done.with_suffix(".tmp")
     tmp.write_text(json.dumps(summary, indent=2))
     tmp.replace(done)
     return summary
+
+
+def final_evaluations(trial: Trial, run_dir: Path) -> None:
+    """Per-clip tables of the final checkpoint (evaluate.py) on the evaluation dataset and on
+    the run's own dataset: run_dir/final_eval/<dataset>/eval_report.json."""
+    from py_client.server_process import _die_with_parent
+
+    datasets = dict.fromkeys([*trial.overrides.get("eval_datasets", []), trial.dataset])
+    evaluate = [sys.executable, str(REPO_ROOT / "py_client" / "evaluate.py"), str(run_dir)]
+    with open(run_dir / "train.log", "a") as log:
+        for ds in datasets:
+            out = run_dir / "final_eval" / ds
+            cmd = [*evaluate, "--dataset", ds, "--out", str(out), "--no-gif", "--no-glb"]
+            subprocess.run(
+                cmd,
+                cwd=REPO_ROOT,
+                stdout=log,
+                stderr=subprocess.STDOUT,
+                stdin=subprocess.DEVNULL,
+                check=True,
+                preexec_fn=_die_with_parent if sys.platform.startswith("linux") else None,
+            )
 
 
 def tune_trainable(config: dict) -> None:

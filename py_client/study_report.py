@@ -414,6 +414,32 @@ def per_run_table(rows) -> list[str]:
     return lines
 
 
+def per_clip_table(rows, spec, ds: str, configs: list[str]) -> list[str]:
+    """Final pose error per clip of `ds` (evaluate.py's per-clip rows of each run's last
+    checkpoint), mean over the seeds of each grid config; '' where no run has it."""
+    table: dict[str, dict[str, list[float]]] = {}
+    shown = []
+    for name in configs:
+        for r in _runs(rows, "grid", name):
+            path = Path(r["run_dir"]) / "final_eval" / ds / "eval_report.json"
+            if not path.is_file():
+                continue
+            if name not in shown:
+                shown.append(name)
+            for row in json.loads(path.read_text())["per_clip"]:
+                table.setdefault(row["clip"], {}).setdefault(name, []).append(row["pose_error"])
+    if not table:
+        return []
+    lines = [
+        "| clip | " + " | ".join(shown) + " |",
+        "|---|" + "---:|" * len(shown),
+    ]
+    for clip, by in table.items():
+        cells = [f"{np.mean(by[c]):.4f}" if c in by else "" for c in shown]
+        lines.append(f"| {clip} | " + " | ".join(cells) + " |")
+    return lines
+
+
 def pilot_lines(rows, spec, ds: str) -> list[str]:
     """Where each pilot curve is at the grid's budget: value and slope there and at its end."""
     out = []
@@ -489,6 +515,15 @@ def write_report(study_dir: Path, spec: dict, trials) -> Path:
         lines += [f"- {p['trial']}: {p['iteration']} / {p['iterations']}" for p in pending]
         lines.append("")
     lines += ["## Final pose error, by config (grid)", "", *results_table(rows, spec), ""]
+    lines += [f"## Final pose error per clip of `{ds}` (m, mean over seeds)", ""]
+    lines += per_clip_table(rows, spec, ds, list(spec["configs"])) or ["No final evaluation yet."]
+    lines.append("")
+    for dataset in dict.fromkeys(c["dataset"] for c in spec["configs"].values()):
+        names = [n for n, c in spec["configs"].items() if c["dataset"] == dataset]
+        table = per_clip_table(rows, spec, dataset, names)
+        if table and dataset != ds:
+            lines += [f"## Final pose error per clip of `{dataset}` (m, mean over seeds)", ""]
+            lines += [*table, ""]
     factor = (spec.get("pilot") or {}).get("budget_factor", 3)
     pilot = pilot_lines(rows, spec, ds) or ["No pilot run has finished."]
     lines += [f"## Pilot: the baselines at {factor}x the budget", "", *pilot, ""]

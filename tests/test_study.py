@@ -269,6 +269,18 @@ def test_smoke_study_through_ray_writes_results_and_resumes(tmp_path):
         assert (study / fig).stat().st_size > 5_000, fig
     report = (study / "report.md").read_text()
     assert "2 of 2 runs finished" in report and "alg1_fixed" in report
+    # the per-clip table of the final checkpoints (evaluate.py), one row per clip of `walk`
+    final = json.loads(
+        (
+            study / "runs" / "grid__baseline_s0" / "final_eval" / "walk" / "eval_report.json"
+        ).read_text()
+    )
+    assert [c["clip"] for c in final["per_clip"]] == [
+        "humanoid3d_walk",
+        "humanoid3d_stealthy_walk",
+        "humanoid3d_zombie_walk",
+    ]
+    assert "| humanoid3d_stealthy_walk | " in report
     done = {p: p.stat().st_mtime_ns for p in (study / "runs").glob("*/done.json")}
     metrics = {p: p.read_text() for p in (study / "runs").glob("*/metrics.jsonl")}
     assert len(done) == 2
