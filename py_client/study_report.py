@@ -510,10 +510,14 @@ def write_report(study_dir: Path, spec: dict, trials) -> Path:
         "Student-t intervals; tests: Welch's t-test.",
         "",
     ]
-    if pending:
-        lines += ["Not finished yet (iterations done / budget):", ""]
-        lines += [f"- {p['trial']}: {p['iteration']} / {p['iterations']}" for p in pending]
+    started = [p for p in pending if p["iteration"] > 0]
+    if started:
+        lines += ["In progress (iterations done / budget):", ""]
+        lines += [f"- {p['trial']}: {p['iteration']} / {p['iterations']}" for p in started]
         lines.append("")
+    waiting = [p["trial"] for p in pending if p["iteration"] == 0]
+    if waiting:
+        lines += [f"Not started: {len(waiting)} ({', '.join(waiting)}).", ""]
     lines += ["## Final pose error, by config (grid)", "", *results_table(rows, spec), ""]
     lines += [f"## Final pose error per clip of `{ds}` (m, mean over seeds)", ""]
     lines += per_clip_table(rows, spec, ds, list(spec["configs"])) or ["No final evaluation yet."]
