@@ -1,14 +1,20 @@
 //! The session registry: ids → sessions, limits on sessions and envs, idle expiry.
 //!
 //! Each session sits behind its own mutex, so sessions never wait for each other; a request on
-//! one session waits only for requests on the same session. A session whose mutex is held
-//! (a step in flight) is never expired.
+//! one session waits only for requests on the same session, in the order they came. The mutex
+//! is an async one ([`tokio::sync::Mutex`]): a request waits for its session on the async
+//! runtime, holding no thread, and only the request holding the session runs on the physics
+//! pool. (A pool thread that waited for a session could deadlock the pool: the thread holding
+//! the session waits inside its step for the step's own pool tasks, and while it waits rayon
+//! may hand it, or the pool's other threads, the second request's job.) A session whose mutex is
+//! held (a step in flight) is never expired.
 
 use crate::error::ApiError;
 use crate::session::Session;
 use std::collections::HashMap;
-use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::{Arc, Mutex, MutexGuard, TryLockError};
+use std::ops::{Deref, DerefMut};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
 /// Server-wide limits.
@@ -42,20 +48,63 @@ impl Default for Limits {
 pub struct Slot {
     pub id: String,
     pub num_envs: usize,
-    session: Mutex<Session>,
+    session: Arc<tokio::sync::Mutex<Session>>,
+    /// An operation on the session panicked: its state may be half updated.
+    failed: AtomicBool,
     /// Milliseconds since the registry's start at the last use.
     last_used_ms: AtomicU64,
 }
 
 impl Slot {
-    /// Locks the session; a session whose previous operation panicked is reported, not used.
-    pub fn lock(&self) -> Result<MutexGuard<'_, Session>, ApiError> {
-        self.session.lock().map_err(|_| {
-            ApiError::internal(format!(
+    /// Waits for the session's turn (on the async runtime, holding no thread); a session whose
+    /// earlier operation panicked is reported, not used.
+    pub async fn lock(self: &Arc<Self>) -> Result<SessionGuard, ApiError> {
+        let guard = self.session.clone().lock_owned().await;
+        if self.failed.load(Ordering::Acquire) {
+            return Err(ApiError::internal(format!(
                 "session {} failed in an earlier request and cannot be used; close it",
                 self.id
-            ))
+            )));
+        }
+        Ok(SessionGuard {
+            guard,
+            slot: self.clone(),
         })
+    }
+
+    /// True while a request holds the session.
+    fn in_use(&self) -> bool {
+        self.session.try_lock().is_err()
+    }
+}
+
+/// A locked session, movable to the thread that runs its operation. Dropped while that thread
+/// panics, it marks the session failed before it lets the next request in.
+pub struct SessionGuard {
+    guard: tokio::sync::OwnedMutexGuard<Session>,
+    slot: Arc<Slot>,
+}
+
+impl Deref for SessionGuard {
+    type Target = Session;
+    fn deref(&self) -> &Session {
+        &self.guard
+    }
+}
+
+impl DerefMut for SessionGuard {
+    fn deref_mut(&mut self) -> &mut Session {
+        &mut self.guard
+    }
+}
+
+impl Drop for SessionGuard {
+    fn drop(&mut self) {
+        // Runs before `guard` is dropped (fields drop after this body), so no request can see
+        // the session between a panic and the flag.
+        if std::thread::panicking() {
+            self.slot.failed.store(true, Ordering::Release);
+        }
     }
 }
 
@@ -165,7 +214,8 @@ impl Registry {
         let slot = Arc::new(Slot {
             id: session.id.clone(),
             num_envs: session.envs.len(),
-            session: Mutex::new(session),
+            session: Arc::new(tokio::sync::Mutex::new(session)),
+            failed: AtomicBool::new(false),
             last_used_ms: AtomicU64::new(self.now_ms()),
         });
         let mut inner = self.inner();
@@ -218,8 +268,7 @@ impl Registry {
             .sessions
             .values()
             .filter(|s| {
-                now.saturating_sub(s.last_used_ms.load(Ordering::Relaxed)) > limit
-                    && !matches!(s.session.try_lock(), Err(TryLockError::WouldBlock))
+                now.saturating_sub(s.last_used_ms.load(Ordering::Relaxed)) > limit && !s.in_use()
             })
             .map(|s| s.id.clone())
             .collect();

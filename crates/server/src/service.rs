@@ -4,6 +4,13 @@
 //! wrong ([`ApiError`]). CPU work (session creation, Reset, Step, sampling, queries) runs on
 //! the server's rayon pool, entered from `spawn_blocking`, so the async runtime's workers only
 //! move bytes.
+//!
+//! Requests on one session at once (two Steps, a Step and a Reset or a SampleReference, …) are
+//! served one after the other, in the order they came, never refused: a request first waits
+//! for its session on the async runtime ([`ServerState::with_session`], holding no thread) and
+//! only then enters the pool, so no pool thread ever waits for a session (which could deadlock
+//! the pool; see [`crate::registry`]). Each result is the one the requests would get one after
+//! the other in that order.
 
 use crate::config;
 use crate::env::EnvShared;
@@ -11,7 +18,7 @@ use crate::error::ApiError;
 use crate::pb::rollout_server::Rollout;
 use crate::pb::*;
 use crate::reference::Dataset;
-use crate::registry::Registry;
+use crate::registry::{Registry, Slot};
 use crate::session::{build_spec, response_bytes, Session};
 use crate::tensor::decode_f64;
 use sim::Model;
@@ -85,6 +92,18 @@ impl ServerState {
         tokio::task::spawn_blocking(move || pool.install(f))
             .await
             .map_err(|e| ApiError::internal(format!("the physics task failed: {e}")))?
+    }
+
+    /// Runs `f` on the session of `slot` on the physics pool, once no other request holds
+    /// that session. The session is locked here, on the async runtime, before the job enters
+    /// the pool, so no pool thread ever waits for a session (see [`crate::registry`]).
+    pub async fn with_session<T, F>(&self, slot: &Arc<Slot>, f: F) -> Result<T, ApiError>
+    where
+        T: Send + 'static,
+        F: FnOnce(&mut Session) -> Result<T, ApiError> + Send + 'static,
+    {
+        let mut session = slot.lock().await?;
+        self.physics(move || f(&mut session)).await
     }
 }
 
@@ -166,20 +185,18 @@ impl RolloutService {
 
     async fn reset_impl(&self, req: ResetRequest) -> Result<StepResponse, ApiError> {
         let slot = self.state.registry.get(&req.session_id)?;
-        let resp = self
-            .state
-            .physics(move || slot.lock()?.reset(&req.env_ids, req.return_state))
-            .await;
-        resp
+        self.state
+            .with_session(&slot, move |session| {
+                session.reset(&req.env_ids, req.return_state)
+            })
+            .await
     }
 
     /// One Step, shared by the unary and the streaming call.
     pub async fn step_impl(&self, req: StepRequest) -> Result<StepResponse, ApiError> {
         let slot = self.state.registry.get(&req.session_id)?;
-        let st = self.state.clone();
-        let out = st
-            .physics(move || {
-                let mut session = slot.lock()?;
+        self.state
+            .with_session(&slot, move |session| {
                 let n = session.envs.len();
                 let nu = session.shared.actions.dim();
                 let actions = decode_f64(req.actions.as_ref(), "actions", &[n, nu])?;
@@ -192,11 +209,9 @@ impl RolloutService {
                     physics_ms = start.elapsed().as_secs_f64() * 1e3,
                     "step"
                 );
-                drop(session);
                 r
             })
-            .await?;
-        Ok(out)
+            .await
     }
 
     async fn sample_impl(
@@ -215,12 +230,8 @@ impl RolloutService {
         }
         let slot = self.state.registry.get(&req.session_id)?;
         self.state
-            .physics(move || {
-                Ok(slot.lock()?.sample_reference(
-                    req.num_samples as usize,
-                    req.seed,
-                    req.local_only,
-                ))
+            .with_session(&slot, move |session| {
+                Ok(session.sample_reference(req.num_samples as usize, req.seed, req.local_only))
             })
             .await
     }
@@ -244,8 +255,7 @@ impl RolloutService {
         }
         let slot = self.state.registry.get(&req.session_id)?;
         self.state
-            .physics(move || {
-                let session = slot.lock()?;
+            .with_session(&slot, move |session| {
                 let nc = session.shared.dataset.num_clips();
                 if req.clip as usize >= nc {
                     return Err(ApiError::invalid(format!(

@@ -741,3 +741,133 @@ fn datasets_of_the_same_name_are_refused_naming_both_manifests() {
     }
     assert!(e.contains("\"walk\""), "{e}");
 }
+
+/// Waits at most `secs` for `f`; a test that would hang fails instead, naming `what`.
+async fn bounded<T>(
+    secs: u64,
+    what: &str,
+    f: impl std::future::Future<Output = T>,
+) -> Result<T, String> {
+    tokio::time::timeout(Duration::from_secs(secs), f)
+        .await
+        .map_err(|_| format!("{what} did not finish within {secs} s"))
+}
+
+/// Runs `body` against a server on a runtime of its own, abandoned (not waited for) when
+/// `body` fails: the runtime of a server whose physics pool is stuck would wait forever for its
+/// blocking tasks when dropped, and hang the test instead of failing it.
+fn on_detached_server(
+    cfg: ServerConfig,
+    body: impl AsyncFnOnce(&TestServer) -> Result<(), String>,
+) {
+    let server_rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .unwrap();
+    let client_rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .unwrap();
+    let srv = server_rt.block_on(TestServer::start(cfg));
+    let result = client_rt.block_on(async {
+        body(&srv).await?;
+        bounded(30, "the server's stop", srv.stop()).await
+    });
+    if let Err(e) = result {
+        server_rt.shutdown_background();
+        panic!("{e}");
+    }
+}
+
+fn step_request(id: &str, n: usize, k: usize) -> StepRequest {
+    StepRequest {
+        session_id: id.into(),
+        actions: Some(actions(n, 28, |i, j| {
+            ((i * 13 + j * 5 + k) as f32 * 0.1).sin()
+        })),
+        return_state: false,
+    }
+}
+
+/// Round `round` of [`concurrent_requests_on_one_session_all_finish`]: a Step of session `id`
+/// and, at the same time, a Step, a Reset or a SampleReference of it (by `round`).
+async fn concurrent_pair(
+    c: &RolloutClient<Channel>,
+    id: &str,
+    n: usize,
+    round: usize,
+) -> Result<(), String> {
+    let (mut a, mut b) = (c.clone(), c.clone());
+    let first = a.step(step_request(id, n, round));
+    let kind = ["Step", "Reset", "SampleReference"][round % 3];
+    let second = async {
+        match round % 3 {
+            0 => b.step(step_request(id, n, round + 1)).await.map(|_| ()),
+            1 => b
+                .reset(ResetRequest {
+                    session_id: id.into(),
+                    env_ids: vec![],
+                    return_state: true,
+                })
+                .await
+                .map(|_| ()),
+            _ => b
+                .sample_reference(SampleReferenceRequest {
+                    session_id: id.into(),
+                    num_samples: 512,
+                    seed: 0,
+                    local_only: false,
+                })
+                .await
+                .map(|_| ()),
+        }
+    };
+    let what = format!("round {round}: Step + {kind}");
+    let (r1, r2) = bounded(20, &what, async { tokio::join!(first, second) }).await?;
+    r1.map_err(|e| format!("{what}: the Step failed: {e}"))?;
+    r2.map_err(|e| format!("{what}: the {kind} failed: {e}"))?;
+    Ok(())
+}
+
+/// Two requests on one session at once, on a pool of 2 and of 3 threads: a pool thread that
+/// held the session inside a step used to pick up the second request's job while it waited
+/// for the step's own tasks, and block on the session forever. Every pair must finish (one
+/// after the other), and another session keeps working.
+#[test]
+fn concurrent_requests_on_one_session_all_finish() {
+    for threads in [2, 3] {
+        let cfg = ServerConfig {
+            threads,
+            ..small_config()
+        };
+        on_detached_server(cfg, async |srv: &TestServer| {
+            let mut c = srv.client().await;
+            let n = 24;
+            let id = create(&mut c, session_config(n as u32, 11))
+                .await
+                .session_id;
+            let other = create(&mut c, session_config(2, 12)).await.session_id;
+            for sid in [&id, &other] {
+                c.reset(ResetRequest {
+                    session_id: sid.clone(),
+                    env_ids: vec![],
+                    return_state: false,
+                })
+                .await
+                .unwrap();
+            }
+            for round in 0..20 {
+                concurrent_pair(&c, &id, n, round)
+                    .await
+                    .map_err(|e| format!("{threads} threads, {e}"))?;
+            }
+            let step = c.step(step_request(&other, 2, 0));
+            bounded(20, "a step of the other session", step)
+                .await?
+                .map_err(|e| format!("the other session: {e}"))?;
+            Ok(())
+        });
+    }
+}
