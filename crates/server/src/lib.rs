@@ -44,6 +44,8 @@ use std::sync::Arc;
 use std::time::Duration;
 use tokio::net::TcpListener;
 use tonic::transport::server::TcpIncoming;
+use tonic_health::server::HealthReporter;
+use tonic_health::ServingStatus;
 use tracing::{info, warn};
 
 /// The project's default humanoid (embedded, so the binary runs from any directory).
@@ -65,6 +67,10 @@ pub struct ServerConfig {
     /// stops accepting and waits at most `shutdown_timeout` for requests in flight.
     pub drain_delay: Duration,
     pub shutdown_timeout: Duration,
+    /// Every `watchdog_period` a trivial job goes to the physics pool; when it has not run
+    /// after `watchdog_timeout`, health reports NOT_SERVING until it has.
+    pub watchdog_period: Duration,
+    pub watchdog_timeout: Duration,
 }
 
 impl Default for ServerConfig {
@@ -78,6 +84,8 @@ impl Default for ServerConfig {
             limits: Limits::default(),
             drain_delay: Duration::from_millis(200),
             shutdown_timeout: Duration::from_secs(10),
+            watchdog_period: Duration::from_secs(1),
+            watchdog_timeout: Duration::from_secs(5),
         }
     }
 }
@@ -182,12 +190,7 @@ pub async fn serve(
 ) -> Result<(), String> {
     let limits = state.registry.limits.clone();
     let (reporter, health) = tonic_health::server::health_reporter();
-    reporter
-        .set_serving::<RolloutServer<RolloutService>>()
-        .await;
-    reporter
-        .set_service_status("", tonic_health::ServingStatus::Serving)
-        .await;
+    set_health(&reporter, ServingStatus::Serving).await;
     let reflection = tonic_reflection::server::Builder::configure()
         .register_encoded_file_descriptor_set(pb::FILE_DESCRIPTOR_SET)
         .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
@@ -217,6 +220,13 @@ pub async fn serve(
         }
     });
 
+    let watchdog = tokio::spawn(watch_pool(
+        state.pool.clone(),
+        reporter.clone(),
+        cfg.watchdog_period,
+        cfg.watchdog_timeout,
+    ));
+
     let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
     // TCP_NODELAY on every accepted stream: the builder's `tcp_nodelay` only reaches listeners
     // tonic binds itself. Without it a small response (a session of under ~16 envs) waited
@@ -239,6 +249,7 @@ pub async fn serve(
         _ = shutdown => {}
         r = &mut server => {
             reaper.abort();
+            watchdog.abort();
             return match r {
                 Ok(Ok(())) => Ok(()),
                 Ok(Err(e)) => Err(format!("server failed: {e}")),
@@ -247,12 +258,10 @@ pub async fn serve(
         }
     }
     info!("shutdown requested: health NOT_SERVING");
-    reporter
-        .set_not_serving::<RolloutServer<RolloutService>>()
-        .await;
-    reporter
-        .set_service_status("", tonic_health::ServingStatus::NotServing)
-        .await;
+    // The watchdog must not report SERVING again: stop it, and wait until it has stopped.
+    watchdog.abort();
+    let _ = watchdog.await;
+    set_health(&reporter, ServingStatus::NotServing).await;
     tokio::time::sleep(cfg.drain_delay).await;
     let _ = stop_tx.send(());
     reaper.abort();
@@ -270,5 +279,49 @@ pub async fn serve(
             );
             Ok(())
         }
+    }
+}
+
+/// Sets the health of the rollout service and of the server as a whole ("").
+async fn set_health(reporter: &HealthReporter, status: ServingStatus) {
+    reporter
+        .set_service_status(
+            <RolloutServer<RolloutService> as tonic::server::NamedService>::NAME,
+            status,
+        )
+        .await;
+    reporter.set_service_status("", status).await;
+}
+
+/// The physics pool's watchdog: every `period` it sends the pool a trivial job; one that has
+/// not run after `timeout` turns health NOT_SERVING (the pool is stuck or saturated, so new
+/// work would not be served in time) until it has run, then SERVING again.
+async fn watch_pool(
+    pool: Arc<rayon::ThreadPool>,
+    reporter: HealthReporter,
+    period: Duration,
+    timeout: Duration,
+) {
+    loop {
+        tokio::time::sleep(period).await;
+        let (tx, mut rx) = tokio::sync::oneshot::channel::<()>();
+        let sent = std::time::Instant::now();
+        pool.spawn(move || {
+            let _ = tx.send(());
+        });
+        if tokio::time::timeout(timeout, &mut rx).await.is_ok() {
+            continue;
+        }
+        warn!(
+            timeout_s = timeout.as_secs_f64(),
+            "the physics pool has not run a trivial job in time: health NOT_SERVING"
+        );
+        set_health(&reporter, ServingStatus::NotServing).await;
+        let _ = rx.await;
+        info!(
+            waited_s = sent.elapsed().as_secs_f64(),
+            "the physics pool runs again: health SERVING"
+        );
+        set_health(&reporter, ServingStatus::Serving).await;
     }
 }

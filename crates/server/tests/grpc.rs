@@ -6,8 +6,10 @@ mod common;
 use server::pb::rollout_client::RolloutClient;
 use server::pb::*;
 use server::registry::Limits;
+use server::service::ServerState;
 use server::ServerConfig;
 use std::net::SocketAddr;
+use std::sync::Arc;
 use std::time::Duration;
 use tokio::sync::oneshot;
 use tokio::task::JoinHandle;
@@ -22,7 +24,13 @@ struct TestServer {
 
 impl TestServer {
     async fn start(cfg: ServerConfig) -> Self {
+        Self::start_with_state(cfg).await.0
+    }
+
+    /// A server and its state (for tests that reach into its physics pool).
+    async fn start_with_state(cfg: ServerConfig) -> (Self, Arc<ServerState>) {
         let state = server::build_state(&cfg).expect("server state");
+        let shared = state.clone();
         let listener = tokio::net::TcpListener::bind("127.0.0.1:0")
             .await
             .expect("bind");
@@ -34,11 +42,12 @@ impl TestServer {
             })
             .await
         });
-        TestServer {
+        let srv = TestServer {
             addr,
             stop: Some(tx),
             handle: Some(handle),
-        }
+        };
+        (srv, shared)
     }
 
     async fn client(&self) -> RolloutClient<Channel> {
@@ -870,4 +879,75 @@ fn concurrent_requests_on_one_session_all_finish() {
             Ok(())
         });
     }
+}
+
+/// Occupies every thread of `state`'s physics pool until the returned senders are dropped (or
+/// 30 s have passed, so that a failing test cannot leave the pool stuck).
+fn block_pool(state: &ServerState) -> Vec<std::sync::mpsc::Sender<()>> {
+    let threads = state.pool.current_num_threads();
+    let (started_tx, started_rx) = std::sync::mpsc::channel::<()>();
+    let mut release = Vec::new();
+    for _ in 0..threads {
+        let (tx, rx) = std::sync::mpsc::channel::<()>();
+        let started = started_tx.clone();
+        state.pool.spawn(move || {
+            let _ = started.send(());
+            let _ = rx.recv_timeout(Duration::from_secs(30));
+        });
+        release.push(tx);
+    }
+    for _ in 0..threads {
+        started_rx
+            .recv_timeout(Duration::from_secs(10))
+            .expect("every pool thread takes a blocking job");
+    }
+    release
+}
+
+/// Health follows the physics pool: NOT_SERVING while a trivial job cannot run on it within
+/// the watchdog's timeout, SERVING again once it can.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn health_is_not_serving_while_the_physics_pool_is_stuck() {
+    use tonic_health::pb::health_check_response::ServingStatus;
+    let cfg = ServerConfig {
+        watchdog_period: Duration::from_millis(50),
+        watchdog_timeout: Duration::from_millis(300),
+        ..small_config()
+    };
+    let (srv, state) = TestServer::start_with_state(cfg).await;
+    let channel = Channel::from_shared(format!("http://{}", srv.addr))
+        .unwrap()
+        .connect()
+        .await
+        .unwrap();
+    let mut health = tonic_health::pb::health_client::HealthClient::new(channel);
+    let mut watch = health
+        .watch(tonic_health::pb::HealthCheckRequest {
+            service: "rollout.v1.Rollout".into(),
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    let mut next = async || {
+        bounded(10, "a health change", watch.message())
+            .await
+            .unwrap()
+            .unwrap()
+            .expect("a status")
+            .status
+    };
+    assert_eq!(next().await, ServingStatus::Serving as i32);
+    let release = block_pool(&state);
+    assert_eq!(next().await, ServingStatus::NotServing as i32);
+    let check = health
+        .check(tonic_health::pb::HealthCheckRequest { service: "".into() })
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!(check.status, ServingStatus::NotServing as i32);
+    drop(release);
+    assert_eq!(next().await, ServingStatus::Serving as i32);
+    // An open watch would hold the server's stop for its whole shutdown timeout.
+    drop(watch);
+    bounded(30, "the server's stop", srv.stop()).await.unwrap();
 }
