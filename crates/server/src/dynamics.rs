@@ -18,8 +18,9 @@ pub struct States {
     pub tau: Vec<f64>,
 }
 
-/// Validates the request against `model` and `max_n` states.
-pub fn decode(req: &QueryDynamicsRequest, model: &Model, max_n: usize) -> Result<States, ApiError> {
+/// The number of states of the request (q's leading dimension), at least 1 and at most
+/// `max_n`.
+pub fn count(req: &QueryDynamicsRequest, model: &Model, max_n: usize) -> Result<usize, ApiError> {
     let n = leading_dim(req.q.as_ref(), "q", &[model.nq])?;
     if n == 0 {
         return Err(ApiError::invalid("q holds no state (shape [0, nq])"));
@@ -29,6 +30,12 @@ pub fn decode(req: &QueryDynamicsRequest, model: &Model, max_n: usize) -> Result
             "q holds {n} states, over the limit of {max_n} per request"
         )));
     }
+    Ok(n)
+}
+
+/// Validates the request against `model` and `max_n` states.
+pub fn decode(req: &QueryDynamicsRequest, model: &Model, max_n: usize) -> Result<States, ApiError> {
+    let n = count(req, model, max_n)?;
     let q = decode_f64(req.q.as_ref(), "q", &[n, model.nq])?;
     let qd = decode_f64(req.qd.as_ref(), "qd", &[n, model.nv])?;
     let tau = match &req.tau {
@@ -36,6 +43,13 @@ pub fn decode(req: &QueryDynamicsRequest, model: &Model, max_n: usize) -> Result
         Some(t) => decode_f64(Some(t), "tau", &[n, model.nv])?,
     };
     Ok(States { n, q, qd, tau })
+}
+
+/// Bytes of one state's rows in a response: M (nv × nv), bias and qacc (nv each) and body
+/// positions (nbody − 1 × 3), float64.
+pub fn response_bytes_per_state(model: &Model) -> u64 {
+    let (nv, nb) = (model.nv, model.nbody() - 1);
+    8 * (nv * nv + 2 * nv + 3 * nb) as u64
 }
 
 /// Computes the response on the current rayon pool.

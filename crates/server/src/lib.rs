@@ -10,6 +10,7 @@
 //!   the action map of the env;
 //! - [`reference`](mod@reference): the dataset, discriminator features and pose-error metrics (motion crate);
 //! - [`config`]: session config defaults and validation; [`tensor`]: wire tensors;
+//! - [`size`]: response sizes, checked before the work;
 //! - [`dynamics`]: QueryDynamics; [`error`]: status codes.
 //!
 //! [`serve`] runs the whole service on a bound listener until a shutdown future completes.
@@ -25,6 +26,7 @@ pub mod registry;
 pub mod reward;
 pub mod service;
 pub mod session;
+pub mod size;
 pub mod tensor;
 
 /// The generated code of `rollout.v1` and its file descriptor set (for reflection).
@@ -37,7 +39,7 @@ pub mod pb {
 use crate::pb::rollout_server::RolloutServer;
 use crate::reference::Dataset;
 use crate::registry::{Limits, Registry};
-use crate::service::{RolloutService, ServerState};
+use crate::service::{QueryGate, RolloutService, ServerState};
 use std::future::Future;
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -121,6 +123,7 @@ pub fn build_state(cfg: &ServerConfig) -> Result<Arc<ServerState>, String> {
         datasets,
         registry: Registry::new(cfg.limits.clone()),
         pool: Arc::new(pool),
+        queries: QueryGate::new(cfg.limits.max_queries_in_flight.max(1) as usize),
     }))
 }
 

@@ -9,6 +9,7 @@
 //! may hand it, or the pool's other threads, the second request's job.) A session whose mutex is
 //! held (a step in flight) is never expired.
 
+use crate::env::EnvShared;
 use crate::error::ApiError;
 use crate::session::Session;
 use std::collections::HashMap;
@@ -29,6 +30,9 @@ pub struct Limits {
     pub max_message_bytes: usize,
     /// Largest batch of SampleReference, QueryDynamics and QueryReference.
     pub max_samples_per_request: u32,
+    /// Most of those queries computed at once; others wait for their turn. Each response is at
+    /// most `max_message_bytes`, so this bounds the memory of the queries in flight.
+    pub max_queries_in_flight: u32,
 }
 
 impl Default for Limits {
@@ -40,6 +44,7 @@ impl Default for Limits {
             idle_timeout: Duration::from_secs(300),
             max_message_bytes: 128 << 20,
             max_samples_per_request: 65536,
+            max_queries_in_flight: 2,
         }
     }
 }
@@ -48,6 +53,9 @@ impl Default for Limits {
 pub struct Slot {
     pub id: String,
     pub num_envs: usize,
+    /// The session's read-only part (model, dataset, layouts, config), readable without
+    /// waiting for the session: for checks done before a request's work.
+    pub shared: Arc<EnvShared>,
     session: Arc<tokio::sync::Mutex<Session>>,
     /// An operation on the session panicked: its state may be half updated.
     failed: AtomicBool,
@@ -214,6 +222,7 @@ impl Registry {
         let slot = Arc::new(Slot {
             id: session.id.clone(),
             num_envs: session.envs.len(),
+            shared: session.shared.clone(),
             session: Arc::new(tokio::sync::Mutex::new(session)),
             failed: AtomicBool::new(false),
             last_used_ms: AtomicU64::new(self.now_ms()),

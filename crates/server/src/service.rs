@@ -19,13 +19,17 @@ use crate::pb::rollout_server::Rollout;
 use crate::pb::*;
 use crate::reference::Dataset;
 use crate::registry::{Registry, Slot};
-use crate::session::{build_spec, response_bytes, Session};
+use crate::session::{
+    build_spec, clip_names_bytes, query_reference_bytes, response_bytes, sample_bytes, Session,
+};
+use crate::size::FRAME_BYTES;
 use crate::tensor::decode_f64;
 use sim::Model;
 use std::collections::HashSet;
 use std::pin::Pin;
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Arc;
-use tokio::sync::mpsc;
+use tokio::sync::{mpsc, OwnedSemaphorePermit, Semaphore};
 use tokio_stream::wrappers::ReceiverStream;
 use tokio_stream::Stream;
 use tonic::{Request, Response, Status, Streaming};
@@ -46,6 +50,57 @@ pub struct ServerState {
     pub datasets: Vec<Arc<Dataset>>,
     pub registry: Registry,
     pub pool: Arc<rayon::ThreadPool>,
+    /// The large queries in flight (SampleReference, QueryDynamics, QueryReference).
+    pub queries: QueryGate,
+}
+
+/// Bounds the large queries computed at once (`Limits::max_queries_in_flight`): a query takes
+/// a permit before its work starts and gives it back when its response is built; the others
+/// wait for one, in order, on the async runtime.
+pub struct QueryGate {
+    permits: Arc<Semaphore>,
+    max: usize,
+    waiting: AtomicUsize,
+}
+
+/// Counts a query waiting at the gate while it lives (also when the wait is cancelled).
+struct Waiting<'a>(&'a AtomicUsize);
+
+impl Drop for Waiting<'_> {
+    fn drop(&mut self) {
+        self.0.fetch_sub(1, Ordering::Relaxed);
+    }
+}
+
+impl QueryGate {
+    pub fn new(max: usize) -> Self {
+        QueryGate {
+            permits: Arc::new(Semaphore::new(max)),
+            max,
+            waiting: AtomicUsize::new(0),
+        }
+    }
+
+    /// Waits for a permit; the query's work holds it until the work is done.
+    pub async fn enter(&self) -> Result<OwnedSemaphorePermit, ApiError> {
+        self.waiting.fetch_add(1, Ordering::Relaxed);
+        let _waiting = Waiting(&self.waiting);
+        self.permits
+            .clone()
+            .acquire_owned()
+            .await
+            .map_err(|_| ApiError::unavailable("the server is shutting down"))
+    }
+
+    /// Queries holding a permit now.
+    pub fn in_flight(&self) -> usize {
+        self.max - self.permits.available_permits()
+    }
+
+    /// Queries waiting for a permit now.
+    pub fn waiting(&self) -> usize {
+        self.waiting.load(Ordering::Relaxed)
+    }
 }
 
 impl ServerState {
@@ -229,8 +284,18 @@ impl RolloutService {
             )));
         }
         let slot = self.state.registry.get(&req.session_id)?;
+        crate::size::check(
+            "SampleReference",
+            "samples",
+            req.num_samples as usize,
+            sample_bytes(&slot.shared, req.local_only),
+            FRAME_BYTES,
+            self.state.registry.limits.max_message_bytes,
+        )?;
+        let permit = self.state.queries.enter().await?;
         self.state
             .with_session(&slot, move |session| {
+                let _permit = permit;
                 Ok(session.sample_reference(req.num_samples as usize, req.seed, req.local_only))
             })
             .await
@@ -254,8 +319,18 @@ impl RolloutService {
             )));
         }
         let slot = self.state.registry.get(&req.session_id)?;
+        crate::size::check(
+            "QueryReference",
+            "times",
+            req.times.len(),
+            query_reference_bytes(&slot.shared),
+            FRAME_BYTES + clip_names_bytes(&slot.shared),
+            self.state.registry.limits.max_message_bytes,
+        )?;
+        let permit = self.state.queries.enter().await?;
         self.state
             .with_session(&slot, move |session| {
+                let _permit = permit;
                 let nc = session.shared.dataset.num_clips();
                 if req.clip as usize >= nc {
                     return Err(ApiError::invalid(format!(
@@ -280,8 +355,20 @@ impl RolloutService {
             )));
         }
         let model = st.model.clone();
-        let max = st.registry.limits.max_samples_per_request as usize;
+        let limits = &st.registry.limits;
+        let max = limits.max_samples_per_request as usize;
+        let n = crate::dynamics::count(&req, &model, max)?;
+        crate::size::check(
+            "QueryDynamics",
+            "states",
+            n,
+            crate::dynamics::response_bytes_per_state(&model),
+            FRAME_BYTES,
+            limits.max_message_bytes,
+        )?;
+        let permit = st.queries.enter().await?;
         st.physics(move || {
+            let _permit = permit;
             let s = crate::dynamics::decode(&req, &model, max)?;
             Ok(crate::dynamics::compute(&model, s.n, &s.q, &s.qd, &s.tau))
         })

@@ -267,6 +267,29 @@ pub fn response_bytes(sh: &EnvShared, n: usize) -> u64 {
     (per_env * n) as u64 + 4096
 }
 
+/// Bytes of one sample in a SampleReference response: a Φ_L pair and, unless `local_only`,
+/// a Φ_H window (float32).
+pub fn sample_bytes(sh: &EnvShared, local_only: bool) -> u64 {
+    let g = if local_only { 0 } else { sh.global_dim() };
+    4 * (2 * sh.local_dim() + g) as u64
+}
+
+/// Bytes of one time in a QueryReference response: q, q̇ and body positions (float64) and Φ_L
+/// (float32).
+pub fn query_reference_bytes(sh: &EnvShared) -> u64 {
+    let m = &sh.model;
+    (8 * (m.nq + m.nv + 3 * (m.nbody() - 1)) + 4 * sh.local_dim()) as u64
+}
+
+/// Bytes of the clip names that every QueryReference response carries (each with its tag and
+/// length).
+pub fn clip_names_bytes(sh: &EnvShared) -> u64 {
+    let ds = &sh.dataset;
+    (0..ds.num_clips())
+        .map(|c| ds.clip_name(c).len() as u64 + 6)
+        .sum()
+}
+
 impl Session {
     /// A session of `sh.cfg.num_envs` envs, not reset yet.
     pub fn new(id: String, shared: Arc<EnvShared>, spec: SessionSpec) -> Self {

@@ -951,3 +951,199 @@ async fn health_is_not_serving_while_the_physics_pool_is_stuck() {
     drop(watch);
     bounded(30, "the server's stop", srv.stop()).await.unwrap();
 }
+
+fn f64_tensor(shape: &[usize], value: impl Fn(usize) -> f64) -> Tensor {
+    let n: usize = shape.iter().product();
+    let mut data = Vec::with_capacity(n * 8);
+    for k in 0..n {
+        data.extend_from_slice(&value(k).to_le_bytes());
+    }
+    Tensor {
+        dtype: DType::DtypeFloat64 as i32,
+        shape: shape.iter().map(|&d| d as i64).collect(),
+        data: data.into(),
+    }
+}
+
+/// QueryDynamics of `n` copies of the humanoid's standing state (nq = 35, nv = 34).
+fn dynamics_request(n: usize) -> QueryDynamicsRequest {
+    let mut q0 = vec![0.0; 35];
+    q0[2] = 1.0;
+    q0[3] = 1.0;
+    QueryDynamicsRequest {
+        model: String::new(),
+        q: Some(f64_tensor(&[n, 35], |k| q0[k % 35])),
+        qd: Some(f64_tensor(&[n, 34], |_| 0.0)),
+        tau: None,
+    }
+}
+
+/// The numbers of a refusal of `count` items of `per_item` bytes over `limit`: (estimate, the
+/// most that fit), as the server computes them (4096 bytes of framing, plus `extra`).
+fn size_numbers(count: usize, per_item: usize, extra: usize, limit: usize) -> (usize, usize) {
+    (
+        count * per_item + 4096 + extra,
+        (limit - 4096 - extra) / per_item,
+    )
+}
+
+fn assert_refused_for_size(st: &tonic::Status, count: usize, per_item: usize, extra: usize) {
+    let limit = 4 << 20;
+    let (bytes, fit) = size_numbers(count, per_item, extra, limit);
+    assert_eq!(st.code(), Code::ResourceExhausted, "{}", st.message());
+    for want in [
+        format!("would take about {bytes} bytes"),
+        format!("message limit of {limit} bytes"),
+        format!("at most {fit} "),
+    ] {
+        assert!(
+            st.message().contains(&want),
+            "{want:?} not in {}",
+            st.message()
+        );
+    }
+}
+
+/// Responses over the message limit are refused from the request alone, before any work: they
+/// are refused while every pool thread is busy, and the largest count that fits is served.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn over_size_queries_are_refused_before_any_work() {
+    let limit = 4 << 20;
+    let cfg = ServerConfig {
+        limits: Limits {
+            max_message_bytes: limit,
+            ..small_config().limits
+        },
+        ..small_config()
+    };
+    let (srv, state) = TestServer::start_with_state(cfg).await;
+    let mut c = srv.client().await;
+    let spec = create(
+        &mut c,
+        SessionConfig {
+            global_window: 64,
+            ..session_config(2, 1)
+        },
+    )
+    .await;
+    let id = spec.session_id.clone();
+    let l = spec.local_features.as_ref().unwrap().shape[0] as usize;
+    let g = spec.global_features.as_ref().unwrap().shape[0] as usize;
+    let clip_names: usize = spec.clip_names.iter().map(|s| s.len() + 6).sum();
+    // Per item: QueryDynamics M, bias, qacc, body_pos (f64); SampleReference a Φ_L pair and a
+    // Φ_H window (f32); QueryReference q, qd, body_pos (f64) and Φ_L (f32).
+    let per_state = 8 * (34 * 34 + 2 * 34 + 15 * 3);
+    let per_sample = 4 * (2 * l + g);
+    let per_time = 8 * (35 + 34 + 15 * 3) + 4 * l;
+    let fit_states = size_numbers(1, per_state, 0, limit).1;
+    let fit_samples = size_numbers(1, per_sample, 0, limit).1;
+    let fit_times = size_numbers(1, per_time, clip_names, limit).1;
+    let sample = |n: usize| SampleReferenceRequest {
+        session_id: id.clone(),
+        num_samples: n as u32,
+        seed: 3,
+        local_only: false,
+    };
+    let times = |n: usize| QueryReferenceRequest {
+        session_id: id.clone(),
+        clip: 0,
+        times: (0..n).map(|i| i as f64 * 1e-3).collect(),
+    };
+
+    let release = block_pool(&state);
+    let st = bounded(
+        10,
+        "QueryDynamics",
+        c.query_dynamics(dynamics_request(fit_states + 1)),
+    )
+    .await
+    .unwrap()
+    .unwrap_err();
+    assert_refused_for_size(&st, fit_states + 1, per_state, 0);
+    let st = bounded(
+        10,
+        "SampleReference",
+        c.sample_reference(sample(fit_samples + 1)),
+    )
+    .await
+    .unwrap()
+    .unwrap_err();
+    assert_refused_for_size(&st, fit_samples + 1, per_sample, 0);
+    let st = bounded(
+        10,
+        "QueryReference",
+        c.query_reference(times(fit_times + 1)),
+    )
+    .await
+    .unwrap()
+    .unwrap_err();
+    assert_refused_for_size(&st, fit_times + 1, per_time, clip_names);
+    drop(release);
+
+    // The largest counts that fit are served, and their responses are within the estimate.
+    let r = bounded(
+        60,
+        "QueryDynamics",
+        c.query_dynamics(dynamics_request(fit_states)),
+    )
+    .await
+    .unwrap()
+    .unwrap()
+    .into_inner();
+    assert!(prost::Message::encoded_len(&r) <= size_numbers(fit_states, per_state, 0, limit).0);
+    let r = bounded(
+        60,
+        "SampleReference",
+        c.sample_reference(sample(fit_samples)),
+    )
+    .await
+    .unwrap()
+    .unwrap()
+    .into_inner();
+    assert!(prost::Message::encoded_len(&r) <= size_numbers(fit_samples, per_sample, 0, limit).0);
+    let r = bounded(60, "QueryReference", c.query_reference(times(fit_times)))
+        .await
+        .unwrap()
+        .unwrap()
+        .into_inner();
+    let bound = size_numbers(fit_times, per_time, clip_names, limit).0;
+    assert!(prost::Message::encoded_len(&r) <= bound);
+    bounded(30, "the server's stop", srv.stop()).await.unwrap();
+}
+
+/// At most `Limits::max_queries_in_flight` queries are computed at once; the others wait for
+/// their turn, and all are served.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn queries_in_flight_are_bounded() {
+    let cfg = ServerConfig {
+        limits: Limits {
+            max_queries_in_flight: 1,
+            ..small_config().limits
+        },
+        ..small_config()
+    };
+    let (srv, state) = TestServer::start_with_state(cfg).await;
+    let c = srv.client().await;
+    let release = block_pool(&state);
+    let queries: Vec<_> = (0..3)
+        .map(|_| {
+            let mut c = c.clone();
+            tokio::spawn(async move { c.query_dynamics(dynamics_request(2)).await })
+        })
+        .collect();
+    let mut seen = (0, 0);
+    for _ in 0..200 {
+        seen = (state.queries.in_flight(), state.queries.waiting());
+        if seen == (1, 2) {
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+    assert_eq!(seen, (1, 2), "(in flight, waiting) with the pool blocked");
+    drop(release);
+    for q in queries {
+        bounded(30, "a query", q).await.unwrap().unwrap().unwrap();
+    }
+    assert_eq!((state.queries.in_flight(), state.queries.waiting()), (0, 0));
+    bounded(30, "the server's stop", srv.stop()).await.unwrap();
+}
