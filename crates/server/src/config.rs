@@ -155,8 +155,9 @@ pub fn resolve(
         let b = model.body_id(name).filter(|&b| b > 0).ok_or_else(|| {
             let names: Vec<&str> = model.bodies[1..].iter().map(|b| b.name.as_str()).collect();
             ApiError::invalid(format!(
-                "contact_allowed_bodies names \"{name}\", which is not a body of model \"{}\" \
+                "contact_allowed_bodies names \"{}\", which is not a body of model \"{}\" \
                  (bodies: {})",
+                crate::error::echo(name),
                 model.name,
                 names.join(", ")
             ))

@@ -10,13 +10,21 @@
 //! held (a step in flight) is never expired.
 
 use crate::env::EnvShared;
-use crate::error::ApiError;
+use crate::error::{check_name, ApiError};
 use crate::session::Session;
 use std::collections::HashMap;
 use std::ops::{Deref, DerefMut};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
+
+/// Refuses an empty or over-long session id (INVALID_ARGUMENT).
+pub fn check_session_id(id: &str) -> Result<(), ApiError> {
+    if id.is_empty() {
+        return Err(ApiError::invalid("session_id is empty"));
+    }
+    check_name("session_id", id)
+}
 
 /// Server-wide limits.
 #[derive(Clone, Debug)]
@@ -237,9 +245,7 @@ impl Registry {
 
     /// The session `id`, marked as used now.
     pub fn get(&self, id: &str) -> Result<Arc<Slot>, ApiError> {
-        if id.is_empty() {
-            return Err(ApiError::invalid("session_id is empty"));
-        }
+        check_session_id(id)?;
         let slot = self.inner().sessions.get(id).cloned().ok_or_else(|| {
             ApiError::not_found(format!(
                 "no session \"{id}\" (never created, closed, expired after {} s idle, or its \

@@ -14,11 +14,11 @@
 
 use crate::config;
 use crate::env::EnvShared;
-use crate::error::ApiError;
+use crate::error::{check_name, echo, ApiError};
 use crate::pb::rollout_server::Rollout;
 use crate::pb::*;
 use crate::reference::Dataset;
-use crate::registry::{Registry, Slot};
+use crate::registry::{check_session_id, Registry, Slot};
 use crate::session::{
     build_spec, clip_names_bytes, query_reference_bytes, response_bytes, sample_bytes, Session,
 };
@@ -119,6 +119,18 @@ impl ServerState {
         self.datasets.iter().map(|d| d.name.clone()).collect()
     }
 
+    /// Refuses a model name other than the served model's (empty = the served model).
+    pub fn check_model(&self, name: &str) -> Result<(), ApiError> {
+        if name.is_empty() || name == self.model_name {
+            return Ok(());
+        }
+        Err(ApiError::invalid(format!(
+            "model \"{}\" is not served here; models: [\"{}\"] (empty = the default)",
+            echo(name),
+            self.model_name
+        )))
+    }
+
     /// The dataset a session config asks for: `name`, or the default when empty.
     pub fn session_dataset(&self, name: &str) -> Result<&Arc<Dataset>, ApiError> {
         if name.is_empty() {
@@ -131,7 +143,8 @@ impl ServerState {
                 .map(|d| format!("\"{}\"", d.name))
                 .collect();
             ApiError::invalid(format!(
-                "dataset \"{name}\" is not served here; datasets: [{}] (empty = the default)",
+                "dataset \"{}\" is not served here; datasets: [{}] (empty = the default)",
+                echo(name),
                 names.join(", ")
             ))
         })
@@ -193,12 +206,8 @@ impl RolloutService {
     async fn create(&self, req: CreateSessionRequest) -> Result<CreateSessionResponse, ApiError> {
         let st = &self.state;
         let cfg = req.config.unwrap_or_default();
-        if !cfg.model.is_empty() && cfg.model != st.model_name {
-            return Err(ApiError::invalid(format!(
-                "model \"{}\" is not served here; models: [\"{}\"] (empty = the default)",
-                cfg.model, st.model_name
-            )));
-        }
+        check_names(&cfg)?;
+        st.check_model(&cfg.model)?;
         let dataset = st.session_dataset(&cfg.dataset)?.clone();
         let limits = &st.registry.limits;
         let (env_cfg, mut filled) =
@@ -348,12 +357,8 @@ impl RolloutService {
         req: QueryDynamicsRequest,
     ) -> Result<QueryDynamicsResponse, ApiError> {
         let st = &self.state;
-        if !req.model.is_empty() && req.model != st.model_name {
-            return Err(ApiError::invalid(format!(
-                "model \"{}\" is not served here; models: [\"{}\"] (empty = the default)",
-                req.model, st.model_name
-            )));
-        }
+        check_name("model", &req.model)?;
+        st.check_model(&req.model)?;
         let model = st.model.clone();
         let limits = &st.registry.limits;
         let max = limits.max_samples_per_request as usize;
@@ -374,6 +379,16 @@ impl RolloutService {
         })
         .await
     }
+}
+
+/// Refuses over-long names in a session config (before any of them is echoed).
+fn check_names(cfg: &SessionConfig) -> Result<(), ApiError> {
+    check_name("model", &cfg.model)?;
+    check_name("dataset", &cfg.dataset)?;
+    for (i, name) in cfg.contact_allowed_bodies.iter().enumerate() {
+        check_name(&format!("contact_allowed_bodies[{i}]"), name)?;
+    }
+    Ok(())
 }
 
 fn status<T>(r: Result<T, ApiError>) -> Result<Response<T>, Status> {
@@ -407,9 +422,7 @@ impl Rollout for RolloutService {
         req: Request<CloseSessionRequest>,
     ) -> Result<Response<CloseSessionResponse>, Status> {
         let id = req.into_inner().session_id;
-        if id.is_empty() {
-            return Err(ApiError::invalid("session_id is empty").into_status());
-        }
+        check_session_id(&id).map_err(ApiError::into_status)?;
         if self.state.registry.remove(&id) {
             info!(session = %id, "session closed");
             Ok(Response::new(CloseSessionResponse {}))

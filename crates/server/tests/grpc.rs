@@ -1147,3 +1147,101 @@ async fn queries_in_flight_are_bounded() {
     assert_eq!((state.queries.in_flight(), state.queries.waiting()), (0, 0));
     bounded(30, "the server's stop", srv.stop()).await.unwrap();
 }
+
+/// A 1 MiB name or session id is refused with INVALID_ARGUMENT and a short message saying its
+/// length and the limit (it used to be echoed whole into grpc-message, metadata, and the client
+/// got RESOURCE_EXHAUSTED "received metadata size exceeds hard limit" instead).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn over_long_names_and_ids_are_invalid_argument() {
+    let srv = TestServer::start(small_config()).await;
+    let mut c = srv.client().await;
+    let long = "x".repeat(1 << 20);
+    let check = |field: &str, st: tonic::Status| {
+        assert_eq!(
+            st.code(),
+            Code::InvalidArgument,
+            "{field}: {}",
+            st.message()
+        );
+        let want = format!("{field} is 1048576 bytes long, over the limit of 256 bytes");
+        assert!(
+            st.message().starts_with(&want),
+            "{want:?}: {}",
+            st.message()
+        );
+        assert!(
+            st.message().len() < 200,
+            "{field}: {} bytes",
+            st.message().len()
+        );
+    };
+    for (field, cfg) in [
+        (
+            "model",
+            SessionConfig {
+                model: long.clone(),
+                ..session_config(1, 0)
+            },
+        ),
+        (
+            "dataset",
+            SessionConfig {
+                dataset: long.clone(),
+                ..session_config(1, 0)
+            },
+        ),
+        (
+            "contact_allowed_bodies[1]",
+            SessionConfig {
+                contact_allowed_bodies: vec!["left_foot".into(), long.clone()],
+                ..session_config(1, 0)
+            },
+        ),
+    ] {
+        let r = c
+            .create_session(CreateSessionRequest { config: Some(cfg) })
+            .await;
+        check(field, r.unwrap_err());
+    }
+    let mut q = dynamics_request(1);
+    q.model = long.clone();
+    check("model", c.query_dynamics(q).await.unwrap_err());
+
+    let id = long.clone();
+    check(
+        "session_id",
+        c.step(step_request(&id, 1, 0)).await.unwrap_err(),
+    );
+    let reset = ResetRequest {
+        session_id: id.clone(),
+        env_ids: vec![],
+        return_state: false,
+    };
+    check("session_id", c.reset(reset).await.unwrap_err());
+    let sample = SampleReferenceRequest {
+        session_id: id.clone(),
+        num_samples: 1,
+        seed: 0,
+        local_only: true,
+    };
+    check("session_id", c.sample_reference(sample).await.unwrap_err());
+    let query = QueryReferenceRequest {
+        session_id: id.clone(),
+        clip: 0,
+        times: vec![0.0],
+    };
+    check("session_id", c.query_reference(query).await.unwrap_err());
+    let close = CloseSessionRequest { session_id: id };
+    check("session_id", c.close_session(close).await.unwrap_err());
+    // A name of the limit's length is only not found.
+    let st = c
+        .reset(ResetRequest {
+            session_id: "y".repeat(256),
+            env_ids: vec![],
+            return_state: false,
+        })
+        .await
+        .unwrap_err();
+    assert_eq!(st.code(), Code::NotFound, "{}", st.message());
+    bounded(30, "the server's stop", srv.stop()).await.unwrap();
+}
