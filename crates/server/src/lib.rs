@@ -11,7 +11,8 @@
 //! - [`reference`](mod@reference): the dataset, discriminator features and pose-error metrics (motion crate);
 //! - [`config`]: session config defaults and validation; [`tensor`]: wire tensors;
 //! - [`size`]: response sizes, checked before the work;
-//! - [`dynamics`]: QueryDynamics; [`error`]: status codes.
+//! - [`dynamics`]: QueryDynamics; [`error`]: status codes; [`limit`]: requests over the
+//!   message limit.
 //!
 //! [`serve`] runs the whole service on a bound listener until a shutdown future completes.
 
@@ -20,6 +21,7 @@ pub mod config;
 pub mod dynamics;
 pub mod env;
 pub mod error;
+pub mod limit;
 pub mod observation;
 pub mod reference;
 pub mod registry;
@@ -36,6 +38,7 @@ pub mod pb {
         tonic::include_file_descriptor_set!("rollout_v1_descriptor");
 }
 
+use crate::limit::MessageLimitLayer;
 use crate::pb::rollout_server::RolloutServer;
 use crate::reference::Dataset;
 use crate::registry::{Limits, Registry};
@@ -239,6 +242,9 @@ pub async fn serve(
         .initial_stream_window_size(Some(8 << 20))
         .initial_connection_window_size(Some(16 << 20))
         .http2_keepalive_interval(Some(Duration::from_secs(30)))
+        .layer(MessageLimitLayer {
+            limit: limits.max_message_bytes,
+        })
         .add_service(health)
         .add_service(reflection)
         .add_service(reflection_alpha)

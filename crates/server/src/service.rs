@@ -480,6 +480,12 @@ impl Rollout for RolloutService {
                         debug!("step stream: the client ended its requests");
                         break;
                     }
+                    // A request over the message limit (crate::limit): the client is still
+                    // there and gets the status; its sessions stay.
+                    Err(e) if e.code() == tonic::Code::ResourceExhausted => {
+                        let _ = tx.send(Err(e)).await;
+                        break;
+                    }
                     Err(e) => {
                         debug!(error = %e, "step stream: inbound error");
                         disconnected = true;

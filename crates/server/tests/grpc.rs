@@ -1245,3 +1245,84 @@ async fn over_long_names_and_ids_are_invalid_argument() {
     assert_eq!(st.code(), Code::NotFound, "{}", st.message());
     bounded(30, "the server's stop", srv.stop()).await.unwrap();
 }
+
+/// A request over the message limit is RESOURCE_EXHAUSTED (not tonic's OUT_OF_RANGE), saying
+/// its size and the limit, unary or streamed; the session stays usable.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn requests_over_the_message_limit_are_resource_exhausted() {
+    let limit = 1 << 20;
+    let cfg = ServerConfig {
+        limits: Limits {
+            max_message_bytes: limit,
+            ..small_config().limits
+        },
+        ..small_config()
+    };
+    let srv = TestServer::start(cfg).await;
+    let mut c = srv.client().await;
+    let id = create(&mut c, session_config(2, 1)).await.session_id;
+    c.reset(ResetRequest {
+        session_id: id.clone(),
+        env_ids: vec![],
+        return_state: false,
+    })
+    .await
+    .unwrap();
+    let big = StepRequest {
+        session_id: id.clone(),
+        actions: Some(Tensor {
+            dtype: DType::DtypeFloat32 as i32,
+            shape: vec![2, 28],
+            data: vec![0u8; 2 << 20].into(),
+        }),
+        return_state: false,
+    };
+    let size = prost::Message::encoded_len(&big);
+    let check = |st: tonic::Status| {
+        assert_eq!(st.code(), Code::ResourceExhausted, "{}", st.message());
+        assert_eq!(
+            st.message(),
+            format!(
+                "the {} request message is {size} bytes, over the server's message limit of \
+                 {limit} bytes (--max-message-mib)",
+                "Step"
+            )
+        );
+    };
+    check(
+        bounded(20, "Step", c.step(big.clone()))
+            .await
+            .unwrap()
+            .unwrap_err(),
+    );
+
+    // Streamed: the step before it is answered, then the stream ends with the status.
+    let (tx, rx) = tokio::sync::mpsc::channel::<StepRequest>(4);
+    let mut responses = c
+        .step_stream(tokio_stream::wrappers::ReceiverStream::new(rx))
+        .await
+        .unwrap()
+        .into_inner();
+    tx.send(step_request(&id, 2, 0)).await.unwrap();
+    tx.send(big).await.unwrap();
+    let first = bounded(20, "the first streamed step", responses.message())
+        .await
+        .unwrap();
+    assert_eq!(first.unwrap().expect("a response").step_count, 1);
+    let end = bounded(20, "the stream's end", responses.message())
+        .await
+        .unwrap();
+    let st = end.expect_err("the stream ends with the status");
+    assert_eq!(st.code(), Code::ResourceExhausted, "{}", st.message());
+    assert!(
+        st.message().contains(&format!("limit of {limit} bytes")),
+        "{}",
+        st.message()
+    );
+    drop(tx);
+    let r = bounded(20, "a step after", c.step(step_request(&id, 2, 1)))
+        .await
+        .unwrap();
+    assert_eq!(r.unwrap().into_inner().step_count, 2);
+    bounded(30, "the server's stop", srv.stop()).await.unwrap();
+}
