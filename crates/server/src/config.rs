@@ -24,6 +24,10 @@ pub const PHYSICS_HZ_RANGE: [f64; 2] = [30.0, 4000.0];
 pub const MAX_EPISODE_LENGTH: u32 = 1_000_000;
 pub const MAX_REFERENCE_FRAMES: u32 = 16;
 pub const GLOBAL_WINDOW_RANGE: [u32; 2] = [2, 64];
+/// Largest reward weight and scale: with four weights of at most 1e6 the reward (at most their
+/// sum) stays finite also as float32, where 1e39 was infinite.
+pub const MAX_REWARD_WEIGHT: f64 = 1e6;
+pub const MAX_REWARD_SCALE: f64 = 1e6;
 
 /// The validated configuration of one session.
 #[derive(Clone, Debug)]
@@ -265,26 +269,29 @@ pub fn default_contact_bodies(model: &Model) -> Vec<String> {
 }
 
 impl RewardParams {
-    /// Weights are taken as given (0 switches a component off); a scale of 0 means its default.
+    /// Weights are taken as given (0 switches a component off), each in
+    /// [0, [`MAX_REWARD_WEIGHT`]]; a scale of 0 means its default, others are in
+    /// (0, [`MAX_REWARD_SCALE`]].
     pub fn from_proto(w: &RewardWeights) -> Result<Self, ApiError> {
         let d = RewardParams::default();
         let weight = |name: &str, v: f64| {
-            if v.is_finite() && v >= 0.0 {
+            if (0.0..=MAX_REWARD_WEIGHT).contains(&v) {
                 Ok(v)
             } else {
                 Err(ApiError::invalid(format!(
-                    "reward.{name} must be a finite weight >= 0, got {v}"
+                    "reward.{name} must be a weight in [0, {MAX_REWARD_WEIGHT:e}], got {v}"
                 )))
             }
         };
         let scale = |name: &str, v: f64, default: f64| {
             if v == 0.0 {
                 Ok(default)
-            } else if v.is_finite() && v > 0.0 {
+            } else if v > 0.0 && v <= MAX_REWARD_SCALE {
                 Ok(v)
             } else {
                 Err(ApiError::invalid(format!(
-                    "reward.{name} must be a finite scale > 0 (0 = default {default}), got {v}"
+                    "reward.{name} must be a scale in (0, {MAX_REWARD_SCALE:e}] (0 = default \
+                     {default}), got {v}"
                 )))
             }
         };

@@ -52,14 +52,15 @@ pub fn response_bytes_per_state(model: &Model) -> u64 {
     8 * (nv * nv + 2 * nv + 3 * nb) as u64
 }
 
-/// Computes the response on the current rayon pool.
+/// Computes the response on the current rayon pool; a state whose results are not finite (q,
+/// q̇ or τ too large, e.g. 1e300) is refused with INVALID_ARGUMENT naming it.
 pub fn compute(
     model: &Model,
     n: usize,
     q: &[f64],
     qd: &[f64],
     tau: &[f64],
-) -> QueryDynamicsResponse {
+) -> Result<QueryDynamicsResponse, ApiError> {
     let (nq, nv, nb) = (model.nq, model.nv, model.nbody() - 1);
     let mut mm = vec![0.0; n * nv * nv];
     let mut bias = vec![0.0; n * nv];
@@ -89,10 +90,54 @@ pub fn compute(
                 }
             },
         );
-    QueryDynamicsResponse {
+    let outputs = [
+        ("mass_matrix", &mm[..], nv * nv),
+        ("bias", &bias[..], nv),
+        ("qacc", &qacc[..], nv),
+        ("body_pos", &pos[..], nb * 3),
+    ];
+    let inputs = [("q", q, nq), ("qd", qd, nv), ("tau", tau, nv)];
+    if let Some(e) = first_non_finite(n, &outputs, &inputs) {
+        return Err(e);
+    }
+    Ok(QueryDynamicsResponse {
         mass_matrix: Some(f64_tensor(&[n, nv, nv], &mm)),
         bias: Some(f64_tensor(&[n, nv], &bias)),
         qacc: Some(f64_tensor(&[n, nv], &qacc)),
         body_pos: Some(f64_tensor(&[n, nb, 3], &pos)),
-    }
+    })
+}
+
+/// (name, values of all states, values per state) of one tensor.
+type Rows<'a> = (&'static str, &'a [f64], usize);
+
+/// State `i`'s values of `rows`.
+fn row<'a>(rows: &Rows<'a>, i: usize) -> &'a [f64] {
+    let (_, values, len) = *rows;
+    &values[i * len..(i + 1) * len]
+}
+
+/// The error of the first of `n` states with a non-finite output: it names the state, the
+/// output and its first bad value, with the largest magnitudes of the state's inputs.
+fn first_non_finite(n: usize, outputs: &[Rows<'_>], inputs: &[Rows<'_>]) -> Option<ApiError> {
+    let bad = |i: usize| {
+        outputs.iter().find_map(|out| {
+            let k = row(out, i).iter().position(|v| !v.is_finite())?;
+            Some((out.0, k, row(out, i)[k]))
+        })
+    };
+    let i = (0..n).into_par_iter().find_first(|&i| bad(i).is_some())?;
+    let (field, k, v) = bad(i)?;
+    let largest: Vec<String> = inputs
+        .iter()
+        .map(|input| {
+            let m = row(input, i).iter().fold(0.0f64, |m, v| m.max(v.abs()));
+            format!("|{}| <= {m:e}", input.0)
+        })
+        .collect();
+    Some(ApiError::invalid(format!(
+        "state {i}: {field} is not finite ({v} at its value {k}); the state's q, qd or tau are \
+         too large for finite dynamics ({})",
+        largest.join(", ")
+    )))
 }

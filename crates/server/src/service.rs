@@ -375,7 +375,7 @@ impl RolloutService {
         st.physics(move || {
             let _permit = permit;
             let s = crate::dynamics::decode(&req, &model, max)?;
-            Ok(crate::dynamics::compute(&model, s.n, &s.q, &s.qd, &s.tau))
+            crate::dynamics::compute(&model, s.n, &s.q, &s.qd, &s.tau)
         })
         .await
     }

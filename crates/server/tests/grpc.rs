@@ -1326,3 +1326,118 @@ async fn requests_over_the_message_limit_are_resource_exhausted() {
     assert_eq!(r.unwrap().into_inner().step_count, 2);
     bounded(30, "the server's stop", srv.stop()).await.unwrap();
 }
+
+/// Reward weights and scales that would make the reward overflow (1e39 is infinite as float32,
+/// four weights of 1e308 sum to infinity) are refused, naming the field and the range.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn reward_weights_out_of_range_are_invalid_argument() {
+    let srv = TestServer::start(small_config()).await;
+    let mut c = srv.client().await;
+    let with = |reward: RewardWeights| SessionConfig {
+        reward: Some(reward),
+        ..session_config(1, 0)
+    };
+    for (field, range, reward) in [
+        (
+            "reward.pose",
+            "[0, 1e6]",
+            RewardWeights {
+                pose: 1e39,
+                ..Default::default()
+            },
+        ),
+        (
+            "reward.pose",
+            "[0, 1e6]",
+            RewardWeights {
+                pose: 1e308,
+                velocity: 1e308,
+                end_effector: 1e308,
+                root: 1e308,
+                ..Default::default()
+            },
+        ),
+        (
+            "reward.root_scale",
+            "(0, 1e6]",
+            RewardWeights {
+                root_scale: 1e308,
+                ..Default::default()
+            },
+        ),
+    ] {
+        let st = c
+            .create_session(CreateSessionRequest {
+                config: Some(with(reward)),
+            })
+            .await
+            .unwrap_err();
+        assert_eq!(st.code(), Code::InvalidArgument, "{}", st.message());
+        assert!(
+            st.message().starts_with(&format!("{field} must be a "))
+                && st.message().contains(range),
+            "{field} {range}: {}",
+            st.message()
+        );
+    }
+    // The largest weights accepted give a finite reward.
+    let big = RewardWeights {
+        pose: 1e6,
+        velocity: 1e6,
+        end_effector: 1e6,
+        root: 1e6,
+        ..Default::default()
+    };
+    let id = create(&mut c, with(big)).await.session_id;
+    c.reset(ResetRequest {
+        session_id: id.clone(),
+        env_ids: vec![],
+        return_state: false,
+    })
+    .await
+    .unwrap();
+    let s = c.step(step_request(&id, 1, 0)).await.unwrap().into_inner();
+    assert!(
+        f32s(&s.reward).iter().all(|r| r.is_finite()),
+        "{:?}",
+        f32s(&s.reward)
+    );
+    bounded(30, "the server's stop", srv.stop()).await.unwrap();
+}
+
+/// QueryDynamics of a state whose qd is 1e300 (a bias of qd² overflows) or whose tau is 1e308
+/// (qacc = M⁻¹ tau overflows) used to answer OK with inf/NaN: it is refused with
+/// INVALID_ARGUMENT naming the state, the output and the inputs' magnitudes.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn non_finite_dynamics_are_invalid_argument() {
+    let srv = TestServer::start(small_config()).await;
+    let mut c = srv.client().await;
+    for (input, value, output) in [("qd", 1e300, "bias"), ("tau", 1e308, "qacc")] {
+        let mut req = dynamics_request(3);
+        // State 1's row of `input` is `value`; states 0 and 2 are ordinary.
+        let row = |i: usize| if i / 34 == 1 { value } else { 0.0 };
+        match input {
+            "qd" => req.qd = Some(f64_tensor(&[3, 34], row)),
+            _ => req.tau = Some(f64_tensor(&[3, 34], row)),
+        }
+        let st = c.query_dynamics(req).await.unwrap_err();
+        let msg = st.message();
+        assert_eq!(st.code(), Code::InvalidArgument, "{input}: {msg}");
+        assert!(
+            msg.starts_with(&format!("state 1: {output} is not finite")),
+            "{input}: {msg}"
+        );
+        assert!(
+            msg.contains(&format!("|{input}| <= {value:e}")),
+            "{input}: {msg}"
+        );
+    }
+    // Ordinary states are answered as before.
+    let r = c
+        .query_dynamics(dynamics_request(3))
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!(shape(&r.mass_matrix), vec![3, 34, 34]);
+    bounded(30, "the server's stop", srv.stop()).await.unwrap();
+}
