@@ -325,10 +325,10 @@ def test_extreme_but_finite_values_do_not_bring_the_server_down(server):
     stub = server.stub()
     q = np.full((2, 35), 1e300)
     q[1] = 0.0  # a zero quaternion too
-    r = stub.QueryDynamics(
-        pb.QueryDynamicsRequest(q=tensor(q), qd=tensor(np.full((2, 34), -1e300))), timeout=30
-    )
-    assert to_numpy(r.mass_matrix).shape == (2, 34, 34)
+    # Their dynamics are not finite (the 1e300 quaternion gives a NaN mass matrix): refused,
+    # naming the state.
+    req = pb.QueryDynamicsRequest(q=tensor(q), qd=tensor(np.full((2, 34), -1e300)))
+    expect(INVALID, "state 0: mass_matrix is not finite", stub.QueryDynamics, req)
     spec = create(stub, session_config(2))
     sid = spec.session_id
     stub.Reset(pb.ResetRequest(session_id=sid), timeout=30)
