@@ -10,11 +10,12 @@
 //!   the action map of the env;
 //! - [`reference`](mod@reference): the dataset, discriminator features and pose-error metrics (motion crate);
 //! - [`config`]: session config defaults and validation; [`tensor`]: wire tensors;
-//! - [`size`]: response sizes, checked before the work;
+//! - [`size`]: response sizes, checked before the work; [`shutdown`]: the drain's pieces;
 //! - [`dynamics`]: QueryDynamics; [`error`]: status codes; [`limit`]: requests over the
 //!   message limit.
 //!
-//! [`serve`] runs the whole service on a bound listener until a shutdown future completes.
+//! [`serve`] runs the whole service on a bound listener until a shutdown future completes;
+//! [`serve_with_signals`] until a first signal, then drains until it is done or a second one.
 
 pub mod actions;
 pub mod config;
@@ -28,6 +29,7 @@ pub mod registry;
 pub mod reward;
 pub mod service;
 pub mod session;
+pub mod shutdown;
 pub mod size;
 pub mod tensor;
 
@@ -43,6 +45,7 @@ use crate::pb::rollout_server::RolloutServer;
 use crate::reference::Dataset;
 use crate::registry::{Limits, Registry};
 use crate::service::{QueryGate, RolloutService, ServerState};
+use crate::shutdown::{next_signal, ClosableIncoming};
 use std::future::Future;
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -68,8 +71,10 @@ pub struct ServerConfig {
     /// Physics threads (rayon pool).
     pub threads: usize,
     pub limits: Limits,
-    /// After the shutdown signal: health reports NOT_SERVING for `drain_delay`, then the server
-    /// stops accepting and waits at most `shutdown_timeout` for requests in flight.
+    /// After the shutdown signal: new requests are refused (UNAVAILABLE) and health reports
+    /// NOT_SERVING; after `drain_delay` the listening socket closes (connections are refused)
+    /// and the server waits at most `shutdown_timeout` for requests in flight (a second signal
+    /// ends the wait).
     pub drain_delay: Duration,
     pub shutdown_timeout: Duration,
     /// Every `watchdog_period` a trivial job goes to the physics pool; when it has not run
@@ -126,6 +131,7 @@ pub fn build_state(cfg: &ServerConfig) -> Result<Arc<ServerState>, String> {
         datasets,
         registry: Registry::new(cfg.limits.clone()),
         pool: Arc::new(pool),
+        drain: tokio::sync::watch::Sender::new(false),
         queries: QueryGate::new(cfg.limits.max_queries_in_flight.max(1) as usize),
     }))
 }
@@ -186,13 +192,31 @@ fn check_model(model: &sim::Model) -> Result<(), String> {
     Ok(())
 }
 
-/// Serves on `listener` until `shutdown` completes, then shuts down gracefully: health goes
-/// NOT_SERVING, and requests in flight get `cfg.shutdown_timeout` to finish.
+/// Serves on `listener` until `shutdown` completes, then shuts down gracefully (see
+/// [`serve_with_signals`], of which `shutdown` is the first and only signal).
 pub async fn serve(
     state: Arc<ServerState>,
     cfg: &ServerConfig,
     listener: TcpListener,
     shutdown: impl Future<Output = ()> + Send + 'static,
+) -> Result<(), String> {
+    let (tx, rx) = tokio::sync::mpsc::channel::<()>(1);
+    tokio::spawn(async move {
+        shutdown.await;
+        let _ = tx.send(()).await;
+    });
+    serve_with_signals(state, cfg, listener, rx).await
+}
+
+/// Serves on `listener` until the first message on `signals`, then drains: new rollout
+/// requests are refused at once with UNAVAILABLE and health reports NOT_SERVING; after
+/// `cfg.drain_delay` the listening socket closes (connection attempts are refused) and the
+/// requests in flight get `cfg.shutdown_timeout`. A second message ends the drain at once.
+pub async fn serve_with_signals(
+    state: Arc<ServerState>,
+    cfg: &ServerConfig,
+    listener: TcpListener,
+    mut signals: tokio::sync::mpsc::Receiver<()>,
 ) -> Result<(), String> {
     let limits = state.registry.limits.clone();
     let (reporter, health) = tonic_health::server::health_reporter();
@@ -237,7 +261,8 @@ pub async fn serve(
     // TCP_NODELAY on every accepted stream: the builder's `tcp_nodelay` only reaches listeners
     // tonic binds itself. Without it a small response (a session of under ~16 envs) waited
     // ~40 ms per step for the client's delayed ACK (Nagle).
-    let incoming = TcpIncoming::from(listener).with_nodelay(Some(true));
+    let (incoming, closer) =
+        ClosableIncoming::new(TcpIncoming::from(listener).with_nodelay(Some(true)));
     let server = tonic::transport::Server::builder()
         .initial_stream_window_size(Some(8 << 20))
         .initial_connection_window_size(Some(16 << 20))
@@ -255,7 +280,7 @@ pub async fn serve(
     let mut server = tokio::spawn(server);
 
     tokio::select! {
-        _ = shutdown => {}
+        _ = next_signal(&mut signals) => {}
         r = &mut server => {
             reaper.abort();
             watchdog.abort();
@@ -266,29 +291,49 @@ pub async fn serve(
             };
         }
     }
-    info!("shutdown requested: health NOT_SERVING");
+    info!("shutdown requested: new requests refused (UNAVAILABLE), health NOT_SERVING");
+    state.drain.send_replace(true);
     // The watchdog must not report SERVING again: stop it, and wait until it has stopped.
     watchdog.abort();
     let _ = watchdog.await;
     set_health(&reporter, ServingStatus::NotServing).await;
-    tokio::time::sleep(cfg.drain_delay).await;
-    let _ = stop_tx.send(());
     reaper.abort();
-    match tokio::time::timeout(cfg.shutdown_timeout, server).await {
-        Ok(Ok(Ok(()))) => {
-            info!("server stopped");
-            Ok(())
-        }
-        Ok(Ok(Err(e))) => Err(format!("server failed during shutdown: {e}")),
-        Ok(Err(e)) => Err(format!("server task failed: {e}")),
-        Err(_) => {
-            warn!(
-                timeout_s = cfg.shutdown_timeout.as_secs_f64(),
-                "requests still in flight at the shutdown timeout; stopping anyway"
-            );
-            Ok(())
-        }
+    let forced = tokio::select! {
+        _ = tokio::time::sleep(cfg.drain_delay) => false,
+        _ = next_signal(&mut signals) => true,
+    };
+    closer.close();
+    let _ = stop_tx.send(());
+    if forced {
+        return stop_now(server);
     }
+    tokio::select! {
+        r = tokio::time::timeout(cfg.shutdown_timeout, &mut server) => match r {
+            Ok(Ok(Ok(()))) => {
+                info!("server stopped");
+                Ok(())
+            }
+            Ok(Ok(Err(e))) => Err(format!("server failed during shutdown: {e}")),
+            Ok(Err(e)) => Err(format!("server task failed: {e}")),
+            Err(_) => {
+                warn!(
+                    timeout_s = cfg.shutdown_timeout.as_secs_f64(),
+                    "requests still in flight at the shutdown timeout; stopping anyway"
+                );
+                Ok(())
+            }
+        },
+        _ = next_signal(&mut signals) => stop_now(server),
+    }
+}
+
+/// Ends the drain at a second signal: the connections and requests still in flight are dropped.
+fn stop_now(
+    server: tokio::task::JoinHandle<Result<(), tonic::transport::Error>>,
+) -> Result<(), String> {
+    warn!("a second signal: stopping now; requests still in flight are dropped");
+    server.abort();
+    Ok(())
 }
 
 /// Sets the health of the rollout service and of the server as a whole ("").

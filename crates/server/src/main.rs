@@ -3,7 +3,7 @@
 //! Serves the embedded default humanoid and the default dataset on 127.0.0.1:50051 unless told
 //! otherwise (`--dataset MANIFEST`, repeatable: one dataset per manifest, the first the
 //! default); prints `listening on ADDR` once bound (and writes ADDR to `--port-file`), and
-//! shuts down gracefully on SIGINT or SIGTERM.
+//! shuts down gracefully on SIGINT or SIGTERM (a second signal ends the drain at once).
 
 use clap::{ArgAction, Parser};
 use server::registry::Limits;
@@ -50,7 +50,7 @@ struct Cli {
     /// Largest message in or out (MiB); sized for 4096 envs with reference frames.
     #[arg(long, default_value_t = 128)]
     max_message_mib: usize,
-    /// Seconds that requests in flight get after SIGINT/SIGTERM.
+    /// Seconds that requests in flight get after SIGINT/SIGTERM (a second signal ends the wait).
     #[arg(long, default_value_t = 10.0)]
     shutdown_timeout: f64,
     /// Writes the bound address (HOST:PORT) to this file once listening.
@@ -93,24 +93,37 @@ fn init_logs(cli: &Cli) {
         .init();
 }
 
-async fn shutdown_signal() {
-    let ctrl_c = async {
-        let _ = tokio::signal::ctrl_c().await;
+/// Sends a message on `tx` at every SIGINT or SIGTERM: the first starts the drain, a second
+/// ends it.
+#[cfg(unix)]
+async fn forward_signals(tx: tokio::sync::mpsc::Sender<()>) {
+    use tokio::signal::unix::{signal, SignalKind};
+    let (Ok(mut int), Ok(mut term)) = (
+        signal(SignalKind::interrupt()),
+        signal(SignalKind::terminate()),
+    ) else {
+        error!("cannot listen for SIGINT and SIGTERM; stop the server with SIGKILL");
+        return;
     };
-    #[cfg(unix)]
-    let term = async {
-        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
-            Ok(mut s) => {
-                s.recv().await;
-            }
-            Err(_) => std::future::pending::<()>().await,
+    loop {
+        tokio::select! {
+            _ = int.recv() => info!(signal = "SIGINT", "signal received"),
+            _ = term.recv() => info!(signal = "SIGTERM", "signal received"),
         }
-    };
-    #[cfg(not(unix))]
-    let term = std::future::pending::<()>();
-    tokio::select! {
-        _ = ctrl_c => info!(signal = "SIGINT", "signal received"),
-        _ = term => info!(signal = "SIGTERM", "signal received"),
+        if tx.send(()).await.is_err() {
+            return;
+        }
+    }
+}
+
+/// Sends a message on `tx` at every Ctrl-C: the first starts the drain, a second ends it.
+#[cfg(not(unix))]
+async fn forward_signals(tx: tokio::sync::mpsc::Sender<()>) {
+    while tokio::signal::ctrl_c().await.is_ok() {
+        info!(signal = "ctrl-c", "signal received");
+        if tx.send(()).await.is_err() {
+            return;
+        }
     }
 }
 
@@ -161,7 +174,9 @@ fn run(cli: Cli) -> Result<(), String> {
             max_envs = cfg.limits.max_envs_per_session,
             "serving"
         );
-        server::serve(state, &cfg, listener, shutdown_signal()).await
+        let (tx, signals) = tokio::sync::mpsc::channel::<()>(2);
+        tokio::spawn(forward_signals(tx));
+        server::serve_with_signals(state, &cfg, listener, signals).await
     })?;
     // Blocking physics tasks of abandoned requests must not hold the process.
     runtime.shutdown_timeout(Duration::from_secs(1));

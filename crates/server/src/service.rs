@@ -52,6 +52,8 @@ pub struct ServerState {
     pub pool: Arc<rayon::ThreadPool>,
     /// The large queries in flight (SampleReference, QueryDynamics, QueryReference).
     pub queries: QueryGate,
+    /// True from the shutdown signal on: new requests are refused (UNAVAILABLE).
+    pub drain: tokio::sync::watch::Sender<bool>,
 }
 
 /// Bounds the large queries computed at once (`Limits::max_queries_in_flight`): a query takes
@@ -117,6 +119,14 @@ impl ServerState {
     /// Names of the served datasets, the default first.
     pub fn dataset_names(&self) -> Vec<String> {
         self.datasets.iter().map(|d| d.name.clone()).collect()
+    }
+
+    /// Refuses new requests from the shutdown signal on, with UNAVAILABLE.
+    pub fn admit(&self) -> Result<(), Status> {
+        if *self.drain.borrow() {
+            return Err(shutting_down().into_status());
+        }
+        Ok(())
     }
 
     /// Refuses a model name other than the served model's (empty = the served model).
@@ -381,6 +391,13 @@ impl RolloutService {
     }
 }
 
+/// The refusal of new work during the drain.
+fn shutting_down() -> ApiError {
+    ApiError::unavailable(
+        "the server is shutting down and takes no new requests; retry on another server",
+    )
+}
+
 /// Refuses over-long names in a session config (before any of them is echoed).
 fn check_names(cfg: &SessionConfig) -> Result<(), ApiError> {
     check_name("model", &cfg.model)?;
@@ -403,6 +420,7 @@ impl Rollout for RolloutService {
         &self,
         _req: Request<GetServerInfoRequest>,
     ) -> Result<Response<ServerInfo>, Status> {
+        self.state.admit()?;
         Ok(Response::new(self.info()))
     }
 
@@ -410,6 +428,7 @@ impl Rollout for RolloutService {
         &self,
         req: Request<CreateSessionRequest>,
     ) -> Result<Response<CreateSessionResponse>, Status> {
+        self.state.admit()?;
         let r = self.create(req.into_inner()).await;
         if let Err(e) = &r {
             info!(code = ?e.code, error = %e.message, "create_session rejected");
@@ -421,6 +440,7 @@ impl Rollout for RolloutService {
         &self,
         req: Request<CloseSessionRequest>,
     ) -> Result<Response<CloseSessionResponse>, Status> {
+        self.state.admit()?;
         let id = req.into_inner().session_id;
         check_session_id(&id).map_err(ApiError::into_status)?;
         if self.state.registry.remove(&id) {
@@ -432,10 +452,12 @@ impl Rollout for RolloutService {
     }
 
     async fn reset(&self, req: Request<ResetRequest>) -> Result<Response<StepResponse>, Status> {
+        self.state.admit()?;
         status(self.reset_impl(req.into_inner()).await)
     }
 
     async fn step(&self, req: Request<StepRequest>) -> Result<Response<StepResponse>, Status> {
+        self.state.admit()?;
         status(self.step_impl(req.into_inner()).await)
     }
 
@@ -448,9 +470,11 @@ impl Rollout for RolloutService {
         &self,
         req: Request<Streaming<StepRequest>>,
     ) -> Result<Response<Self::StepStreamStream>, Status> {
+        self.state.admit()?;
         let mut inbound = req.into_inner();
         let (tx, rx) = mpsc::channel::<Result<StepResponse, Status>>(2);
         let svc = self.clone();
+        let mut drain = self.state.drain.subscribe();
         tokio::spawn(async move {
             let mut used: HashSet<String> = HashSet::new();
             let mut disconnected = false;
@@ -460,6 +484,11 @@ impl Rollout for RolloutService {
                     // The response stream was dropped: the client went away.
                     _ = tx.closed() => {
                         disconnected = true;
+                        break;
+                    }
+                    // The shutdown: no new steps; the client is told, its sessions stay.
+                    _ = async { drain.wait_for(|d| *d).await.is_ok() } => {
+                        let _ = tx.send(Err(shutting_down().into_status())).await;
                         break;
                     }
                 };
@@ -508,6 +537,7 @@ impl Rollout for RolloutService {
         &self,
         req: Request<SampleReferenceRequest>,
     ) -> Result<Response<SampleReferenceResponse>, Status> {
+        self.state.admit()?;
         status(self.sample_impl(req.into_inner()).await)
     }
 
@@ -515,6 +545,7 @@ impl Rollout for RolloutService {
         &self,
         req: Request<QueryDynamicsRequest>,
     ) -> Result<Response<QueryDynamicsResponse>, Status> {
+        self.state.admit()?;
         status(self.query_dynamics_impl(req.into_inner()).await)
     }
 
@@ -522,6 +553,7 @@ impl Rollout for RolloutService {
         &self,
         req: Request<QueryReferenceRequest>,
     ) -> Result<Response<QueryReferenceResponse>, Status> {
+        self.state.admit()?;
         status(self.query_reference_impl(req.into_inner()).await)
     }
 }

@@ -1,5 +1,5 @@
 //! End-to-end tests of the gRPC service in-process: a server on port 0 of the loopback
-//! interface, stopped through a oneshot channel, and the generated tonic client.
+//! interface, stopped through its signal channel, and the generated tonic client.
 
 mod common;
 
@@ -11,14 +11,15 @@ use server::ServerConfig;
 use std::net::SocketAddr;
 use std::sync::Arc;
 use std::time::Duration;
-use tokio::sync::oneshot;
+use tokio::sync::mpsc;
 use tokio::task::JoinHandle;
 use tonic::transport::Channel;
 use tonic::Code;
 
 struct TestServer {
     addr: SocketAddr,
-    stop: Option<oneshot::Sender<()>>,
+    /// The shutdown signals (SIGTERM of the binary).
+    signals: mpsc::Sender<()>,
     handle: Option<JoinHandle<Result<(), String>>>,
 }
 
@@ -35,19 +36,22 @@ impl TestServer {
             .await
             .expect("bind");
         let addr = listener.local_addr().expect("addr");
-        let (tx, rx) = oneshot::channel::<()>();
-        let handle = tokio::spawn(async move {
-            server::serve(state, &cfg, listener, async {
-                let _ = rx.await;
-            })
-            .await
-        });
+        let (tx, rx) = mpsc::channel::<()>(2);
+        let handle =
+            tokio::spawn(
+                async move { server::serve_with_signals(state, &cfg, listener, rx).await },
+            );
         let srv = TestServer {
             addr,
-            stop: Some(tx),
+            signals: tx,
             handle: Some(handle),
         };
         (srv, shared)
+    }
+
+    /// One shutdown signal: the first starts the drain, a second ends it.
+    async fn signal(&self) {
+        self.signals.send(()).await.expect("the server listens");
     }
 
     async fn client(&self) -> RolloutClient<Channel> {
@@ -63,11 +67,17 @@ impl TestServer {
         panic!("cannot connect: {last:?}");
     }
 
-    async fn stop(mut self) {
-        let _ = self.stop.take().expect("running").send(());
-        let r = tokio::time::timeout(Duration::from_secs(20), self.handle.take().expect("task"))
+    async fn stop(self) {
+        self.signal().await;
+        self.stopped(20).await;
+    }
+
+    /// Waits at most `secs` for the server to stop by itself.
+    async fn stopped(mut self, secs: u64) {
+        let handle = self.handle.take().expect("task");
+        let r = tokio::time::timeout(Duration::from_secs(secs), handle)
             .await
-            .expect("server stops in time")
+            .unwrap_or_else(|_| panic!("the server did not stop within {secs} s"))
             .expect("server task");
         r.expect("server result");
     }
@@ -460,7 +470,7 @@ async fn stream_answers_in_order_and_a_disconnect_frees_the_session() {
     .await
     .unwrap();
 
-    let (tx, rx) = tokio::sync::mpsc::channel::<StepRequest>(4);
+    let (tx, rx) = mpsc::channel::<StepRequest>(4);
     let mut responses = c
         .step_stream(tokio_stream::wrappers::ReceiverStream::new(rx))
         .await
@@ -505,7 +515,7 @@ async fn stream_answers_in_order_and_a_disconnect_frees_the_session() {
             let mut c2 = RolloutClient::connect(format!("http://{addr}"))
                 .await
                 .unwrap();
-            let (tx, rx) = tokio::sync::mpsc::channel::<StepRequest>(4);
+            let (tx, rx) = mpsc::channel::<StepRequest>(4);
             let mut responses = c2
                 .step_stream(tokio_stream::wrappers::ReceiverStream::new(rx))
                 .await
@@ -1297,7 +1307,7 @@ async fn requests_over_the_message_limit_are_resource_exhausted() {
     );
 
     // Streamed: the step before it is answered, then the stream ends with the status.
-    let (tx, rx) = tokio::sync::mpsc::channel::<StepRequest>(4);
+    let (tx, rx) = mpsc::channel::<StepRequest>(4);
     let mut responses = c
         .step_stream(tokio_stream::wrappers::ReceiverStream::new(rx))
         .await
@@ -1440,4 +1450,139 @@ async fn non_finite_dynamics_are_invalid_argument() {
         .into_inner();
     assert_eq!(shape(&r.mass_matrix), vec![3, 34, 34]);
     bounded(30, "the server's stop", srv.stop()).await.unwrap();
+}
+
+/// A Step of session `id` (of `n` envs) in flight on `c`, as a task.
+fn step_in_flight(
+    c: &RolloutClient<Channel>,
+    id: &str,
+    n: usize,
+) -> JoinHandle<Result<tonic::Response<StepResponse>, tonic::Status>> {
+    let mut c = c.clone();
+    let req = step_request(id, n, 0);
+    tokio::spawn(async move { c.step(req).await })
+}
+
+/// A new connection's GetServerInfo: an error, at once (a refused connection or UNAVAILABLE).
+async fn new_connection_is_refused(addr: SocketAddr, what: &str) {
+    let attempt = async {
+        let mut c = RolloutClient::connect(format!("http://{addr}")).await?;
+        c.get_server_info(GetServerInfoRequest {})
+            .await
+            .map_err(|st| st.into())
+            .map(|_| ())
+    };
+    let r: Result<(), Box<dyn std::error::Error>> =
+        bounded(3, what, attempt).await.expect("an answer at once");
+    let e = r.expect_err("a new connection during the drain is not served");
+    if let Some(st) = e.downcast_ref::<tonic::Status>() {
+        assert_eq!(st.code(), Code::Unavailable, "{what}: {}", st.message());
+    }
+}
+
+/// During the drain after the shutdown signal new work is refused at once (UNAVAILABLE, then
+/// refused connections once the listener is closed), health is NOT_SERVING, and the request in
+/// flight is served; then the server stops.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_drain_refuses_new_work_at_once_and_serves_what_is_in_flight() {
+    use tonic_health::pb::health_check_response::ServingStatus;
+    let cfg = ServerConfig {
+        drain_delay: Duration::from_millis(500),
+        shutdown_timeout: Duration::from_secs(20),
+        ..small_config()
+    };
+    let (srv, state) = TestServer::start_with_state(cfg).await;
+    let mut c = srv.client().await;
+    let id = create(&mut c, session_config(2, 1)).await.session_id;
+    c.reset(ResetRequest {
+        session_id: id.clone(),
+        env_ids: vec![],
+        return_state: false,
+    })
+    .await
+    .unwrap();
+    let release = block_pool(&state);
+    let in_flight = step_in_flight(&c, &id, 2);
+    tokio::time::sleep(Duration::from_millis(100)).await;
+    srv.signal().await;
+    tokio::time::sleep(Duration::from_millis(100)).await;
+
+    // In the drain delay: the connection is open, but new work is refused.
+    let st = bounded(
+        3,
+        "CreateSession",
+        c.create_session(CreateSessionRequest {
+            config: Some(session_config(1, 0)),
+        }),
+    )
+    .await
+    .unwrap()
+    .unwrap_err();
+    assert_eq!(st.code(), Code::Unavailable, "{}", st.message());
+    assert!(st.message().contains("shutting down"), "{}", st.message());
+    let st = bounded(3, "a step", c.step(step_request(&id, 2, 1)))
+        .await
+        .unwrap()
+        .unwrap_err();
+    assert_eq!(st.code(), Code::Unavailable, "{}", st.message());
+    let channel = Channel::from_shared(format!("http://{}", srv.addr))
+        .unwrap()
+        .connect()
+        .await
+        .unwrap();
+    let mut health = tonic_health::pb::health_client::HealthClient::new(channel);
+    let check = health.check(tonic_health::pb::HealthCheckRequest {
+        service: "rollout.v1.Rollout".into(),
+    });
+    let r = bounded(3, "a health check", check).await.unwrap().unwrap();
+    assert_eq!(r.into_inner().status, ServingStatus::NotServing as i32);
+    drop(health);
+
+    // After the drain delay the listener is closed: new connections are refused at once.
+    tokio::time::sleep(Duration::from_millis(600)).await;
+    new_connection_is_refused(srv.addr, "a new connection after the drain delay").await;
+
+    // The step in flight is served, then the server stops.
+    drop(release);
+    let r = bounded(20, "the step in flight", in_flight)
+        .await
+        .unwrap()
+        .unwrap();
+    assert_eq!(r.unwrap().into_inner().step_count, 1);
+    drop(c);
+    srv.stopped(20).await;
+}
+
+/// A second signal ends the drain at once, requests still in flight or not.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_second_signal_ends_the_drain() {
+    let cfg = ServerConfig {
+        drain_delay: Duration::from_millis(10),
+        shutdown_timeout: Duration::from_secs(60),
+        ..small_config()
+    };
+    let (srv, state) = TestServer::start_with_state(cfg).await;
+    let mut c = srv.client().await;
+    let id = create(&mut c, session_config(2, 1)).await.session_id;
+    c.reset(ResetRequest {
+        session_id: id.clone(),
+        env_ids: vec![],
+        return_state: false,
+    })
+    .await
+    .unwrap();
+    let release = block_pool(&state);
+    let in_flight = step_in_flight(&c, &id, 2);
+    tokio::time::sleep(Duration::from_millis(100)).await;
+    srv.signal().await;
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    assert!(
+        !in_flight.is_finished(),
+        "the step waits for the blocked pool"
+    );
+    srv.signal().await;
+    // Before the second signal counted, this waited for the shutdown timeout (60 s).
+    srv.stopped(3).await;
+    drop(release);
+    let _ = bounded(20, "the dropped step", in_flight).await;
 }
