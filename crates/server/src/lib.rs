@@ -10,21 +10,27 @@
 //!   the action map of the env;
 //! - [`reference`](mod@reference): the dataset, discriminator features and pose-error metrics (motion crate);
 //! - [`config`]: session config defaults and validation; [`tensor`]: wire tensors;
-//! - [`dynamics`]: QueryDynamics; [`error`]: status codes.
+//! - [`size`]: response sizes, checked before the work; [`shutdown`]: the drain's pieces;
+//! - [`dynamics`]: QueryDynamics; [`error`]: status codes; [`limit`]: requests over the
+//!   message limit.
 //!
-//! [`serve`] runs the whole service on a bound listener until a shutdown future completes.
+//! [`serve`] runs the whole service on a bound listener until a shutdown future completes;
+//! [`serve_with_signals`] until a first signal, then drains until it is done or a second one.
 
 pub mod actions;
 pub mod config;
 pub mod dynamics;
 pub mod env;
 pub mod error;
+pub mod limit;
 pub mod observation;
 pub mod reference;
 pub mod registry;
 pub mod reward;
 pub mod service;
 pub mod session;
+pub mod shutdown;
+pub mod size;
 pub mod tensor;
 
 /// The generated code of `rollout.v1` and its file descriptor set (for reflection).
@@ -34,16 +40,20 @@ pub mod pb {
         tonic::include_file_descriptor_set!("rollout_v1_descriptor");
 }
 
+use crate::limit::MessageLimitLayer;
 use crate::pb::rollout_server::RolloutServer;
 use crate::reference::Dataset;
 use crate::registry::{Limits, Registry};
-use crate::service::{RolloutService, ServerState};
+use crate::service::{QueryGate, RolloutService, ServerState};
+use crate::shutdown::{next_signal, ClosableIncoming};
 use std::future::Future;
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::Duration;
 use tokio::net::TcpListener;
 use tonic::transport::server::TcpIncoming;
+use tonic_health::server::HealthReporter;
+use tonic_health::ServingStatus;
 use tracing::{info, warn};
 
 /// The project's default humanoid (embedded, so the binary runs from any directory).
@@ -61,10 +71,16 @@ pub struct ServerConfig {
     /// Physics threads (rayon pool).
     pub threads: usize,
     pub limits: Limits,
-    /// After the shutdown signal: health reports NOT_SERVING for `drain_delay`, then the server
-    /// stops accepting and waits at most `shutdown_timeout` for requests in flight.
+    /// After the shutdown signal: new requests are refused (UNAVAILABLE) and health reports
+    /// NOT_SERVING; after `drain_delay` the listening socket closes (connections are refused)
+    /// and the server waits at most `shutdown_timeout` for requests in flight (a second signal
+    /// ends the wait).
     pub drain_delay: Duration,
     pub shutdown_timeout: Duration,
+    /// Every `watchdog_period` a trivial job goes to the physics pool; when it has not run
+    /// after `watchdog_timeout`, health reports NOT_SERVING until it has.
+    pub watchdog_period: Duration,
+    pub watchdog_timeout: Duration,
 }
 
 impl Default for ServerConfig {
@@ -78,6 +94,8 @@ impl Default for ServerConfig {
             limits: Limits::default(),
             drain_delay: Duration::from_millis(200),
             shutdown_timeout: Duration::from_secs(10),
+            watchdog_period: Duration::from_secs(1),
+            watchdog_timeout: Duration::from_secs(5),
         }
     }
 }
@@ -113,6 +131,8 @@ pub fn build_state(cfg: &ServerConfig) -> Result<Arc<ServerState>, String> {
         datasets,
         registry: Registry::new(cfg.limits.clone()),
         pool: Arc::new(pool),
+        drain: tokio::sync::watch::Sender::new(false),
+        queries: QueryGate::new(cfg.limits.max_queries_in_flight.max(1) as usize),
     }))
 }
 
@@ -172,22 +192,35 @@ fn check_model(model: &sim::Model) -> Result<(), String> {
     Ok(())
 }
 
-/// Serves on `listener` until `shutdown` completes, then shuts down gracefully: health goes
-/// NOT_SERVING, and requests in flight get `cfg.shutdown_timeout` to finish.
+/// Serves on `listener` until `shutdown` completes, then shuts down gracefully (see
+/// [`serve_with_signals`], of which `shutdown` is the first and only signal).
 pub async fn serve(
     state: Arc<ServerState>,
     cfg: &ServerConfig,
     listener: TcpListener,
     shutdown: impl Future<Output = ()> + Send + 'static,
 ) -> Result<(), String> {
+    let (tx, rx) = tokio::sync::mpsc::channel::<()>(1);
+    tokio::spawn(async move {
+        shutdown.await;
+        let _ = tx.send(()).await;
+    });
+    serve_with_signals(state, cfg, listener, rx).await
+}
+
+/// Serves on `listener` until the first message on `signals`, then drains: new rollout
+/// requests are refused at once with UNAVAILABLE and health reports NOT_SERVING; after
+/// `cfg.drain_delay` the listening socket closes (connection attempts are refused) and the
+/// requests in flight get `cfg.shutdown_timeout`. A second message ends the drain at once.
+pub async fn serve_with_signals(
+    state: Arc<ServerState>,
+    cfg: &ServerConfig,
+    listener: TcpListener,
+    mut signals: tokio::sync::mpsc::Receiver<()>,
+) -> Result<(), String> {
     let limits = state.registry.limits.clone();
     let (reporter, health) = tonic_health::server::health_reporter();
-    reporter
-        .set_serving::<RolloutServer<RolloutService>>()
-        .await;
-    reporter
-        .set_service_status("", tonic_health::ServingStatus::Serving)
-        .await;
+    set_health(&reporter, ServingStatus::Serving).await;
     let reflection = tonic_reflection::server::Builder::configure()
         .register_encoded_file_descriptor_set(pb::FILE_DESCRIPTOR_SET)
         .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
@@ -217,15 +250,26 @@ pub async fn serve(
         }
     });
 
+    let watchdog = tokio::spawn(watch_pool(
+        state.pool.clone(),
+        reporter.clone(),
+        cfg.watchdog_period,
+        cfg.watchdog_timeout,
+    ));
+
     let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
     // TCP_NODELAY on every accepted stream: the builder's `tcp_nodelay` only reaches listeners
     // tonic binds itself. Without it a small response (a session of under ~16 envs) waited
     // ~40 ms per step for the client's delayed ACK (Nagle).
-    let incoming = TcpIncoming::from(listener).with_nodelay(Some(true));
+    let (incoming, closer) =
+        ClosableIncoming::new(TcpIncoming::from(listener).with_nodelay(Some(true)));
     let server = tonic::transport::Server::builder()
         .initial_stream_window_size(Some(8 << 20))
         .initial_connection_window_size(Some(16 << 20))
         .http2_keepalive_interval(Some(Duration::from_secs(30)))
+        .layer(MessageLimitLayer {
+            limit: limits.max_message_bytes,
+        })
         .add_service(health)
         .add_service(reflection)
         .add_service(reflection_alpha)
@@ -236,9 +280,10 @@ pub async fn serve(
     let mut server = tokio::spawn(server);
 
     tokio::select! {
-        _ = shutdown => {}
+        _ = next_signal(&mut signals) => {}
         r = &mut server => {
             reaper.abort();
+            watchdog.abort();
             return match r {
                 Ok(Ok(())) => Ok(()),
                 Ok(Err(e)) => Err(format!("server failed: {e}")),
@@ -246,29 +291,91 @@ pub async fn serve(
             };
         }
     }
-    info!("shutdown requested: health NOT_SERVING");
-    reporter
-        .set_not_serving::<RolloutServer<RolloutService>>()
-        .await;
-    reporter
-        .set_service_status("", tonic_health::ServingStatus::NotServing)
-        .await;
-    tokio::time::sleep(cfg.drain_delay).await;
-    let _ = stop_tx.send(());
+    info!("shutdown requested: new requests refused (UNAVAILABLE), health NOT_SERVING");
+    state.drain.send_replace(true);
+    // The watchdog must not report SERVING again: stop it, and wait until it has stopped.
+    watchdog.abort();
+    let _ = watchdog.await;
+    set_health(&reporter, ServingStatus::NotServing).await;
     reaper.abort();
-    match tokio::time::timeout(cfg.shutdown_timeout, server).await {
-        Ok(Ok(Ok(()))) => {
-            info!("server stopped");
-            Ok(())
+    let forced = tokio::select! {
+        _ = tokio::time::sleep(cfg.drain_delay) => false,
+        _ = next_signal(&mut signals) => true,
+    };
+    closer.close();
+    let _ = stop_tx.send(());
+    if forced {
+        return stop_now(server);
+    }
+    tokio::select! {
+        r = tokio::time::timeout(cfg.shutdown_timeout, &mut server) => match r {
+            Ok(Ok(Ok(()))) => {
+                info!("server stopped");
+                Ok(())
+            }
+            Ok(Ok(Err(e))) => Err(format!("server failed during shutdown: {e}")),
+            Ok(Err(e)) => Err(format!("server task failed: {e}")),
+            Err(_) => {
+                warn!(
+                    timeout_s = cfg.shutdown_timeout.as_secs_f64(),
+                    "requests still in flight at the shutdown timeout; stopping anyway"
+                );
+                Ok(())
+            }
+        },
+        _ = next_signal(&mut signals) => stop_now(server),
+    }
+}
+
+/// Ends the drain at a second signal: the connections and requests still in flight are dropped.
+fn stop_now(
+    server: tokio::task::JoinHandle<Result<(), tonic::transport::Error>>,
+) -> Result<(), String> {
+    warn!("a second signal: stopping now; requests still in flight are dropped");
+    server.abort();
+    Ok(())
+}
+
+/// Sets the health of the rollout service and of the server as a whole ("").
+async fn set_health(reporter: &HealthReporter, status: ServingStatus) {
+    reporter
+        .set_service_status(
+            <RolloutServer<RolloutService> as tonic::server::NamedService>::NAME,
+            status,
+        )
+        .await;
+    reporter.set_service_status("", status).await;
+}
+
+/// The physics pool's watchdog: every `period` it sends the pool a trivial job; one that has
+/// not run after `timeout` turns health NOT_SERVING (the pool is stuck or saturated, so new
+/// work would not be served in time) until it has run, then SERVING again.
+async fn watch_pool(
+    pool: Arc<rayon::ThreadPool>,
+    reporter: HealthReporter,
+    period: Duration,
+    timeout: Duration,
+) {
+    loop {
+        tokio::time::sleep(period).await;
+        let (tx, mut rx) = tokio::sync::oneshot::channel::<()>();
+        let sent = std::time::Instant::now();
+        pool.spawn(move || {
+            let _ = tx.send(());
+        });
+        if tokio::time::timeout(timeout, &mut rx).await.is_ok() {
+            continue;
         }
-        Ok(Ok(Err(e))) => Err(format!("server failed during shutdown: {e}")),
-        Ok(Err(e)) => Err(format!("server task failed: {e}")),
-        Err(_) => {
-            warn!(
-                timeout_s = cfg.shutdown_timeout.as_secs_f64(),
-                "requests still in flight at the shutdown timeout; stopping anyway"
-            );
-            Ok(())
-        }
+        warn!(
+            timeout_s = timeout.as_secs_f64(),
+            "the physics pool has not run a trivial job in time: health NOT_SERVING"
+        );
+        set_health(&reporter, ServingStatus::NotServing).await;
+        let _ = rx.await;
+        info!(
+            waited_s = sent.elapsed().as_secs_f64(),
+            "the physics pool runs again: health SERVING"
+        );
+        set_health(&reporter, ServingStatus::Serving).await;
     }
 }

@@ -1,15 +1,30 @@
 //! The session registry: ids → sessions, limits on sessions and envs, idle expiry.
 //!
 //! Each session sits behind its own mutex, so sessions never wait for each other; a request on
-//! one session waits only for requests on the same session. A session whose mutex is held
-//! (a step in flight) is never expired.
+//! one session waits only for requests on the same session, in the order they came. The mutex
+//! is an async one ([`tokio::sync::Mutex`]): a request waits for its session on the async
+//! runtime, holding no thread, and only the request holding the session runs on the physics
+//! pool. (A pool thread that waited for a session could deadlock the pool: the thread holding
+//! the session waits inside its step for the step's own pool tasks, and while it waits rayon
+//! may hand it, or the pool's other threads, the second request's job.) A session whose mutex is
+//! held (a step in flight) is never expired.
 
-use crate::error::ApiError;
+use crate::env::EnvShared;
+use crate::error::{check_name, ApiError};
 use crate::session::Session;
 use std::collections::HashMap;
-use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::{Arc, Mutex, MutexGuard, TryLockError};
+use std::ops::{Deref, DerefMut};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
+
+/// Refuses an empty or over-long session id (INVALID_ARGUMENT).
+pub fn check_session_id(id: &str) -> Result<(), ApiError> {
+    if id.is_empty() {
+        return Err(ApiError::invalid("session_id is empty"));
+    }
+    check_name("session_id", id)
+}
 
 /// Server-wide limits.
 #[derive(Clone, Debug)]
@@ -23,6 +38,9 @@ pub struct Limits {
     pub max_message_bytes: usize,
     /// Largest batch of SampleReference, QueryDynamics and QueryReference.
     pub max_samples_per_request: u32,
+    /// Most of those queries computed at once; others wait for their turn. Each response is at
+    /// most `max_message_bytes`, so this bounds the memory of the queries in flight.
+    pub max_queries_in_flight: u32,
 }
 
 impl Default for Limits {
@@ -34,6 +52,7 @@ impl Default for Limits {
             idle_timeout: Duration::from_secs(300),
             max_message_bytes: 128 << 20,
             max_samples_per_request: 65536,
+            max_queries_in_flight: 2,
         }
     }
 }
@@ -42,20 +61,66 @@ impl Default for Limits {
 pub struct Slot {
     pub id: String,
     pub num_envs: usize,
-    session: Mutex<Session>,
+    /// The session's read-only part (model, dataset, layouts, config), readable without
+    /// waiting for the session: for checks done before a request's work.
+    pub shared: Arc<EnvShared>,
+    session: Arc<tokio::sync::Mutex<Session>>,
+    /// An operation on the session panicked: its state may be half updated.
+    failed: AtomicBool,
     /// Milliseconds since the registry's start at the last use.
     last_used_ms: AtomicU64,
 }
 
 impl Slot {
-    /// Locks the session; a session whose previous operation panicked is reported, not used.
-    pub fn lock(&self) -> Result<MutexGuard<'_, Session>, ApiError> {
-        self.session.lock().map_err(|_| {
-            ApiError::internal(format!(
+    /// Waits for the session's turn (on the async runtime, holding no thread); a session whose
+    /// earlier operation panicked is reported, not used.
+    pub async fn lock(self: &Arc<Self>) -> Result<SessionGuard, ApiError> {
+        let guard = self.session.clone().lock_owned().await;
+        if self.failed.load(Ordering::Acquire) {
+            return Err(ApiError::internal(format!(
                 "session {} failed in an earlier request and cannot be used; close it",
                 self.id
-            ))
+            )));
+        }
+        Ok(SessionGuard {
+            guard,
+            slot: self.clone(),
         })
+    }
+
+    /// True while a request holds the session.
+    fn in_use(&self) -> bool {
+        self.session.try_lock().is_err()
+    }
+}
+
+/// A locked session, movable to the thread that runs its operation. Dropped while that thread
+/// panics, it marks the session failed before it lets the next request in.
+pub struct SessionGuard {
+    guard: tokio::sync::OwnedMutexGuard<Session>,
+    slot: Arc<Slot>,
+}
+
+impl Deref for SessionGuard {
+    type Target = Session;
+    fn deref(&self) -> &Session {
+        &self.guard
+    }
+}
+
+impl DerefMut for SessionGuard {
+    fn deref_mut(&mut self) -> &mut Session {
+        &mut self.guard
+    }
+}
+
+impl Drop for SessionGuard {
+    fn drop(&mut self) {
+        // Runs before `guard` is dropped (fields drop after this body), so no request can see
+        // the session between a panic and the flag.
+        if std::thread::panicking() {
+            self.slot.failed.store(true, Ordering::Release);
+        }
     }
 }
 
@@ -165,7 +230,9 @@ impl Registry {
         let slot = Arc::new(Slot {
             id: session.id.clone(),
             num_envs: session.envs.len(),
-            session: Mutex::new(session),
+            shared: session.shared.clone(),
+            session: Arc::new(tokio::sync::Mutex::new(session)),
+            failed: AtomicBool::new(false),
             last_used_ms: AtomicU64::new(self.now_ms()),
         });
         let mut inner = self.inner();
@@ -178,9 +245,7 @@ impl Registry {
 
     /// The session `id`, marked as used now.
     pub fn get(&self, id: &str) -> Result<Arc<Slot>, ApiError> {
-        if id.is_empty() {
-            return Err(ApiError::invalid("session_id is empty"));
-        }
+        check_session_id(id)?;
         let slot = self.inner().sessions.get(id).cloned().ok_or_else(|| {
             ApiError::not_found(format!(
                 "no session \"{id}\" (never created, closed, expired after {} s idle, or its \
@@ -218,8 +283,7 @@ impl Registry {
             .sessions
             .values()
             .filter(|s| {
-                now.saturating_sub(s.last_used_ms.load(Ordering::Relaxed)) > limit
-                    && !matches!(s.session.try_lock(), Err(TryLockError::WouldBlock))
+                now.saturating_sub(s.last_used_ms.load(Ordering::Relaxed)) > limit && !s.in_use()
             })
             .map(|s| s.id.clone())
             .collect();

@@ -4,21 +4,32 @@
 //! wrong ([`ApiError`]). CPU work (session creation, Reset, Step, sampling, queries) runs on
 //! the server's rayon pool, entered from `spawn_blocking`, so the async runtime's workers only
 //! move bytes.
+//!
+//! Requests on one session at once (two Steps, a Step and a Reset or a SampleReference, …) are
+//! served one after the other, in the order they came, never refused: a request first waits
+//! for its session on the async runtime ([`ServerState::with_session`], holding no thread) and
+//! only then enters the pool, so no pool thread ever waits for a session (which could deadlock
+//! the pool; see [`crate::registry`]). Each result is the one the requests would get one after
+//! the other in that order.
 
 use crate::config;
 use crate::env::EnvShared;
-use crate::error::ApiError;
+use crate::error::{check_name, echo, ApiError};
 use crate::pb::rollout_server::Rollout;
 use crate::pb::*;
 use crate::reference::Dataset;
-use crate::registry::Registry;
-use crate::session::{build_spec, response_bytes, Session};
+use crate::registry::{check_session_id, Registry, Slot};
+use crate::session::{
+    build_spec, clip_names_bytes, query_reference_bytes, response_bytes, sample_bytes, Session,
+};
+use crate::size::FRAME_BYTES;
 use crate::tensor::decode_f64;
 use sim::Model;
 use std::collections::HashSet;
 use std::pin::Pin;
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Arc;
-use tokio::sync::mpsc;
+use tokio::sync::{mpsc, OwnedSemaphorePermit, Semaphore};
 use tokio_stream::wrappers::ReceiverStream;
 use tokio_stream::Stream;
 use tonic::{Request, Response, Status, Streaming};
@@ -39,6 +50,59 @@ pub struct ServerState {
     pub datasets: Vec<Arc<Dataset>>,
     pub registry: Registry,
     pub pool: Arc<rayon::ThreadPool>,
+    /// The large queries in flight (SampleReference, QueryDynamics, QueryReference).
+    pub queries: QueryGate,
+    /// True from the shutdown signal on: new requests are refused (UNAVAILABLE).
+    pub drain: tokio::sync::watch::Sender<bool>,
+}
+
+/// Bounds the large queries computed at once (`Limits::max_queries_in_flight`): a query takes
+/// a permit before its work starts and gives it back when its response is built; the others
+/// wait for one, in order, on the async runtime.
+pub struct QueryGate {
+    permits: Arc<Semaphore>,
+    max: usize,
+    waiting: AtomicUsize,
+}
+
+/// Counts a query waiting at the gate while it lives (also when the wait is cancelled).
+struct Waiting<'a>(&'a AtomicUsize);
+
+impl Drop for Waiting<'_> {
+    fn drop(&mut self) {
+        self.0.fetch_sub(1, Ordering::Relaxed);
+    }
+}
+
+impl QueryGate {
+    pub fn new(max: usize) -> Self {
+        QueryGate {
+            permits: Arc::new(Semaphore::new(max)),
+            max,
+            waiting: AtomicUsize::new(0),
+        }
+    }
+
+    /// Waits for a permit; the query's work holds it until the work is done.
+    pub async fn enter(&self) -> Result<OwnedSemaphorePermit, ApiError> {
+        self.waiting.fetch_add(1, Ordering::Relaxed);
+        let _waiting = Waiting(&self.waiting);
+        self.permits
+            .clone()
+            .acquire_owned()
+            .await
+            .map_err(|_| ApiError::unavailable("the server is shutting down"))
+    }
+
+    /// Queries holding a permit now.
+    pub fn in_flight(&self) -> usize {
+        self.max - self.permits.available_permits()
+    }
+
+    /// Queries waiting for a permit now.
+    pub fn waiting(&self) -> usize {
+        self.waiting.load(Ordering::Relaxed)
+    }
 }
 
 impl ServerState {
@@ -57,6 +121,26 @@ impl ServerState {
         self.datasets.iter().map(|d| d.name.clone()).collect()
     }
 
+    /// Refuses new requests from the shutdown signal on, with UNAVAILABLE.
+    pub fn admit(&self) -> Result<(), Status> {
+        if *self.drain.borrow() {
+            return Err(shutting_down().into_status());
+        }
+        Ok(())
+    }
+
+    /// Refuses a model name other than the served model's (empty = the served model).
+    pub fn check_model(&self, name: &str) -> Result<(), ApiError> {
+        if name.is_empty() || name == self.model_name {
+            return Ok(());
+        }
+        Err(ApiError::invalid(format!(
+            "model \"{}\" is not served here; models: [\"{}\"] (empty = the default)",
+            echo(name),
+            self.model_name
+        )))
+    }
+
     /// The dataset a session config asks for: `name`, or the default when empty.
     pub fn session_dataset(&self, name: &str) -> Result<&Arc<Dataset>, ApiError> {
         if name.is_empty() {
@@ -69,7 +153,8 @@ impl ServerState {
                 .map(|d| format!("\"{}\"", d.name))
                 .collect();
             ApiError::invalid(format!(
-                "dataset \"{name}\" is not served here; datasets: [{}] (empty = the default)",
+                "dataset \"{}\" is not served here; datasets: [{}] (empty = the default)",
+                echo(name),
                 names.join(", ")
             ))
         })
@@ -85,6 +170,18 @@ impl ServerState {
         tokio::task::spawn_blocking(move || pool.install(f))
             .await
             .map_err(|e| ApiError::internal(format!("the physics task failed: {e}")))?
+    }
+
+    /// Runs `f` on the session of `slot` on the physics pool, once no other request holds
+    /// that session. The session is locked here, on the async runtime, before the job enters
+    /// the pool, so no pool thread ever waits for a session (see [`crate::registry`]).
+    pub async fn with_session<T, F>(&self, slot: &Arc<Slot>, f: F) -> Result<T, ApiError>
+    where
+        T: Send + 'static,
+        F: FnOnce(&mut Session) -> Result<T, ApiError> + Send + 'static,
+    {
+        let mut session = slot.lock().await?;
+        self.physics(move || f(&mut session)).await
     }
 }
 
@@ -119,12 +216,8 @@ impl RolloutService {
     async fn create(&self, req: CreateSessionRequest) -> Result<CreateSessionResponse, ApiError> {
         let st = &self.state;
         let cfg = req.config.unwrap_or_default();
-        if !cfg.model.is_empty() && cfg.model != st.model_name {
-            return Err(ApiError::invalid(format!(
-                "model \"{}\" is not served here; models: [\"{}\"] (empty = the default)",
-                cfg.model, st.model_name
-            )));
-        }
+        check_names(&cfg)?;
+        st.check_model(&cfg.model)?;
         let dataset = st.session_dataset(&cfg.dataset)?.clone();
         let limits = &st.registry.limits;
         let (env_cfg, mut filled) =
@@ -166,20 +259,18 @@ impl RolloutService {
 
     async fn reset_impl(&self, req: ResetRequest) -> Result<StepResponse, ApiError> {
         let slot = self.state.registry.get(&req.session_id)?;
-        let resp = self
-            .state
-            .physics(move || slot.lock()?.reset(&req.env_ids, req.return_state))
-            .await;
-        resp
+        self.state
+            .with_session(&slot, move |session| {
+                session.reset(&req.env_ids, req.return_state)
+            })
+            .await
     }
 
     /// One Step, shared by the unary and the streaming call.
     pub async fn step_impl(&self, req: StepRequest) -> Result<StepResponse, ApiError> {
         let slot = self.state.registry.get(&req.session_id)?;
-        let st = self.state.clone();
-        let out = st
-            .physics(move || {
-                let mut session = slot.lock()?;
+        self.state
+            .with_session(&slot, move |session| {
                 let n = session.envs.len();
                 let nu = session.shared.actions.dim();
                 let actions = decode_f64(req.actions.as_ref(), "actions", &[n, nu])?;
@@ -192,11 +283,9 @@ impl RolloutService {
                     physics_ms = start.elapsed().as_secs_f64() * 1e3,
                     "step"
                 );
-                drop(session);
                 r
             })
-            .await?;
-        Ok(out)
+            .await
     }
 
     async fn sample_impl(
@@ -214,13 +303,19 @@ impl RolloutService {
             )));
         }
         let slot = self.state.registry.get(&req.session_id)?;
+        crate::size::check(
+            "SampleReference",
+            "samples",
+            req.num_samples as usize,
+            sample_bytes(&slot.shared, req.local_only),
+            FRAME_BYTES,
+            self.state.registry.limits.max_message_bytes,
+        )?;
+        let permit = self.state.queries.enter().await?;
         self.state
-            .physics(move || {
-                Ok(slot.lock()?.sample_reference(
-                    req.num_samples as usize,
-                    req.seed,
-                    req.local_only,
-                ))
+            .with_session(&slot, move |session| {
+                let _permit = permit;
+                Ok(session.sample_reference(req.num_samples as usize, req.seed, req.local_only))
             })
             .await
     }
@@ -243,9 +338,18 @@ impl RolloutService {
             )));
         }
         let slot = self.state.registry.get(&req.session_id)?;
+        crate::size::check(
+            "QueryReference",
+            "times",
+            req.times.len(),
+            query_reference_bytes(&slot.shared),
+            FRAME_BYTES + clip_names_bytes(&slot.shared),
+            self.state.registry.limits.max_message_bytes,
+        )?;
+        let permit = self.state.queries.enter().await?;
         self.state
-            .physics(move || {
-                let session = slot.lock()?;
+            .with_session(&slot, move |session| {
+                let _permit = permit;
                 let nc = session.shared.dataset.num_clips();
                 if req.clip as usize >= nc {
                     return Err(ApiError::invalid(format!(
@@ -263,20 +367,45 @@ impl RolloutService {
         req: QueryDynamicsRequest,
     ) -> Result<QueryDynamicsResponse, ApiError> {
         let st = &self.state;
-        if !req.model.is_empty() && req.model != st.model_name {
-            return Err(ApiError::invalid(format!(
-                "model \"{}\" is not served here; models: [\"{}\"] (empty = the default)",
-                req.model, st.model_name
-            )));
-        }
+        check_name("model", &req.model)?;
+        st.check_model(&req.model)?;
         let model = st.model.clone();
-        let max = st.registry.limits.max_samples_per_request as usize;
+        let limits = &st.registry.limits;
+        let max = limits.max_samples_per_request as usize;
+        let n = crate::dynamics::count(&req, &model, max)?;
+        crate::size::check(
+            "QueryDynamics",
+            "states",
+            n,
+            crate::dynamics::response_bytes_per_state(&model),
+            FRAME_BYTES,
+            limits.max_message_bytes,
+        )?;
+        let permit = st.queries.enter().await?;
         st.physics(move || {
+            let _permit = permit;
             let s = crate::dynamics::decode(&req, &model, max)?;
-            Ok(crate::dynamics::compute(&model, s.n, &s.q, &s.qd, &s.tau))
+            crate::dynamics::compute(&model, s.n, &s.q, &s.qd, &s.tau)
         })
         .await
     }
+}
+
+/// The refusal of new work during the drain.
+fn shutting_down() -> ApiError {
+    ApiError::unavailable(
+        "the server is shutting down and takes no new requests; retry on another server",
+    )
+}
+
+/// Refuses over-long names in a session config (before any of them is echoed).
+fn check_names(cfg: &SessionConfig) -> Result<(), ApiError> {
+    check_name("model", &cfg.model)?;
+    check_name("dataset", &cfg.dataset)?;
+    for (i, name) in cfg.contact_allowed_bodies.iter().enumerate() {
+        check_name(&format!("contact_allowed_bodies[{i}]"), name)?;
+    }
+    Ok(())
 }
 
 fn status<T>(r: Result<T, ApiError>) -> Result<Response<T>, Status> {
@@ -291,6 +420,7 @@ impl Rollout for RolloutService {
         &self,
         _req: Request<GetServerInfoRequest>,
     ) -> Result<Response<ServerInfo>, Status> {
+        self.state.admit()?;
         Ok(Response::new(self.info()))
     }
 
@@ -298,6 +428,7 @@ impl Rollout for RolloutService {
         &self,
         req: Request<CreateSessionRequest>,
     ) -> Result<Response<CreateSessionResponse>, Status> {
+        self.state.admit()?;
         let r = self.create(req.into_inner()).await;
         if let Err(e) = &r {
             info!(code = ?e.code, error = %e.message, "create_session rejected");
@@ -309,10 +440,9 @@ impl Rollout for RolloutService {
         &self,
         req: Request<CloseSessionRequest>,
     ) -> Result<Response<CloseSessionResponse>, Status> {
+        self.state.admit()?;
         let id = req.into_inner().session_id;
-        if id.is_empty() {
-            return Err(ApiError::invalid("session_id is empty").into_status());
-        }
+        check_session_id(&id).map_err(ApiError::into_status)?;
         if self.state.registry.remove(&id) {
             info!(session = %id, "session closed");
             Ok(Response::new(CloseSessionResponse {}))
@@ -322,10 +452,12 @@ impl Rollout for RolloutService {
     }
 
     async fn reset(&self, req: Request<ResetRequest>) -> Result<Response<StepResponse>, Status> {
+        self.state.admit()?;
         status(self.reset_impl(req.into_inner()).await)
     }
 
     async fn step(&self, req: Request<StepRequest>) -> Result<Response<StepResponse>, Status> {
+        self.state.admit()?;
         status(self.step_impl(req.into_inner()).await)
     }
 
@@ -338,9 +470,11 @@ impl Rollout for RolloutService {
         &self,
         req: Request<Streaming<StepRequest>>,
     ) -> Result<Response<Self::StepStreamStream>, Status> {
+        self.state.admit()?;
         let mut inbound = req.into_inner();
         let (tx, rx) = mpsc::channel::<Result<StepResponse, Status>>(2);
         let svc = self.clone();
+        let mut drain = self.state.drain.subscribe();
         tokio::spawn(async move {
             let mut used: HashSet<String> = HashSet::new();
             let mut disconnected = false;
@@ -350,6 +484,11 @@ impl Rollout for RolloutService {
                     // The response stream was dropped: the client went away.
                     _ = tx.closed() => {
                         disconnected = true;
+                        break;
+                    }
+                    // The shutdown: no new steps; the client is told, its sessions stay.
+                    _ = async { drain.wait_for(|d| *d).await.is_ok() } => {
+                        let _ = tx.send(Err(shutting_down().into_status())).await;
                         break;
                     }
                 };
@@ -368,6 +507,12 @@ impl Rollout for RolloutService {
                     }
                     Ok(None) => {
                         debug!("step stream: the client ended its requests");
+                        break;
+                    }
+                    // A request over the message limit (crate::limit): the client is still
+                    // there and gets the status; its sessions stay.
+                    Err(e) if e.code() == tonic::Code::ResourceExhausted => {
+                        let _ = tx.send(Err(e)).await;
                         break;
                     }
                     Err(e) => {
@@ -392,6 +537,7 @@ impl Rollout for RolloutService {
         &self,
         req: Request<SampleReferenceRequest>,
     ) -> Result<Response<SampleReferenceResponse>, Status> {
+        self.state.admit()?;
         status(self.sample_impl(req.into_inner()).await)
     }
 
@@ -399,6 +545,7 @@ impl Rollout for RolloutService {
         &self,
         req: Request<QueryDynamicsRequest>,
     ) -> Result<Response<QueryDynamicsResponse>, Status> {
+        self.state.admit()?;
         status(self.query_dynamics_impl(req.into_inner()).await)
     }
 
@@ -406,6 +553,7 @@ impl Rollout for RolloutService {
         &self,
         req: Request<QueryReferenceRequest>,
     ) -> Result<Response<QueryReferenceResponse>, Status> {
+        self.state.admit()?;
         status(self.query_reference_impl(req.into_inner()).await)
     }
 }
