@@ -9,8 +9,9 @@ Each trial is one ``train.py`` run (its own server process, its own run director
 ``runs/study/<name>/runs/<phase>__<config>_s<seed>/``). The study resumes at two levels, so a
 grid can be completed over several invocations, days apart:
 
-- Ray Tune's experiment (``runs/study/<name>/tune/<experiment>``) is restored with
-  ``Tuner.restore`` when it exists (finished trials are not started again), and
+- Ray Tune's experiments (``runs/study/<name>/tune/<group>_<hash>``: the pilot, the grid seed
+  by seed, each ablation, run in that order) are restored with ``Tuner.restore`` when they
+  exist (finished trials are not started again), and
 - each trial resumes its own run from the run's last checkpoint (``train.py --resume``), or,
   when its run has finished (``done.json``), returns the recorded result at once.
 
@@ -322,11 +323,56 @@ def tune_trainable(config: dict) -> None:
 # --------------------------------------------------------------------------------------------
 
 
-def experiment_name(trials: list[Trial]) -> str:
+def experiment_name(label: str, trials: list[Trial]) -> str:
     """Tune experiment of this exact trial list: a changed grid is a new experiment (the
     trials it shares with an old one still skip or resume through their run directories)."""
     key = json.dumps([asdict(t) for t in trials], sort_keys=True)
-    return "tune_" + hashlib.sha1(key.encode()).hexdigest()[:10]
+    return f"{label}_" + hashlib.sha1(key.encode()).hexdigest()[:10]
+
+
+def trial_groups(trials: list[Trial]) -> list[tuple[str, list[Trial]]]:
+    """The trials as Tune experiments run one after another: the pilot, the grid seed by seed,
+    each ablation. (Tune does not keep the order of one experiment's pending trials when it is
+    restored, so the order that matters is kept between experiments.)"""
+    groups: dict[str, list[Trial]] = {}
+    for t in trials:
+        label = f"grid_s{t.seed}" if t.phase == "grid" else t.phase
+        groups.setdefault(label, []).append(t)
+    return list(groups.items())
+
+
+def run_experiment(tune, label: str, trials: list[Trial], study_dir: Path, cpus: int) -> int:
+    """Run (or restore and finish) one Tune experiment of `trials`; returns the failures."""
+    storage = (study_dir / "tune").resolve()
+    name = experiment_name(label, trials)
+    path = storage / name
+    trainable = tune.with_resources(tune_trainable, {"cpu": cpus})
+    if tune.Tuner.can_restore(str(path)):
+        print(f"study: restoring {path}", file=sys.stderr)
+        tuner = tune.Tuner.restore(
+            str(path), trainable, resume_unfinished=True, resume_errored=True
+        )
+    else:
+        params = {
+            "trial": tune.grid_search([asdict(t) for t in trials]),
+            "study_dir": str(study_dir.resolve()),
+            "cpus": cpus,
+        }
+        tuner = tune.Tuner(
+            trainable,
+            param_space=params,
+            run_config=tune.RunConfig(
+                name=name,
+                storage_path=str(storage),
+                verbose=1,
+                failure_config=tune.FailureConfig(max_failures=1),
+            ),
+        )
+    results = tuner.fit()
+    errors = [r for r in results if r.error is not None]
+    for r in errors:
+        print(f"study: a trial of {label} failed: {r.error}", file=sys.stderr)
+    return len(errors)
 
 
 def run_study(spec: dict, study_dir: Path, address: str, cpus: int) -> None:
@@ -350,36 +396,11 @@ def run_study(spec: dict, study_dir: Path, address: str, cpus: int) -> None:
     else:
         ray.init(num_cpus=os.cpu_count() or 1, include_dashboard=False, log_to_driver=False)
     try:
-        storage = (study_dir / "tune").resolve()
-        name = experiment_name(trials)
-        path = storage / name
-        trainable = tune.with_resources(tune_trainable, {"cpu": cpus})
-        if tune.Tuner.can_restore(str(path)):
-            print(f"study: restoring {path}", file=sys.stderr)
-            tuner = tune.Tuner.restore(
-                str(path), trainable, resume_unfinished=True, resume_errored=True
-            )
-        else:
-            params = {
-                "trial": tune.grid_search([asdict(t) for t in trials]),
-                "study_dir": str(study_dir.resolve()),
-                "cpus": cpus,
-            }
-            tuner = tune.Tuner(
-                trainable,
-                param_space=params,
-                tune_config=tune.TuneConfig(max_concurrent_trials=None),
-                run_config=tune.RunConfig(
-                    name=name,
-                    storage_path=str(storage),
-                    verbose=1,
-                    failure_config=tune.FailureConfig(max_failures=1),
-                ),
-            )
-        results = tuner.fit()
-        errors = [r for r in results if r.error is not None]
-        for r in errors:
-            print(f"study: a trial failed: {r.error}", file=sys.stderr)
+        failures = 0
+        for label, group in trial_groups(trials):
+            failures += run_experiment(tune, label, group, study_dir, cpus)
+        if failures:
+            print(f"study: {failures} trial(s) failed; run the study again to retry them")
     finally:
         ray.shutdown()
 

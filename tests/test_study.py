@@ -332,3 +332,23 @@ def test_a_trial_resumes_its_run_from_the_last_checkpoint(tmp_path):
     shorter = Trial("grid", "baseline", 0, "amp", "walk", 2, common)
     with pytest.raises(ValueError, match="more than this study"):
         run_trial(shorter, study, cpus=2)
+
+
+def test_the_study_runs_pilot_then_grid_seed_by_seed_then_ablations():
+    from py_client.study import load_spec, trial_groups, trials_of
+
+    spec = load_spec(REPO / "configs" / "study.yaml")
+    trials = trials_of(spec)
+    assert len(trials) == 2 + 7 * 3 + 2
+    groups = trial_groups(trials)
+    assert [g for g, _ in groups] == ["pilot", "grid_s0", "grid_s1", "grid_s2", "residual_off"]
+    assert [t.iterations for t in groups[0][1]] == [3 * spec["iterations"]] * 2
+    assert {t.dataset for t in groups[0][1]} == {"general", "basic"}
+    assert all(len(g) == 7 for _, g in groups[1:4])
+    for t in trials:
+        assert t.overrides["eval_datasets"] == ["walk_eval"]
+    fixed = [t for t in trials if t.config == "alg1_fixed"]
+    assert all(t.overrides["adaptive.rule"] == "normalized" for t in fixed)
+    off = groups[-1][1]
+    assert [t.overrides["ppo.residual_actions"] for t in off] == [False, False]
+    assert [t.seed for t in off] == [0, 1] and {t.config for t in off} == {"baseline_basic"}
