@@ -414,13 +414,13 @@ def per_run_table(rows) -> list[str]:
     return lines
 
 
-def per_clip_table(rows, spec, ds: str, configs: list[str]) -> list[str]:
+def per_clip_table(rows, spec, ds: str, configs: list[str], phase: str = "grid") -> list[str]:
     """Final pose error per clip of `ds` (evaluate.py's per-clip rows of each run's last
-    checkpoint), mean over the seeds of each grid config; '' where no run has it."""
+    checkpoint), mean over the seeds of each config of `phase`; '' where no run has it."""
     table: dict[str, dict[str, list[float]]] = {}
     shown = []
     for name in configs:
-        for r in _runs(rows, "grid", name):
+        for r in _runs(rows, phase, name):
             path = Path(r["run_dir"]) / "final_eval" / ds / "eval_report.json"
             if not path.is_file():
                 continue
@@ -531,6 +531,11 @@ def write_report(study_dir: Path, spec: dict, trials) -> Path:
     factor = (spec.get("pilot") or {}).get("budget_factor", 3)
     pilot = pilot_lines(rows, spec, ds) or ["No pilot run has finished."]
     lines += [f"## Pilot: the baselines at {factor}x the budget", "", *pilot, ""]
+    pilot_configs = list((spec.get("pilot") or {}).get("configs", []))
+    table = per_clip_table(rows, spec, ds, pilot_configs, phase="pilot")
+    if table:
+        lines += [f"Final pose error per clip of `{ds}` at {factor}x the budget (m):", ""]
+        lines += [*table, ""]
     lines += ["## Ablations", "", *(ablation_lines(rows, spec) or ["None in this study."]), ""]
     lines += ["## Every run", "", *per_run_table(rows), ""]
     lines += ["## Figures", ""]
