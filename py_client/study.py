@@ -23,7 +23,10 @@ Ray runs locally by default (``ray.init`` on this machine's cores, no dashboard)
 Outputs in ``runs/study/<name>/``: ``spec.yaml`` (the study as run), ``results.csv`` (one row
 per finished run), the figures (``fig5_*.png``, ``fig7.png``, ``pilot.png``, ``alpha.png``,
 ``residual.png``) and ``report.md`` (py_client/study_report.py). ``--publish`` also copies the
-figures to docs/img/ and the report into docs/study.md (between its markers).
+figures to docs/img/ and the report into docs/study.md (between its markers), and archives
+the finished runs in ``results/study/<name>/`` (in git, without checkpoints;
+py_client/study_archive.py), from which a fresh checkout restores them instead of running them
+again.
 """
 
 from __future__ import annotations
@@ -48,6 +51,7 @@ if str(REPO_ROOT) not in sys.path:
 
 DEFAULT_SPEC = REPO_ROOT / "configs" / "study.yaml"
 STUDY_ROOT = REPO_ROOT / "runs" / "study"
+ARCHIVE_ROOT = REPO_ROOT / "results" / "study"
 
 
 # --------------------------------------------------------------------------------------------
@@ -406,7 +410,7 @@ def run_study(spec: dict, study_dir: Path, address: str, cpus: int) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from py_client import study_report
+    from py_client import study_archive, study_report
 
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--spec", type=Path, default=DEFAULT_SPEC, help="study spec (YAML)")
@@ -420,12 +424,22 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--set", action="append", default=[], help="train.py override for all runs")
     p.add_argument("--cpus-per-trial", type=int, default=2, help="cores one trial asks Ray for")
     p.add_argument("--report-only", action="store_true", help="only write the report")
-    p.add_argument("--publish", action="store_true", help="also write docs/study.md, docs/img")
+    p.add_argument(
+        "--publish",
+        action="store_true",
+        help="also write docs/study.md, docs/img and the finished runs to --archive",
+    )
+    p.add_argument(
+        "--archive", type=Path, default=ARCHIVE_ROOT, help="folder of the archived runs (in git)"
+    )
     args = p.parse_args(argv)
 
     spec = apply_cli(load_spec(args.spec), args)
     study_dir = args.root / spec["name"]
     study_dir.mkdir(parents=True, exist_ok=True)
+    restored = study_archive.restore(study_dir, args.archive / spec["name"])
+    if restored:
+        print(f"study: {restored} finished run(s) restored from {args.archive}", file=sys.stderr)
     spec_path = study_dir / "spec.yaml"
     stored = {k: v for k, v in spec.items() if not k.startswith("_")}
     if not args.report_only:
@@ -436,6 +450,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"study: {report}", file=sys.stderr)
     if args.publish:
         study_report.publish(study_dir, REPO_ROOT / "docs")
+        n = study_archive.archive(study_dir, args.archive / spec["name"])
+        print(f"study: {n} finished run(s) archived in {args.archive}", file=sys.stderr)
     return 0
 
 

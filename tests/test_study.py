@@ -302,6 +302,21 @@ def test_smoke_study_through_ray_writes_results_and_resumes(tmp_path):
     assert "2 of 2 runs finished" in text and "](img/study_fig5.png)" in text
     assert (docs / "img" / "study_fig5.png").is_file()
     assert (docs / "study_results.csv").read_text() == (study / "results.csv").read_text()
+    # The archive (in git) brings the finished runs back to a checkout without them.
+    from py_client import study_archive
+
+    archive = tmp_path / "archive"
+    assert study_archive.archive(study, archive) == 2
+    slim = (archive / "grid__baseline_s0" / "metrics.jsonl").read_text().splitlines()
+    assert len(slim) == 2 and "tracking/pose_error" in json.loads(slim[0])
+    fresh = tmp_path / "fresh"
+    assert study_archive.restore(fresh, archive) == 2
+    assert study_archive.restore(fresh, archive) == 0  # existing runs are left alone
+    from py_client.study import Trial, run_trial
+
+    over = {**SMOKE_COMMON, "eval_datasets": ["walk"]}
+    trial = Trial("grid", "baseline", 0, "amp", "walk", 2, over)
+    assert run_trial(trial, fresh, cpus=2)["skipped"] is True  # not run again
 
 
 def test_a_trial_resumes_its_run_from_the_last_checkpoint(tmp_path):
