@@ -175,6 +175,20 @@ def _band(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 # --------------------------------------------------------------------------------------------
 
 
+def _save(fig, ax, path: Path, ylabel: str, title: str, legend_size: int = 8) -> bool:
+    """Log-scale pose-error axes against env steps (M), legend, saved to `path`."""
+    ax.set_yscale("log")
+    ax.set_xlabel("env steps (M)")
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=legend_size)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    _plt().close(fig)
+    return True
+
+
 def _plot_seeds(ax, rows: list[dict], key: str, label: str, style: str = "-", alpha=0.15):
     """Mean over the runs' curves of `key` against env steps (M) with its 95 % band."""
     steps, vals = _seed_curves(rows, key)
@@ -242,16 +256,8 @@ def figure_all(rows, spec, ds: str, path: Path) -> bool:
         runs = _runs(rows, "grid", name)
         _plot_seeds(ax, runs, eval_key(ds, "pose_error"), name, ls, alpha=0.12)
     ax.axhline(spec.get("threshold_m", 0.05), color="grey", lw=0.6, ls=":")
-    ax.set_yscale("log")
-    ax.set_xlabel("env steps (M)")
-    ax.set_ylabel(f"pose error on {ds} (m)")
-    ax.set_title("All configs (solid: general, dashed: basic), mean and 95 % band")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return True
+    title = "All configs (solid: general, dashed: basic), mean and 95 % band"
+    return _save(fig, ax, path, f"pose error on {ds} (m)", title)
 
 
 def figure_pilot(rows, spec, ds: str, path: Path) -> bool:
@@ -271,16 +277,8 @@ def figure_pilot(rows, spec, ds: str, path: Path) -> bool:
             s, v = curve(rows_, key)
             ax.plot(s / 1e6, v, style, label=f"{r['config']} s{r['seed']}: {label}")
     ax.axvline(budget, color="k", lw=0.8, ls=":", label="grid budget")
-    ax.set_yscale("log")
-    ax.set_xlabel("env steps (M)")
-    ax.set_ylabel("pose error (m)")
-    ax.set_title("Pilot: each dataset's baseline at 3x the grid's budget (1 seed)")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return True
+    title = "Pilot: each dataset's baseline at 3x the grid's budget (1 seed)"
+    return _save(fig, ax, path, "pose error (m)", title, legend_size=7)
 
 
 def figure_alpha(rows, spec, path: Path) -> bool:
@@ -328,15 +326,7 @@ def figure_ablation(rows, spec, ds: str, path: Path) -> bool:
         ref = [r for r in _runs(rows, "grid", a["config"]) if r["seed"] in seeds]
         for label, group in ((a["config"], ref), (a.get("label", phase), arm)):
             _plot_seeds(ax, group, eval_key(ds, "pose_error"), label)
-    ax.set_yscale("log")
-    ax.set_xlabel("env steps (M)")
-    ax.set_ylabel(f"pose error on {ds} (m)")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return True
+    return _save(fig, ax, path, f"pose error on {ds} (m)", "Ablations beside their grid runs")
 
 
 # --------------------------------------------------------------------------------------------
