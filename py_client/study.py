@@ -345,8 +345,11 @@ def trial_groups(trials: list[Trial]) -> list[tuple[str, list[Trial]]]:
     return list(groups.items())
 
 
-def run_experiment(tune, label: str, trials: list[Trial], study_dir: Path, cpus: int) -> int:
-    """Run (or restore and finish) one Tune experiment of `trials`; returns the failures."""
+def run_experiment(
+    tune, label: str, trials: list[Trial], study_dir: Path, cpus: int
+) -> tuple[int, int]:
+    """Run (or restore and finish) one Tune experiment of `trials`; returns (failed trials,
+    trials neither finished nor failed: the experiment was interrupted)."""
     storage = (study_dir / "tune").resolve()
     name = experiment_name(label, trials)
     path = storage / name
@@ -376,7 +379,9 @@ def run_experiment(tune, label: str, trials: list[Trial], study_dir: Path, cpus:
     errors = [r for r in results if r.error is not None]
     for r in errors:
         print(f"study: a trial of {label} failed: {r.error}", file=sys.stderr)
-    return len(errors)
+    failed = {Trial(**r.config["trial"]).name for r in errors if r.config}
+    finished = {t.name for t in trials if (study_dir / "runs" / t.name / "done.json").is_file()}
+    return len(errors), len({t.name for t in trials} - finished - failed)
 
 
 def run_study(spec: dict, study_dir: Path, address: str, cpus: int) -> None:
@@ -402,7 +407,11 @@ def run_study(spec: dict, study_dir: Path, address: str, cpus: int) -> None:
     try:
         failures = 0
         for label, group in trial_groups(trials):
-            failures += run_experiment(tune, label, group, study_dir, cpus)
+            failed, unfinished = run_experiment(tune, label, group, study_dir, cpus)
+            failures += failed
+            if unfinished:  # interrupted (Ctrl-C / SIGINT): the later groups wait too
+                print(f"study: stopped in {label}; run the study again to continue")
+                break
         if failures:
             print(f"study: {failures} trial(s) failed; run the study again to retry them")
     finally:

@@ -367,3 +367,35 @@ def test_the_study_runs_pilot_then_grid_seed_by_seed_then_ablations():
     off = groups[-1][1]
     assert [t.overrides["ppo.residual_actions"] for t in off] == [False, False]
     assert [t.seed for t in off] == [0, 1] and {t.config for t in off} == {"baseline_basic"}
+
+
+def test_an_interrupted_study_stops_and_starts_no_later_group(tmp_path):
+    """SIGINT during the first group (grid seed 0) ends the study: Tune stops that
+    experiment, and the runner does not go on to seed 1's."""
+    import signal
+    import time
+
+    spec_path = _smoke_spec(tmp_path)
+    spec = yaml.safe_load(spec_path.read_text())
+    spec.update(seeds=[0, 1], iterations=200)
+    spec["configs"] = {"baseline": spec["configs"]["baseline"]}
+    spec_path.write_text(yaml.safe_dump(spec))
+    root = tmp_path / "studies"
+    cmd = [sys.executable, str(REPO / "py_client" / "study.py"), "--spec", str(spec_path)]
+    proc = subprocess.Popen(
+        [*cmd, "--root", str(root)], cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+    )
+    first = root / "smoke" / "runs" / "grid__baseline_s0" / "metrics.jsonl"
+    try:
+        deadline = time.monotonic() + 300
+        while not first.is_file() and time.monotonic() < deadline:
+            assert proc.poll() is None, "the study ended before its first run started"
+            time.sleep(0.5)
+        assert first.is_file()
+        proc.send_signal(signal.SIGINT)
+        proc.wait(timeout=180)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert not (root / "smoke" / "runs" / "grid__baseline_s0" / "done.json").exists()
+    assert not (root / "smoke" / "runs" / "grid__baseline_s1").exists()
