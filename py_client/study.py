@@ -316,9 +316,7 @@ def tune_trainable(config: dict) -> None:
     from ray import tune
 
     trial = Trial(**config["trial"])
-    summary = run_trial(
-        trial, Path(config["study_dir"]), int(config["cpus"]), report=lambda row: tune.report(row)
-    )
+    summary = run_trial(trial, Path(config["study_dir"]), int(config["cpus"]), report=tune.report)
     tune.report({k: v for k, v in summary.items() if isinstance(v, (int, float, str, bool))})
 
 

@@ -7,8 +7,9 @@ not finished are listed with their progress, never averaged in.
 Per run (``summarize_run``): samples (env steps), wall time, the final and best pose error on
 the evaluation dataset (``eval/<eval_dataset>/pose_error``) and on the run's own training
 dataset (``eval/pose_error``), success rates and global errors of the final evaluation, the
-first env step at which the evaluation-dataset pose error reached the threshold, the slope of
-that curve over the last quarter of the run, and alpha (adaptive) or w_local (hier) at the end.
+slope of the evaluation-dataset curve over the last quarter of the run, and alpha (adaptive) or
+w_local (hier) at the end. The first env step at which that curve reached the spec's threshold
+is added when the study is collected (``collect``), where the spec is known.
 """
 
 from __future__ import annotations
@@ -79,9 +80,7 @@ def curve(rows: list[dict], key: str) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(s, np.float64), np.asarray(v, np.float64)
 
 
-def summarize_run(
-    run_dir: Path, trial_spec: dict, eval_dataset: str = "walk_eval", threshold_m: float = 0.05
-) -> dict:
+def summarize_run(run_dir: Path, trial_spec: dict, eval_dataset: str = "walk_eval") -> dict:
     """The results.csv row of a finished run directory."""
     evals = read_jsonl(run_dir / "eval.jsonl")
     metrics = read_jsonl(run_dir / "metrics.jsonl")
@@ -109,7 +108,6 @@ def summarize_run(
         "own_success_rate": float(last.get("eval/success_rate", math.nan)),
         "eval_global_error": float(last.get(eval_key(ds, "global_error"), math.nan)),
         "own_global_error": float(last.get("eval/global_error", math.nan)),
-        "samples_to_threshold": first_reach(steps, err, threshold_m),
         "eval_slope_per_mstep": end_slope(steps, err) * 1e6,
         "alpha_end": float(m_last.get("adaptive/alpha", math.nan)),
         "w_local_end": float(m_last.get("hier/w_local", math.nan)),
@@ -123,14 +121,20 @@ def summarize_run(
 # --------------------------------------------------------------------------------------------
 
 
-def collect(study_dir: Path, trials) -> tuple[list[dict], list[dict]]:
-    """(finished rows, unfinished trials with their progress) of the selected trials."""
+def collect(study_dir: Path, trials, spec: dict) -> tuple[list[dict], list[dict]]:
+    """(finished rows, unfinished trials with their progress) of the selected trials. Each
+    row gets `samples_to_threshold`: the first env step where its evaluation-dataset pose
+    error is <= the spec's ``threshold_m``."""
     done, pending = [], []
+    key = eval_key(spec["eval_dataset"], "pose_error")
     for t in trials:
         run_dir = study_dir / "runs" / t.name
         path = run_dir / "done.json"
         if path.is_file():
-            done.append(json.loads(path.read_text()))
+            row = json.loads(path.read_text())
+            steps, err = curve(read_jsonl(run_dir / "eval.jsonl"), key)
+            row["samples_to_threshold"] = first_reach(steps, err, spec.get("threshold_m", 0.05))
+            done.append(row)
             continue
         metrics = read_jsonl(run_dir / "metrics.jsonl")
         it = metrics[-1]["iteration"] if metrics else 0
@@ -477,7 +481,7 @@ def ablation_lines(rows, spec) -> list[str]:
 
 def write_report(study_dir: Path, spec: dict, trials) -> Path:
     """results.csv, the figures and report.md of the study in `study_dir`."""
-    rows, pending = collect(study_dir, trials)
+    rows, pending = collect(study_dir, trials, spec)
     write_csv(rows, study_dir / "results.csv")
     ds = spec["eval_dataset"]
     figs = {

@@ -146,6 +146,17 @@ async fn create(c: &mut RolloutClient<Channel>, cfg: SessionConfig) -> SessionSp
         .expect("spec")
 }
 
+/// Resets every env of session `id` (no state returned).
+async fn reset_all(c: &mut RolloutClient<Channel>, id: &str) {
+    c.reset(ResetRequest {
+        session_id: id.to_string(),
+        env_ids: vec![],
+        return_state: false,
+    })
+    .await
+    .expect("reset");
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn spec_reset_and_step_shapes() {
     let srv = TestServer::start(small_config()).await;
@@ -311,13 +322,7 @@ async fn bad_input_gets_the_matching_status() {
         })
         .await;
     assert_eq!(code(r), Code::FailedPrecondition);
-    c.reset(ResetRequest {
-        session_id: id.clone(),
-        env_ids: vec![],
-        return_state: false,
-    })
-    .await
-    .unwrap();
+    reset_all(&mut c, &id).await;
     // Wrong shape, wrong dtype, NaN, Inf.
     let r = c
         .step(StepRequest {
@@ -462,13 +467,7 @@ async fn stream_answers_in_order_and_a_disconnect_frees_the_session() {
     let mut c = srv.client().await;
     let spec = create(&mut c, session_config(2, 3)).await;
     let id = spec.session_id.clone();
-    c.reset(ResetRequest {
-        session_id: id.clone(),
-        env_ids: vec![],
-        return_state: false,
-    })
-    .await
-    .unwrap();
+    reset_all(&mut c, &id).await;
 
     let (tx, rx) = mpsc::channel::<StepRequest>(4);
     let mut responses = c
@@ -1271,13 +1270,7 @@ async fn requests_over_the_message_limit_are_resource_exhausted() {
     let srv = TestServer::start(cfg).await;
     let mut c = srv.client().await;
     let id = create(&mut c, session_config(2, 1)).await.session_id;
-    c.reset(ResetRequest {
-        session_id: id.clone(),
-        env_ids: vec![],
-        return_state: false,
-    })
-    .await
-    .unwrap();
+    reset_all(&mut c, &id).await;
     let big = StepRequest {
         session_id: id.clone(),
         actions: Some(Tensor {
@@ -1399,13 +1392,7 @@ async fn reward_weights_out_of_range_are_invalid_argument() {
         ..Default::default()
     };
     let id = create(&mut c, with(big)).await.session_id;
-    c.reset(ResetRequest {
-        session_id: id.clone(),
-        env_ids: vec![],
-        return_state: false,
-    })
-    .await
-    .unwrap();
+    reset_all(&mut c, &id).await;
     let s = c.step(step_request(&id, 1, 0)).await.unwrap().into_inner();
     assert!(
         f32s(&s.reward).iter().all(|r| r.is_finite()),
@@ -1494,13 +1481,7 @@ async fn the_drain_refuses_new_work_at_once_and_serves_what_is_in_flight() {
     let (srv, state) = TestServer::start_with_state(cfg).await;
     let mut c = srv.client().await;
     let id = create(&mut c, session_config(2, 1)).await.session_id;
-    c.reset(ResetRequest {
-        session_id: id.clone(),
-        env_ids: vec![],
-        return_state: false,
-    })
-    .await
-    .unwrap();
+    reset_all(&mut c, &id).await;
     let release = block_pool(&state);
     let in_flight = step_in_flight(&c, &id, 2);
     tokio::time::sleep(Duration::from_millis(100)).await;
@@ -1564,13 +1545,7 @@ async fn a_second_signal_ends_the_drain() {
     let (srv, state) = TestServer::start_with_state(cfg).await;
     let mut c = srv.client().await;
     let id = create(&mut c, session_config(2, 1)).await.session_id;
-    c.reset(ResetRequest {
-        session_id: id.clone(),
-        env_ids: vec![],
-        return_state: false,
-    })
-    .await
-    .unwrap();
+    reset_all(&mut c, &id).await;
     let release = block_pool(&state);
     let in_flight = step_in_flight(&c, &id, 2);
     tokio::time::sleep(Duration::from_millis(100)).await;
