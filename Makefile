@@ -65,5 +65,8 @@ clean:
 
 # The study (docs/study.md): the grid of configs/study.yaml as Ray Tune trials, resumable
 # (run it again to continue); results in runs/study/amp_study/. Not part of the tests.
+# STUDY_ARGS passes options, e.g. `make study STUDY_ARGS="--stop-by 18:00"` to start no trial
+# that would not finish by 18:00.
+STUDY_ARGS ?=
 study: venv build stubs
-	$(PY) py_client/study.py
+	$(PY) py_client/study.py $(STUDY_ARGS)

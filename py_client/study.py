@@ -2,8 +2,8 @@
 
     python py_client/study.py [--spec configs/study.yaml] [--name NAME] [--address ADDR]
         [--phases pilot,grid,residual_off] [--configs baseline,alg1] [--seeds N]
-        [--iterations N] [--set KEY=VALUE ...] [--cpus-per-trial N] [--report-only]
-        [--publish]
+        [--iterations N] [--set KEY=VALUE ...] [--cpus-per-trial N] [--stop-by WHEN]
+        [--report-only] [--publish]
 
 Each trial is one ``train.py`` run (its own server process, its own run directory under
 ``runs/study/<name>/runs/<phase>__<config>_s<seed>/``). The study resumes at two levels, so a
@@ -19,6 +19,11 @@ Ray runs locally by default (``ray.init`` on this machine's cores, no dashboard)
 ``--address`` it joins a cluster (every node needs this checkout, built, at the same path, and
 ``runs/study`` on a shared filesystem). A trial asks for ``--cpus-per-trial`` cores (default
 2: on this 2-core machine one trial at a time); its server gets as many physics threads.
+
+``--stop-by`` (a clock time ``HH:MM``, an ISO date-time, or ``+MINUTES``) starts no trial that
+would not finish by then, judged from the seconds per iteration of the study's finished runs
+(same algorithm and dataset where there are some), so a session with an end time stops between
+trials instead of losing a trial's progress with its run directory.
 
 Outputs in ``runs/study/<name>/``: ``spec.yaml`` (the study as run), ``results.csv`` (one row
 per finished run), the figures (``fig5_*.png``, ``fig7.png``, ``pilot.png``, ``alpha.png``,
@@ -207,6 +212,77 @@ def train_command(trial: Trial, run_dir: Path, cpus: int) -> list[str]:
     ]
 
 
+#: environment variable carrying --stop-by (epoch seconds) to the trials, in Ray's workers too
+STOP_BY_ENV = "AMP_STUDY_STOP_BY"
+#: seconds assumed for a trial's final evaluations when no finished run has measured them
+FINAL_EVAL_SECONDS_DEFAULT = 120.0
+#: a trial is started only if its estimate times this still ends before the deadline
+ESTIMATE_MARGIN = 1.1
+
+
+class TrialDeferred(RuntimeError):
+    """A trial not started because it would not finish before --stop-by."""
+
+
+def parse_stop_by(text: str, now: float | None = None) -> float:
+    """--stop-by as epoch seconds: ``+MINUTES``, ``HH:MM`` (the next such local time) or an
+    ISO date-time (local time unless it names a zone)."""
+    import datetime as dt
+
+    now = time.time() if now is None else now
+    text = text.strip()
+    if text.startswith("+"):
+        return now + 60.0 * float(text[1:])
+    if len(text) <= 5 and ":" in text:
+        hours, minutes = (int(x) for x in text.split(":"))
+        base = dt.datetime.fromtimestamp(now)
+        when = base.replace(hour=hours, minute=minutes, second=0, microsecond=0)
+        if when.timestamp() <= now:
+            when += dt.timedelta(days=1)
+        return when.timestamp()
+    return dt.datetime.fromisoformat(text).timestamp()
+
+
+def seconds_per_iteration(study_dir: Path, trial: Trial) -> tuple[float, float] | None:
+    """(training seconds per iteration, final-evaluation seconds) measured on the study's
+    finished runs: the median over runs of the same algorithm and dataset, else over all
+    finished runs; None when no run has finished."""
+    import statistics
+
+    rows = []
+    for done in (study_dir / "runs").glob("*/done.json"):
+        r = json.loads(done.read_text())
+        if r.get("iterations") and r.get("wall_s") == r.get("wall_s"):  # not NaN
+            rows.append(r)
+    if not rows:
+        return None
+    same = [r for r in rows if r.get("algo") == trial.algo and r.get("dataset") == trial.dataset]
+    use = same or rows
+    rate = statistics.median(r["wall_s"] / r["iterations"] for r in use)
+    evals = [r["final_eval_seconds"] for r in use if "final_eval_seconds" in r]
+    return rate, statistics.median(evals) if evals else FINAL_EVAL_SECONDS_DEFAULT
+
+
+def check_deadline(trial: Trial, study_dir: Path, done_iterations: int) -> None:
+    """Raise TrialDeferred when --stop-by is set and `trial` (with `done_iterations` already
+    run) would not finish before it."""
+    stop_by = os.environ.get(STOP_BY_ENV)
+    if not stop_by:
+        return
+    measured = seconds_per_iteration(study_dir, trial)
+    if measured is None:
+        return  # nothing to judge by: start it
+    rate, final_eval = measured
+    need = ESTIMATE_MARGIN * (rate * max(trial.iterations - done_iterations, 0) + final_eval)
+    left = float(stop_by) - time.time()
+    if need > left:
+        raise TrialDeferred(
+            f"trial {trial.name} deferred: it needs about {need / 60:.0f} min "
+            f"({trial.iterations - done_iterations} iterations at {rate:.2f} s + final "
+            f"evaluations), and --stop-by is {max(left, 0) / 60:.0f} min away"
+        )
+
+
 def run_trial(trial: Trial, study_dir: Path, cpus: int, report=None) -> dict:
     """Run (or resume, or skip) one trial; returns its summary row (study_report.summarize).
     `report(dict)` is called with each new evaluation while train.py runs."""
@@ -238,9 +314,12 @@ def run_trial(trial: Trial, study_dir: Path, cpus: int, report=None) -> dict:
             if not (run_dir / "final_eval").is_dir():  # finished before final evaluations
                 final_evaluations(trial, run_dir)
             return {**result, "skipped": True}
+        check_deadline(trial, study_dir, result["iterations"])
         done.unlink()  # a larger budget: the finished run continues from its checkpoint
     if run_dir.exists() and ckpt.latest(run_dir) is None:
         shutil.rmtree(run_dir)  # a start that died before its first checkpoint: start again
+    latest = ckpt.latest(run_dir) if run_dir.exists() else None
+    check_deadline(trial, study_dir, checkpoint_iteration(latest) if latest else 0)
     run_dir.mkdir(parents=True, exist_ok=True)
     (run_dir / "trial.json").write_text(json.dumps(asdict(trial), indent=2))
     cmd = train_command(trial, run_dir, cpus)
@@ -280,13 +359,20 @@ def run_trial(trial: Trial, study_dir: Path, cpus: int, report=None) -> dict:
             f"trial {trial.name}: train.py exited with {proc.returncode}; "
             f"log {run_dir / 'train.log'}:\n" + "\n".join(tail)
         )
+    eval_started = time.time()
     final_evaluations(trial, run_dir)
     summary = summarize_run(run_dir, trial_spec=asdict(trial))
     summary["trial_seconds"] = sum(s.get("seconds", 0.0) for s in state["starts"])
+    summary["final_eval_seconds"] = time.time() - eval_started
     tmp = done.with_suffix(".tmp")
     tmp.write_text(json.dumps(summary, indent=2))
     tmp.replace(done)
     return summary
+
+
+def checkpoint_iteration(path: Path) -> int:
+    """The iteration of a checkpoint file named ckpt_<iteration>.pt."""
+    return int(Path(path).stem.split("_")[-1])
 
 
 def final_evaluations(trial: Trial, run_dir: Path) -> None:
@@ -345,9 +431,10 @@ def trial_groups(trials: list[Trial]) -> list[tuple[str, list[Trial]]]:
 
 def run_experiment(
     tune, label: str, trials: list[Trial], study_dir: Path, cpus: int
-) -> tuple[int, int]:
+) -> tuple[int, int, list[str]]:
     """Run (or restore and finish) one Tune experiment of `trials`; returns (failed trials,
-    trials neither finished nor failed: the experiment was interrupted)."""
+    trials neither finished nor failed: the experiment was interrupted, the messages of the
+    trials deferred by --stop-by)."""
     storage = (study_dir / "tune").resolve()
     name = experiment_name(label, trials)
     path = storage / name
@@ -375,14 +462,27 @@ def run_experiment(
         )
     results = tuner.fit()
     errors = [r for r in results if r.error is not None]
+    deferred = [r for r in errors if TrialDeferred.__name__ in str(r.error)]
+    errors = [r for r in errors if r not in deferred]
     for r in errors:
         print(f"study: a trial of {label} failed: {r.error}", file=sys.stderr)
-    failed = {Trial(**r.config["trial"]).name for r in errors if r.config}
+    failed = {Trial(**r.config["trial"]).name for r in errors + deferred if r.config}
     finished = {t.name for t in trials if (study_dir / "runs" / t.name / "done.json").is_file()}
-    return len(errors), len({t.name for t in trials} - finished - failed)
+    messages = [deferred_message(r.error) for r in deferred]
+    return len(errors), len({t.name for t in trials} - finished - failed), messages
 
 
-def run_study(spec: dict, study_dir: Path, address: str, cpus: int) -> None:
+def deferred_message(error: BaseException) -> str:
+    """The TrialDeferred line out of the error Tune reports for a deferred trial."""
+    for line in str(error).splitlines():
+        if "deferred:" in line:
+            return line.split(f"{TrialDeferred.__name__}: ")[-1].strip()
+    return str(error).strip().splitlines()[-1]
+
+
+def run_study(
+    spec: dict, study_dir: Path, address: str, cpus: int, stop_by: float | None = None
+) -> None:
     import ray
     from ray import tune
 
@@ -394,10 +494,15 @@ def run_study(spec: dict, study_dir: Path, address: str, cpus: int) -> None:
     )
     os.environ.setdefault("RAY_CHDIR_TO_TRIAL_DIR", "0")
     os.environ.setdefault("TUNE_DISABLE_AUTO_CALLBACK_LOGGERS", "1")
+    env_vars = {"PYTHONPATH": str(REPO_ROOT)}
+    if stop_by is not None:
+        os.environ[STOP_BY_ENV] = env_vars[STOP_BY_ENV] = repr(stop_by)
+    else:
+        os.environ.pop(STOP_BY_ENV, None)
     if address:
         ray.init(
             address=address,
-            runtime_env={"env_vars": {"PYTHONPATH": str(REPO_ROOT)}},
+            runtime_env={"env_vars": env_vars},
             include_dashboard=False,
         )
     else:
@@ -405,8 +510,13 @@ def run_study(spec: dict, study_dir: Path, address: str, cpus: int) -> None:
     try:
         failures = 0
         for label, group in trial_groups(trials):
-            failed, unfinished = run_experiment(tune, label, group, study_dir, cpus)
+            failed, unfinished, deferred = run_experiment(tune, label, group, study_dir, cpus)
             failures += failed
+            if deferred:  # --stop-by: what is left waits for the next invocation
+                for message in deferred:
+                    print(f"study: {message}")
+                print(f"study: stopped in {label} (--stop-by); run the study again to continue")
+                break
             if unfinished:  # interrupted (Ctrl-C / SIGINT): the later groups wait too
                 print(f"study: stopped in {label}; run the study again to continue")
                 break
@@ -414,6 +524,14 @@ def run_study(spec: dict, study_dir: Path, address: str, cpus: int) -> None:
             print(f"study: {failures} trial(s) failed; run the study again to retry them")
     finally:
         ray.shutdown()
+
+
+def study_stop_by(text: str) -> float:
+    """--stop-by parsed, or a usage error."""
+    try:
+        return parse_stop_by(text)
+    except ValueError as e:
+        raise SystemExit(f"--stop-by {text!r}: {e} (use HH:MM, an ISO date-time or +MINUTES)")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -430,6 +548,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--iterations", type=int, default=0, help="override the budget")
     p.add_argument("--set", action="append", default=[], help="train.py override for all runs")
     p.add_argument("--cpus-per-trial", type=int, default=2, help="cores one trial asks Ray for")
+    p.add_argument(
+        "--stop-by",
+        default="",
+        help="start no trial that would not finish by then: HH:MM, ISO date-time or +MINUTES",
+    )
     p.add_argument("--report-only", action="store_true", help="only write the report")
     p.add_argument(
         "--publish",
@@ -451,7 +574,8 @@ def main(argv: list[str] | None = None) -> int:
     stored = {k: v for k, v in spec.items() if not k.startswith("_")}
     if not args.report_only:
         spec_path.write_text(yaml.safe_dump(stored, sort_keys=False))
-        run_study(spec, study_dir, args.address, args.cpus_per_trial)
+        stop_by = study_stop_by(args.stop_by) if args.stop_by else None
+        run_study(spec, study_dir, args.address, args.cpus_per_trial, stop_by)
     trials = selected_trials(spec)
     report = study_report.write_report(study_dir, spec, trials)
     print(f"study: {report}", file=sys.stderr)

@@ -15,6 +15,7 @@ import json
 import math
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -246,11 +247,13 @@ def _smoke_spec(tmp: Path) -> Path:
     return path
 
 
-def _study(spec: Path, root: Path) -> None:
+def _study(spec: Path, root: Path, *args: str) -> str:
+    """Runs study.py to its end; returns its standard output."""
     cmd = [sys.executable, str(REPO / "py_client" / "study.py"), "--spec", str(spec)]
-    cmd += ["--root", str(root)]
+    cmd += ["--root", str(root), *args]
     out = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=900)
     assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
+    return out.stdout
 
 
 def test_smoke_study_through_ray_writes_results_and_resumes(tmp_path):
@@ -290,6 +293,10 @@ def test_smoke_study_through_ray_writes_results_and_resumes(tmp_path):
     assert {p: p.read_text() for p in metrics} == metrics
     for state in (study / "runs").glob("*/trial_state.json"):
         assert len(json.loads(state.read_text())["starts"]) == 1
+    # --stop-by: a larger budget that would not fit before the deadline starts nothing.
+    out = _study(spec, root, "--iterations", "4", "--stop-by", "+0")
+    assert out.count("deferred: it needs about") >= 2 and "(--stop-by)" in out
+    assert {p: p.stat().st_mtime_ns for p in done} == done
     # --publish: the report between the markers of docs/study.md, figures and CSV beside it
     from py_client.study_report import BEGIN, END, publish
 
@@ -349,6 +356,46 @@ def test_a_trial_resumes_its_run_from_the_last_checkpoint(tmp_path):
         run_trial(shorter, study, cpus=2)
 
 
+def test_stop_by_parses_and_defers_what_would_not_finish(tmp_path, monkeypatch):
+    import datetime as dt
+
+    from py_client.study import (
+        STOP_BY_ENV,
+        Trial,
+        TrialDeferred,
+        check_deadline,
+        parse_stop_by,
+    )
+
+    now = dt.datetime(2026, 12, 23, 22, 30).timestamp()
+    assert parse_stop_by("+90", now) == now + 5400
+    assert parse_stop_by("23:45", now) == dt.datetime(2026, 12, 23, 23, 45).timestamp()
+    assert parse_stop_by("01:00", now) == dt.datetime(2026, 12, 24, 1, 0).timestamp()
+    assert parse_stop_by("2026-12-24T00:10", now) == dt.datetime(2026, 12, 24, 0, 10).timestamp()
+    with pytest.raises(ValueError):
+        parse_stop_by("soon", now)
+    study = tmp_path / "s"
+    trial = Trial("grid", "alg1", 0, "adaptive", "general", 1000)
+
+    def finished(name, algo, dataset, iterations, wall_s, final_eval_s):
+        run = study / "runs" / name
+        run.mkdir(parents=True)
+        row = {"algo": algo, "dataset": dataset, "iterations": iterations, "wall_s": wall_s}
+        (run / "done.json").write_text(json.dumps({**row, "final_eval_seconds": final_eval_s}))
+
+    monkeypatch.setenv(STOP_BY_ENV, repr(time.time() + 1000))
+    check_deadline(trial, study, 0)  # no finished run to judge by: it starts
+    finished("a", "amp", "general", 3000, 3000.0, 60.0)  # 1.0 s per iteration
+    with pytest.raises(TrialDeferred, match="1000 iterations at 1.00 s"):
+        check_deadline(trial, study, 0)  # 1.1 * (1000 + 60) s > 1000 s
+    check_deadline(trial, study, 200)  # 1.1 * (800 + 60) s < 1000 s
+    finished("b", "adaptive", "general", 1000, 500.0, 60.0)  # same algorithm and dataset
+    check_deadline(trial, study, 0)  # 1.1 * (500 + 60) s
+    monkeypatch.delenv(STOP_BY_ENV)
+    finished("c", "adaptive", "general", 10, 1e6, 60.0)
+    check_deadline(trial, study, 0)  # no --stop-by: never deferred
+
+
 def test_the_study_runs_pilot_then_grid_seed_by_seed_then_ablations():
     from py_client.study import load_spec, trial_groups, trials_of
 
@@ -373,7 +420,6 @@ def test_an_interrupted_study_stops_and_starts_no_later_group(tmp_path):
     """SIGINT during the first group (grid seed 0) ends the study: Tune stops that
     experiment, and the runner does not go on to seed 1's."""
     import signal
-    import time
 
     spec_path = _smoke_spec(tmp_path)
     spec = yaml.safe_load(spec_path.read_text())
