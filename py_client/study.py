@@ -531,7 +531,9 @@ def study_stop_by(text: str) -> float:
     try:
         return parse_stop_by(text)
     except ValueError as e:
-        raise SystemExit(f"--stop-by {text!r}: {e} (use HH:MM, an ISO date-time or +MINUTES)")
+        raise SystemExit(
+            f"--stop-by {text!r}: {e} (use HH:MM, an ISO date-time or +MINUTES)"
+        ) from None
 
 
 def main(argv: list[str] | None = None) -> int:
