@@ -54,6 +54,17 @@ pub struct EnvConfig {
     pub fixed_starts: Vec<(usize, f64)>,
     pub reference_frames_in_obs: usize,
     pub global_window: usize,
+    /// What a step does when an episode ends (`SessionConfig.autoreset`).
+    pub autoreset: Autoreset,
+}
+
+/// When a done env starts its next episode.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Autoreset {
+    /// In the step that ended the episode (the final state goes to the `final_*` rows).
+    SameStep,
+    /// In the next step, which then does not step that env (Gymnasium's NEXT_STEP).
+    NextStep,
 }
 
 /// Validates `cfg` against `model`, `dataset` and the server's limit on envs; returns the
@@ -145,6 +156,16 @@ pub fn resolve(
             GLOBAL_WINDOW_RANGE[0], GLOBAL_WINDOW_RANGE[1], cfg.global_window
         )));
     }
+    let autoreset = match crate::pb::AutoresetMode::try_from(cfg.autoreset) {
+        Ok(crate::pb::AutoresetMode::AutoresetSameStep) => Autoreset::SameStep,
+        Ok(crate::pb::AutoresetMode::AutoresetNextStep) => Autoreset::NextStep,
+        Err(_) => {
+            return Err(ApiError::invalid(format!(
+                "autoreset must be AUTORESET_SAME_STEP (0) or AUTORESET_NEXT_STEP (1), got {}",
+                cfg.autoreset
+            )))
+        }
+    };
     let reward = match &cfg.reward {
         None => RewardParams::default(),
         Some(w) => RewardParams::from_proto(w)?,
@@ -185,6 +206,7 @@ pub fn resolve(
         fixed_starts,
         reference_frames_in_obs: cfg.reference_frames_in_obs as usize,
         global_window: global_window as usize,
+        autoreset,
     };
     let mut filled = cfg.clone();
     filled.control_hz = control_hz;

@@ -15,7 +15,9 @@
 //!    truncated (episode length reached). A done env
 //!    writes its true final observation and features into the `final_*` rows, then starts a
 //!    new episode (reference state initialisation); its ordinary rows then describe the new
-//!    episode's first state.
+//!    episode's first state. With [`Autoreset::NextStep`] the ordinary rows describe the final
+//!    state too, and the env's next step starts the new episode instead of stepping (action
+//!    ignored, reward 0, not done).
 //!
 //! # Reference state initialisation (RSI)
 //! An episode draws, from a ChaCha8 stream seeded by (session seed, env id, episode number),
@@ -28,7 +30,7 @@
 //! Results depend only on the seed, never on the number of threads.
 
 use crate::actions::ActionMap;
-use crate::config::EnvConfig;
+use crate::config::{Autoreset, EnvConfig};
 use crate::observation::ObsLayout;
 use crate::reference::{self, Dataset, Features, Summary};
 use crate::reward::tracking_errors;
@@ -191,6 +193,8 @@ pub struct EnvState {
     /// Clip time of the episode's first state (s).
     pub t0: f64,
     pub started: bool,
+    /// [`Autoreset::NextStep`]: the episode has ended; the next step starts a new one.
+    pub awaiting_reset: bool,
     /// Ring of the last k frame summaries; `head` is the oldest.
     history: Vec<Summary>,
     head: usize,
@@ -210,6 +214,7 @@ impl EnvState {
             clip: 0,
             t0: 0.0,
             started: false,
+            awaiting_reset: false,
             history: vec![Summary::default(); sh.cfg.global_window],
             head: 0,
             phi_prev: vec![0.0; sh.local_dim()],
@@ -254,6 +259,7 @@ impl EnvState {
         self.t0 = t0;
         self.episode_step = 0;
         self.started = true;
+        self.awaiting_reset = false;
 
         let model = &*sh.model;
         sh.dataset.state_at(clip, t0, &mut s.q, &mut s.qd);
@@ -373,6 +379,17 @@ impl EnvState {
 
     /// One control step with the action row `action` (normalised, finite).
     pub fn step(&mut self, sh: &EnvShared, action: &[f64], s: &mut Scratch, row: &mut RowOut) {
+        if self.awaiting_reset {
+            // NEXT_STEP autoreset: this step starts the next episode; the action is ignored.
+            self.begin_episode(sh, s);
+            write_f32(row.reward, &[0.0]);
+            row.components.fill(0); // 0.0f32 is four zero bytes
+            *row.terminated = 0;
+            *row.truncated = 0;
+            *row.physics_reset = 0;
+            self.report(sh, s, row);
+            return;
+        }
         let model = &*sh.model;
         let cfg = &sh.cfg;
         sh.actions.targets(action, &mut self.ctrl);
@@ -425,7 +442,10 @@ impl EnvState {
             write_f32(&mut row.final_local[4 * l..], &self.phi_cur);
             self.global_features(sh, s);
             write_f32(row.final_global, &s.glob);
-            self.begin_episode(sh, s);
+            match cfg.autoreset {
+                Autoreset::SameStep => self.begin_episode(sh, s),
+                Autoreset::NextStep => self.awaiting_reset = true, // s.work keeps the final state
+            }
         }
         self.write_current(sh, s, row);
     }

@@ -172,6 +172,69 @@ fn episodes_truncate_at_their_length() {
 }
 
 #[test]
+fn next_step_autoreset_reports_the_final_state_then_starts_the_episode_same_step_starts() {
+    // Episodes of 3 steps, env 0 also terminated at its second step: SAME_STEP and NEXT_STEP
+    // sessions with one seed see the same episodes, NEXT_STEP one step later after each end.
+    let cfg = |mode: server::pb::AutoresetMode| SessionConfig {
+        episode_length: 3,
+        autoreset: mode as i32,
+        ..base(2)
+    };
+    let (mut same, pool) = session(cfg(server::pb::AutoresetMode::AutoresetSameStep));
+    let (mut next, _) = session(cfg(server::pb::AutoresetMode::AutoresetNextStep));
+    pool.install(|| same.reset(&[], false)).unwrap();
+    pool.install(|| next.reset(&[], false)).unwrap();
+    let od = same.shared.obs.dim();
+    step(&mut same, &pool);
+    step(&mut next, &pool);
+    lay_down(&mut same, 0);
+    lay_down(&mut next, 0);
+    let (a, b) = (step(&mut same, &pool), step(&mut next, &pool));
+    assert_eq!(u8s(&a.terminated), vec![1, 0]);
+    assert_eq!(u8s(&b.terminated), vec![1, 0]);
+    assert_eq!(f32s(&a.reward), f32s(&b.reward));
+    assert_eq!(f32s(&a.final_observation)[..od], f32s(&b.final_observation)[..od]);
+    // NEXT_STEP: the ordinary rows are the final state; SAME_STEP: the next episode's first.
+    assert_eq!(f32s(&b.observation)[..od], f32s(&a.final_observation)[..od]);
+    assert_eq!(i32s(&b.episode_step), vec![2, 2]);
+    assert_eq!(i32s(&a.episode_step), vec![0, 2]);
+    // Env 1 truncates at step 3 in both; NEXT_STEP's env 0 starts its episode instead of
+    // stepping: reward 0, not done, the first state SAME_STEP reported a step earlier.
+    let (a3, b3) = (step(&mut same, &pool), step(&mut next, &pool));
+    assert_eq!(u8s(&a3.truncated), vec![0, 1]);
+    assert_eq!(u8s(&b3.truncated), vec![0, 1]);
+    assert_eq!(u8s(&b3.terminated), vec![0, 0]);
+    assert_eq!(f32s(&b3.reward)[0], 0.0);
+    assert!(f32s(&b3.reward_components)
+        .iter()
+        .take(f32s(&b3.reward_components).len() / 2)
+        .all(|&c| c == 0.0));
+    assert_eq!(f32s(&b3.observation)[..od], f32s(&a.observation)[..od]);
+    assert_eq!(i32s(&b3.episode_step)[0], 0);
+    assert_eq!(f32s(&b3.observation)[od..], f32s(&a3.final_observation)[od..]);
+    // From there env 0 runs one step behind: NEXT_STEP's step 4 is SAME_STEP's step 3.
+    let b4 = step(&mut next, &pool);
+    assert_eq!(f32s(&b4.observation)[..od], f32s(&a3.observation)[..od]);
+    assert_eq!(f32s(&b4.reward)[0], f32s(&a3.reward)[0]);
+    assert_eq!(f32s(&b4.observation)[od..], f32s(&a3.observation)[od..]);
+    assert_eq!(i32s(&b4.episode_step), vec![1, 0]);
+}
+
+#[test]
+fn an_unknown_autoreset_mode_is_an_invalid_argument() {
+    let state = build_state(&ServerConfig::default()).unwrap();
+    let cfg = SessionConfig {
+        autoreset: 7,
+        ..base(1)
+    };
+    let err = server::config::resolve(&cfg, &state.model, state.default_dataset(), 16)
+        .err()
+        .unwrap();
+    assert_eq!(err.code, Code::InvalidArgument, "{}", err.message);
+    assert!(err.message.contains("autoreset"), "{}", err.message);
+}
+
+#[test]
 fn bad_physics_resets_the_env_and_is_reported() {
     let (mut s, pool) = session(base(3));
     pool.install(|| s.reset(&[], false)).unwrap();
