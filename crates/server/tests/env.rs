@@ -193,7 +193,10 @@ fn next_step_autoreset_reports_the_final_state_then_starts_the_episode_same_step
     assert_eq!(u8s(&a.terminated), vec![1, 0]);
     assert_eq!(u8s(&b.terminated), vec![1, 0]);
     assert_eq!(f32s(&a.reward), f32s(&b.reward));
-    assert_eq!(f32s(&a.final_observation)[..od], f32s(&b.final_observation)[..od]);
+    assert_eq!(
+        f32s(&a.final_observation)[..od],
+        f32s(&b.final_observation)[..od]
+    );
     // NEXT_STEP: the ordinary rows are the final state; SAME_STEP: the next episode's first.
     assert_eq!(f32s(&b.observation)[..od], f32s(&a.final_observation)[..od]);
     assert_eq!(i32s(&b.episode_step), vec![2, 2]);
@@ -211,7 +214,10 @@ fn next_step_autoreset_reports_the_final_state_then_starts_the_episode_same_step
         .all(|&c| c == 0.0));
     assert_eq!(f32s(&b3.observation)[..od], f32s(&a.observation)[..od]);
     assert_eq!(i32s(&b3.episode_step)[0], 0);
-    assert_eq!(f32s(&b3.observation)[od..], f32s(&a3.final_observation)[od..]);
+    assert_eq!(
+        f32s(&b3.observation)[od..],
+        f32s(&a3.final_observation)[od..]
+    );
     // From there env 0 runs one step behind: NEXT_STEP's step 4 is SAME_STEP's step 3.
     let b4 = step(&mut next, &pool);
     assert_eq!(f32s(&b4.observation)[..od], f32s(&a3.observation)[..od]);
