@@ -211,9 +211,18 @@ class RolloutClient:
         self.stub = pb_grpc.RolloutStub(self.channel)
         self.timeout_s = timeout_s
 
-    def wait_ready(self, timeout_s: float) -> None:
-        """Block until the channel is connected (grpc.FutureTimeoutError after timeout_s)."""
-        grpc.channel_ready_future(self.channel).result(timeout=timeout_s)
+    def wait_ready(self, timeout_s: float = 5.0) -> None:
+        """Block until the channel is connected; ServerUnavailable after `timeout_s`."""
+        from py_client.cli import ServerUnavailable
+
+        try:
+            grpc.channel_ready_future(self.channel).result(timeout=timeout_s)
+        except grpc.FutureTimeoutError:
+            raise ServerUnavailable(
+                f"no rollout server answering at {self.address} (waited {timeout_s:g} s); "
+                "start one with `cargo run --release -p server`, or leave out --server to "
+                "have one started"
+            ) from None
 
     def server_info(self):
         return self.stub.GetServerInfo(pb.GetServerInfoRequest(), timeout=self.timeout_s)

@@ -280,6 +280,17 @@ def type_name(tp: Any) -> str:
     return str(tp).replace("typing.", "")
 
 
+class ConfigError(ValueError):
+    """A config value, field name or file that cannot be used (one line, for the user)."""
+
+
+class UnknownConfigField(ConfigError, KeyError):
+    """A config field or section name that does not exist."""
+
+    def __str__(self) -> str:  # KeyError would quote the message
+        return str(self.args[0])
+
+
 def coerce(value: Any, tp: Any, name: str) -> Any:
     """`value` converted to field type `tp`; ValueError naming the field if impossible."""
     origin = typing.get_origin(tp)
@@ -315,8 +326,8 @@ def coerce(value: Any, tp: Any, name: str) -> Any:
                 raise ValueError(f"not a mapping: {value!r}")
             return {str(k): coerce(v, item, name) for k, v in value.items()}
     except (TypeError, ValueError) as e:
-        raise ValueError(f"config field {name} ({type_name(tp)}): {e}") from None
-    raise ValueError(f"config field {name}: unsupported type {tp}")
+        raise ConfigError(f"config field {name} ({type_name(tp)}): {e}") from None
+    raise ConfigError(f"config field {name}: unsupported type {tp}")
 
 
 # --------------------------------------------------------------------------------------------
@@ -330,13 +341,13 @@ def set_field(cfg: Config, dotted: str, value: Any) -> None:
     obj = cfg
     for p in parts[:-1]:
         if not hasattr(obj, p) or not dataclasses.is_dataclass(getattr(obj, p)):
-            raise KeyError(f"unknown config section {p!r} in {dotted!r}")
+            raise UnknownConfigField(f"unknown config section {p!r} in {dotted!r}")
         obj = getattr(obj, p)
     hints = _hints(type(obj))
     leaf = parts[-1]
     if leaf not in hints or _is_section(hints[leaf]):
         known = ", ".join(n for n, *_ in iter_fields())
-        raise KeyError(f"unknown config field {dotted!r}; known fields: {known}")
+        raise UnknownConfigField(f"unknown config field {dotted!r}; known fields: {known}")
     setattr(obj, leaf, coerce(value, hints[leaf], dotted))
 
 
@@ -402,15 +413,18 @@ def validate(cfg: Config) -> None:
     ]
     for ok, msg in checks:
         if not ok:
-            raise ValueError(msg)
+            raise ConfigError(msg)
 
 
 def load_yaml(path: Path) -> dict:
     """The mapping of a YAML config file ({} for an empty file)."""
     with open(path) as f:
-        data = yaml.safe_load(f)
+        try:
+            data = yaml.safe_load(f)
+        except yaml.YAMLError as e:
+            raise ConfigError(f"{path}: not valid YAML: {' '.join(str(e).split())}") from None
     if data is not None and not isinstance(data, dict):
-        raise ValueError(f"{path}: a config file must hold a mapping")
+        raise ConfigError(f"{path}: a config file must hold a mapping")
     return data or {}
 
 
@@ -478,7 +492,7 @@ def config_from_args(args: argparse.Namespace, base: Config | None = None) -> Co
             set_field(cfg, key.split(":", 1)[1], _parse_value(raw))
     for item in args.set:
         if "=" not in item:
-            raise ValueError(f"--set expects KEY=VALUE, got {item!r}")
+            raise ConfigError(f"--set expects KEY=VALUE, got {item!r}")
         key, raw = item.split("=", 1)
         set_field(cfg, key.strip(), _parse_value(raw))
     validate(cfg)

@@ -165,8 +165,8 @@ def run_evaluation(
         config.dataset = dataset
     # A one-env probe session tells the clips, their durations, loops and weights.
     config.num_envs = 1
-    probe = RolloutVecEnv(client, config)
-    spec = probe.spec
+    probe = RolloutVecEnv(client, config, writable=False)
+    spec = probe.session_spec
     probe.close()
     durations = list(spec.clip_durations)
     loops = list(spec.clip_loops) or [True] * len(durations)
@@ -176,7 +176,7 @@ def run_evaluation(
     config.num_envs = len(clips)
     config.start_clips.extend(clips)
     config.start_times.extend(times)
-    env = RolloutVecEnv(client, config)
+    env = RolloutVecEnv(client, config, writable=False)
     res = _evaluate_session(env, cfg, ppo, obs_norm, record, weights, durations, loops, times)
     res.dataset = spec.config.dataset
     return res
@@ -367,7 +367,7 @@ def main(argv: list[str] | None = None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     client, proc = connect_server(cfg)
     try:
-        env = RolloutVecEnv(client, session_config(cfg, 1, True))
+        env = RolloutVecEnv(client, session_config(cfg, 1, True), writable=False)
         learner = build_learner(cfg, env)
         env.close()
         restore(learner, state)

@@ -75,7 +75,12 @@ def plot(
 
     data = curves(runs, metric, x, source, group)
     if not data:
-        raise ValueError(f"no run among {[str(r) for r in runs]} has {metric!r} in {source}")
+        from py_client.cli import UserError
+
+        raise UserError(
+            f"no run among {[str(r) for r in runs]} has {metric!r} in {source}.jsonl"
+            f" (choose it with --metric, --source metrics|eval)"
+        )
     fig, ax = plt.subplots(figsize=(6.5, 4), dpi=110)
     for label, (xs, mean, std, n) in sorted(data.items()):
         (line,) = ax.plot(xs, mean, label=f"{label} ({n} run{'s' * (n > 1)})")
@@ -107,6 +112,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--source", choices=("metrics", "eval"), default="metrics")
     p.add_argument("--group", choices=("algo", "run"), default="algo")
     args = p.parse_args(argv)
+    for run in args.runs:
+        if not run.is_dir():
+            p.error(f"run directory {run} does not exist")
+        if not (run / "metrics.jsonl").is_file() and not (run / "eval.jsonl").is_file():
+            p.error(f"{run} is not a run directory (no metrics.jsonl or eval.jsonl in it)")
     metric = args.metric or ("eval/pose_error" if args.source == "eval" else "tracking/pose_error")
     out = args.out or args.runs[0] / "pose_error.png"
     print(plot(args.runs, out, metric, args.x, args.source, args.group))
@@ -114,4 +124,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+    from py_client import cli
+
+    sys.exit(cli.run(main))

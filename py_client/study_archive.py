@@ -21,7 +21,9 @@ METRIC_KEYS = (
     "perf/wall_time_s",
     "tracking/pose_error",
     "tracking/success_rate",
-    "episode/length",
+    "episode/length",  # before 2026-12-23; charts/episodic_length since
+    "charts/episodic_length",
+    "charts/episodic_return",
     "reward/total",
     "adaptive/alpha",
     "adaptive/pose_loss",

@@ -126,11 +126,47 @@ def git_revision() -> str:
         return "unknown"
 
 
+def run_dir_given(args: argparse.Namespace) -> str | None:
+    """The run directory named on this command line (--run-dir, --run_dir or --set
+    run_dir=...), or None."""
+    given = None
+    for key in ("alias:run_dir", "field:run_dir"):
+        if getattr(args, key, None) is not None:
+            given = getattr(args, key)
+    for item in args.set:
+        key, _, value = item.partition("=")
+        if key.strip() == "run_dir":
+            given = value.strip()
+    return given
+
+
+def holds_a_run(path: Path) -> bool:
+    """Whether `path` already holds a training run (metrics or checkpoints)."""
+    return (path / "metrics.jsonl").exists() or ckpt.latest(path) is not None
+
+
+def resume_run_dir(args: argparse.Namespace) -> Path:
+    """Where a resumed run writes: the run directory of --resume itself, wherever this command
+    runs from (the path stored in the checkpoint is not used: the run may have been moved or
+    copied), or --run-dir when this command line gives one, which must not hold another run."""
+    source = ckpt.run_dir_of(args.resume).resolve()
+    given = run_dir_given(args)
+    if given is None:
+        return source
+    target = Path(given).resolve()
+    if target != source and holds_a_run(target):
+        raise FileExistsError(
+            f"--run-dir {given} already holds another run; --resume {args.resume} continues "
+            f"{source}: leave out --run-dir to continue it there, or choose an empty --run-dir"
+        )
+    return target
+
+
 def make_run_dir(cfg: Config) -> Path:
     """Create the run directory (config.yaml and git.txt written by the caller)."""
     if cfg.run_dir:
         path = Path(cfg.run_dir)
-        if (path / "metrics.jsonl").exists() or ckpt.latest(path) is not None:
+        if holds_a_run(path):
             raise FileExistsError(
                 f"run directory {path} already holds a run: continue it with --resume {path}, "
                 "or remove it / choose another --run-dir"
@@ -139,7 +175,7 @@ def make_run_dir(cfg: Config) -> Path:
         stamp = time.strftime("%Y%m%d-%H%M%S")
         path = REPO_ROOT / "runs" / f"{cfg.algo}_{cfg.env.dataset or 'default'}_s{cfg.seed}_{stamp}"
     path.mkdir(parents=True, exist_ok=True)
-    return path
+    return path.resolve()
 
 
 def seed_everything(seed: int) -> torch.Generator:
@@ -222,7 +258,14 @@ def connect_server(cfg: Config) -> tuple[RolloutClient, ServerProcess | None]:
         )
         address = proc.start()
     client = RolloutClient(address)
-    client.wait_ready(30.0)
+    try:
+        # A server of our own has answered already; another one gets a few seconds.
+        client.wait_ready(30.0 if proc is not None else 5.0)
+    except BaseException:
+        client.close()
+        if proc is not None:
+            proc.stop()
+        raise
     return client, proc
 
 
@@ -274,7 +317,7 @@ def reference_action(cfg: Config, env) -> ReferenceAction | None:
     """The residual actions' a_ref of the session (None when ``ppo.residual_actions`` is off)."""
     if not cfg.ppo.residual_actions:
         return None
-    ref = ReferenceAction.build(env.spec)
+    ref = ReferenceAction.build(env.session_spec)
     if ref is None:
         raise ValueError(
             "ppo.residual_actions needs reference frames in the observation "
@@ -309,24 +352,38 @@ class Rollout:
 
 
 class EpisodeTracker:
-    """Per-env running episode length and max global error (for the success rate), and the
-    clip of the current state's reference (`clip`, from the last response's ``ref_clip``)."""
+    """Per-env running episode length, return (sum of the env's reward r^G) and max global
+    error, and the clip of the current state's reference (`clip`, from the last response's
+    ``ref_clip``). An episode succeeds when it was not terminated (it ran to its length) and
+    its global error stayed <= SUCCESS_THRESHOLD_M."""
 
     def __init__(self, n: int, clip: np.ndarray):
         self.length = np.zeros(n, np.int64)
+        self.ret = np.zeros(n, np.float64)
         self.max_err = np.zeros(n, np.float64)
         self.clip = np.array(clip, np.int64) if len(clip) else np.zeros(n, np.int64)
 
-    def step(self, global_error: np.ndarray, terminated: np.ndarray, done: np.ndarray) -> dict:
-        """Account one transition (call before `next_clip`)."""
+    def step(
+        self,
+        global_error: np.ndarray,
+        terminated: np.ndarray,
+        done: np.ndarray,
+        reward: np.ndarray | None = None,
+    ) -> dict:
+        """Account one transition (call before `next_clip`); returns the ended episodes."""
         self.length += 1
+        if reward is not None:
+            self.ret += reward
         self.max_err = np.maximum(self.max_err, global_error)
+        ok = (self.max_err <= SUCCESS_THRESHOLD_M) & ~np.asarray(terminated, bool)
         ended = {
             "length": self.length[done].tolist(),
-            "success": (self.max_err[done] <= SUCCESS_THRESHOLD_M).tolist(),
+            "return": self.ret[done].tolist(),
+            "success": ok[done].tolist(),
             "terminated": terminated[done].tolist(),
         }
         self.length[done] = 0
+        self.ret[done] = 0.0
         self.max_err[done] = 0.0
         return ended
 
@@ -348,7 +405,7 @@ def collect_rollout(
         k: [] for k in Rollout.__dataclass_fields__ if k not in ("episodes", "features")
     }
     feats: dict[str, list] = {k: [] for k in keys}
-    episodes: dict[str, list] = {"length": [], "success": [], "terminated": []}
+    episodes: dict[str, list] = {"length": [], "return": [], "success": [], "terminated": []}
     for _ in range(T):
         raw = torch.from_numpy(np.array(obs, dtype=np.float32))
         norm.update(raw)
@@ -368,7 +425,7 @@ def collect_rollout(
             gf = np.where(done[:, None], info["final_global_features"], info["global_features"])
             feats["global"].append(torch.from_numpy(gf.astype(np.float32)))
         buf["clip"].append(torch.from_numpy(tracker.clip.copy()))
-        for k, v in tracker.step(info["global_error"], term, done).items():
+        for k, v in tracker.step(info["global_error"], term, done, reward).items():
             episodes[k] += v
         tracker.next_clip(info["ref_clip"])
         buf["obs"].append(x)
@@ -521,7 +578,10 @@ def rollout_scalars(rollout: Rollout, reward_parts: dict, total: torch.Tensor, n
         "tracking/pose_error": float(rollout.pose_error.mean()),
         "tracking/global_error": float(rollout.global_error.mean()),
         "tracking/success_rate": float(np.mean(ep["success"])) if ep["success"] else None,
-        "episode/length": float(np.mean(ep["length"])) if ep["length"] else None,
+        # CleanRL's names: the mean return (of the env's reward r^G) and length of the
+        # episodes that ended in this rollout.
+        "charts/episodic_return": float(np.mean(ep["return"])) if ep["return"] else None,
+        "charts/episodic_length": float(np.mean(ep["length"])) if ep["length"] else None,
         "episode/termination_rate": float(np.mean(ep["terminated"])) if ep["terminated"] else None,
         "episode/count": float(len(ep["length"])),
     }
@@ -642,17 +702,16 @@ def train(cfg: Config, client: RolloutClient, run_dir: Path, resume: dict | None
 
     def new_session(iteration: int) -> RolloutVecEnv:
         weights = clip_sampling.next_weights()
-        env = RolloutVecEnv(
-            client, session_config(cfg, derived_seed(cfg.seed, iteration, 0), clip_weights=weights)
-        )
-        clip_sampling.attach(env.spec.config.clip_weights)
+        config = session_config(cfg, derived_seed(cfg.seed, iteration, 0), clip_weights=weights)
+        env = RolloutVecEnv(client, config, writable=False)  # zero-copy views, read only
+        clip_sampling.attach(env.session_spec.config.clip_weights)
         return env
 
     env = new_session(start)
     learner = build_learner(cfg, env)
     if resume:
         restore(learner, resume)
-    component_names = list(env.spec.reward_components.column_names)
+    component_names = list(env.session_spec.reward_components.column_names)
     obs, info = env.reset()
     tracker = EpisodeTracker(env.num_envs, info["ref_clip"])
     logger = Logger(run_dir, start)
@@ -660,8 +719,15 @@ def train(cfg: Config, client: RolloutClient, run_dir: Path, resume: dict | None
     if cfg.progress:
         from tqdm import tqdm
 
+        # In a log file (not a terminal) one line a minute, not one per iteration.
+        interactive = sys.stderr.isatty()
         bar = tqdm(
-            total=cfg.iterations, initial=start, desc=cfg.algo, unit="it", dynamic_ncols=True
+            total=cfg.iterations,
+            initial=start,
+            desc=cfg.algo,
+            unit="it",
+            dynamic_ncols=True,
+            mininterval=0.1 if interactive else 60.0,
         )
     t0 = time.monotonic()
     last: dict = {}
@@ -712,9 +778,11 @@ def train(cfg: Config, client: RolloutClient, run_dir: Path, resume: dict | None
 
             # 7. logging
             scalars = rollout_scalars(rollout, parts, total, component_names)
-            scalars.update(clip_scalars(rollout, env.spec))
+            scalars.update(clip_scalars(rollout, env.session_spec))
             scalars.update({f"ppo/{k}": v for k, v in ppo_stats.items()})
-            scalars.update({f"disc/{k}": v for k, v in disc_stats.items()})
+            # What the algorithm logs under its own prefix (hier/w_local) is not repeated
+            # under disc/ (the value after the discriminator step, one iteration later).
+            scalars.update({f"disc/{k}": v for k, v in disc_stats.items() if k not in algo_stats})
             prefix = {"amp": "amp", "adaptive": "adaptive", "hier": "hier"}[cfg.algo]
             scalars.update({f"{prefix}/{k}": v for k, v in algo_stats.items()})
             scalars.update(
@@ -744,6 +812,7 @@ def train(cfg: Config, client: RolloutClient, run_dir: Path, resume: dict | None
                     learn=f"{learn_s:.2f}s",
                     pose_err=f"{scalars['tracking/pose_error']:.3f}m",
                     eval_err=f"{last_eval.get('eval/pose_error', float('nan')):.3f}m",
+                    refresh=False,  # the bar redraws at its own interval
                 )
 
             # 8. checkpoint
@@ -761,11 +830,9 @@ def train(cfg: Config, client: RolloutClient, run_dir: Path, resume: dict | None
 
 def main(argv: list[str] | None = None) -> int:
     cfg, args, resume = parse_args(argv)
-    if resume is not None:
-        run_dir = Path(cfg.run_dir) if cfg.run_dir else ckpt.run_dir_of(args.resume)
-    else:
-        run_dir = make_run_dir(cfg)
+    run_dir = resume_run_dir(args) if resume is not None else make_run_dir(cfg)
     run_dir.mkdir(parents=True, exist_ok=True)
+    cfg.run_dir = str(run_dir)  # absolute in config.yaml and in the checkpoints
     import yaml
 
     (run_dir / "config.yaml").write_text(yaml.safe_dump(to_dict(cfg), sort_keys=False))
@@ -785,4 +852,6 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from py_client import cli
+
+    sys.exit(cli.run(main))

@@ -1,22 +1,34 @@
 """A Gymnasium vector env over one rollout session (all envs stepped by one RPC).
 
-``RolloutVecEnv(client, config)`` creates the session and follows Gymnasium's VectorEnv API
-with SAME_STEP autoreset, which is what the server does: an env that ends returns its reward,
-terminated/truncated flags and TRUE final observation in the same step, and its row of the
-returned observation is already the first observation of the next episode.
+``RolloutVecEnv(client, config)`` creates the session and follows Gymnasium's VectorEnv API.
+Its autoreset mode (``metadata["autoreset_mode"]``) is chosen at construction:
 
-    obs, info = env.reset(seed=None)
+- ``AutoresetMode.SAME_STEP`` (default; training uses it): an env that ends returns its
+  reward, terminated/truncated flags and TRUE final observation (``info["final_obs"]``) in the
+  same step, and its row of the returned observation is already the next episode's first.
+- ``AutoresetMode.NEXT_STEP`` (what Gymnasium's observation wrappers such as
+  ``NormalizeObservation`` require): the step that ends an episode returns its final
+  observation as the observation; the next step starts the next episode instead (that env's
+  action is ignored, reward 0, not done). The server does this (``SessionConfig.autoreset``).
+
+    obs, info = env.reset(seed=None)       # seed=s: a new session with seed s (deterministic)
     obs, reward, terminated, truncated, info = env.step(actions)   # actions [N, act_dim]
 
-``info`` (NumPy arrays, zero-copy views of the response, shaped per env):
+Returned arrays are writable copies by default; ``writable=False`` returns the zero-copy,
+read-only views of the response instead (what train.py uses: no copy per step).
+
+``info`` (NumPy arrays with one entry per env, so ``DictInfoToList`` applies):
   - ``final_obs`` [N, obs_dim] and its mask ``_final_obs`` [N] (rows valid where done),
   - ``pose_error``, ``global_error`` [N] in metres, ``reward_components`` [N, C],
   - ``local_features`` [N, 2, local_dim] (Phi_L(s_t), Phi_L(s_t+1)), ``global_features``
     [N, global_dim] (window ending at s_t+1), ``final_local_features``,
     ``final_global_features`` (rows valid where done), ``physics_reset`` [N],
+  - ``step_count`` [N] (the session's step counter, the same in every row),
   - ``ref_clip``, ``ref_time``, ``episode_step`` [N] of the current state, and with
-    ``return_state=True`` (attribute) ``q``, ``body_pos``, ``ref_body_pos`` (else empty).
-The reward is the server's pose-tracking reward r^G.
+    ``return_state=True`` (attribute) ``q`` [N, nq], ``body_pos``, ``ref_body_pos``
+    [N, nbody, 3] (without it, [N, 0] arrays).
+The reward is the server's pose-tracking reward r^G. The session's spec (a rollout.v1
+SessionSpec message) is ``env.session_spec``; ``env.spec`` is Gymnasium's (None).
 """
 
 from __future__ import annotations
@@ -25,30 +37,36 @@ import gymnasium as gym
 import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
 
-from py_client.client import RolloutClient, Session, StepResult
+from py_client.client import RolloutClient, Session, StepResult, pb
 
 
-def _info(r: StepResult) -> dict:
+def _per_env(a: np.ndarray, n: int) -> np.ndarray:
+    """`a`, or an [n, 0] array where the server sent nothing (one entry per env either way)."""
+    return a if a.ndim and a.shape[0] == n else np.zeros((n, 0), a.dtype)
+
+
+def _info(r: StepResult, n: int, copy: bool) -> dict:
     done = r.terminated | r.truncated
-    return {
+    info = {
         "final_obs": r.final_observation,
         "_final_obs": done,
         "pose_error": r.pose_error,
         "global_error": r.global_error,
-        "reward_components": r.reward_components,
-        "local_features": r.local_features,
-        "global_features": r.global_features,
-        "final_local_features": r.final_local_features,
-        "final_global_features": r.final_global_features,
+        "reward_components": _per_env(r.reward_components, n),
+        "local_features": _per_env(r.local_features, n),
+        "global_features": _per_env(r.global_features, n),
+        "final_local_features": _per_env(r.final_local_features, n),
+        "final_global_features": _per_env(r.final_global_features, n),
         "physics_reset": r.physics_reset,
-        "step_count": r.step_count,
-        "ref_clip": r.ref_clip,
-        "ref_time": r.ref_time,
-        "episode_step": r.episode_step,
-        "q": r.q,
-        "body_pos": r.body_pos,
-        "ref_body_pos": r.ref_body_pos,
+        "step_count": np.full(n, r.step_count, np.int64),
+        "ref_clip": _per_env(r.ref_clip, n),
+        "ref_time": _per_env(r.ref_time, n),
+        "episode_step": _per_env(r.episode_step, n),
+        "q": _per_env(r.q, n),
+        "body_pos": _per_env(r.body_pos, n),
+        "ref_body_pos": _per_env(r.ref_body_pos, n),
     }
+    return {k: np.array(v) for k, v in info.items()} if copy else info
 
 
 class ReferenceAction:
@@ -81,15 +99,35 @@ class ReferenceAction:
 class RolloutVecEnv(VectorEnv):
     """Vector env of `config.num_envs` humanoids on the server behind `client`."""
 
-    metadata = {"autoreset_mode": AutoresetMode.SAME_STEP}
-
-    def __init__(self, client: RolloutClient, config):
-        """`config`: a rollout.v1 SessionConfig message."""
+    def __init__(
+        self,
+        client: RolloutClient,
+        config,
+        autoreset_mode: AutoresetMode = AutoresetMode.SAME_STEP,
+        writable: bool = True,
+    ):
+        """`config`: a rollout.v1 SessionConfig message (its `autoreset` is set from
+        `autoreset_mode`); `writable`: return copies (True) or read-only zero-copy views."""
+        modes = {
+            AutoresetMode.SAME_STEP: pb.AUTORESET_SAME_STEP,
+            AutoresetMode.NEXT_STEP: pb.AUTORESET_NEXT_STEP,
+        }
+        if autoreset_mode not in modes:
+            raise ValueError(
+                f"RolloutVecEnv: autoreset_mode must be SAME_STEP or NEXT_STEP, "
+                f"got {autoreset_mode}"
+            )
+        self.metadata = {"autoreset_mode": autoreset_mode}
+        self.render_mode = None
         self.client = client
         self.config = config
+        self.config.autoreset = modes[autoreset_mode]
+        self.writable = writable
+        self.closed = False
         self.session: Session = client.create_session(config)
         spec = self.session.spec
-        self.spec = spec
+        #: The server's SessionSpec (Gymnasium's own ``spec`` attribute stays None).
+        self.session_spec = spec
         self.num_envs = self.session.num_envs
         obs_dim, act_dim = self.session.obs_dim, self.session.act_dim
         low = np.asarray(spec.action_low, np.float32) if spec.action_low else -np.ones(act_dim)
@@ -110,24 +148,47 @@ class RolloutVecEnv(VectorEnv):
         self.body_names = list(spec.body_names)
         #: Ask the server for q, body_pos and ref_body_pos with every reset and step.
         self.return_state = False
-        self.closed = False
+
+    def __repr__(self) -> str:
+        dataset = self.config.dataset or "default"
+        mode = self.metadata["autoreset_mode"].name
+        return (
+            f"RolloutVecEnv(num_envs={self.num_envs}, dataset={dataset!r}, "
+            f"session={self.session.id!r}, autoreset_mode={mode})"
+        )
+
+    def _out(self, a: np.ndarray) -> np.ndarray:
+        return np.array(a) if self.writable else a
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         """Reset every env (or ``options['env_ids']``); returns (obs, info).
 
-        The session's seed is fixed at creation: a `seed` here is rejected rather than
-        silently ignored (create a new env with SessionConfig.seed instead)."""
-        if seed is not None:
-            raise ValueError("RolloutVecEnv: seed the session through SessionConfig.seed")
+        With `seed`, the session is replaced by a new one with ``SessionConfig.seed = seed``
+        and every env reset: the same seed gives the same observations (and episodes)."""
         env_ids = (options or {}).get("env_ids")
+        if seed is not None:
+            if env_ids is not None:
+                raise ValueError("RolloutVecEnv.reset: a seed resets every env, not env_ids")
+            if not 0 <= int(seed) < 2**64:
+                raise ValueError(f"RolloutVecEnv.reset: seed must be in [0, 2^64), got {seed}")
+            self.config.seed = int(seed)
+            old, self.session = self.session, self.client.create_session(self.config)
+            old.close()
+            self.session_spec = self.session.spec
         r = self.session.reset(env_ids, return_state=self.return_state)
-        return r.observation, _info(r)
+        return self._out(r.observation), _info(r, self.num_envs, self.writable)
 
     def step(self, actions: np.ndarray):
         """Step all envs with `actions` [N, act_dim] (clipped to the action bounds)."""
         a = np.clip(actions, self.single_action_space.low, self.single_action_space.high)
         r = self.session.step(a, return_state=self.return_state)
-        return r.observation, r.reward, r.terminated, r.truncated, _info(r)
+        out = self._out
+        info = _info(r, self.num_envs, self.writable)
+        return out(r.observation), out(r.reward), out(r.terminated), out(r.truncated), info
+
+    def render(self) -> None:
+        """Nothing to render here (``render_mode`` is None): evaluate.py renders rollouts."""
+        return None
 
     def sample_reference(self, n: int, seed: int = 0, local_only: bool = False):
         """Reference (local pairs [n, 2, local_dim], global windows [n, global_dim] or None
@@ -139,6 +200,6 @@ class RolloutVecEnv(VectorEnv):
         return self.session.sample_reference_async(n, seed, local_only)
 
     def close(self, **kwargs) -> None:
-        if not self.closed:
+        if not self.closed and hasattr(self, "session"):
             self.session.close()
-            self.closed = True
+        self.closed = True

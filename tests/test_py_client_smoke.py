@@ -83,7 +83,7 @@ def test_vec_env_contract_on_the_real_server(server):
     cfg.env.episode_length = 5
     cfg.env.tracking_termination_m = 0.0  # zero actions drift off the clip within 5 steps
     client = RolloutClient(server)
-    env = RolloutVecEnv(client, session_config(cfg, 123))
+    env = RolloutVecEnv(client, session_config(cfg, 123), writable=False)
     try:
         obs, info = env.reset()
         assert obs.shape == (4, env.single_observation_space.shape[0])

@@ -58,3 +58,18 @@ pub fn finish(tool: &str, result: Result<String, String>) -> ExitCode {
         }
     }
 }
+
+/// Whether the command line asks for help (`--help` or `-h` anywhere): the tool then prints
+/// its help on stdout and exits 0 ([`print_help`]).
+pub fn help_requested(args: &[String]) -> bool {
+    args.iter().any(|a| a == "--help" || a == "-h")
+}
+
+/// Prints `text` (a tool's help) on stdout; exit 0.
+pub fn print_help(text: &str) -> ExitCode {
+    let mut stdout = std::io::stdout().lock();
+    if writeln!(stdout, "{}", text.trim_end()).is_err() {
+        return ExitCode::from(2);
+    }
+    ExitCode::SUCCESS
+}

@@ -22,7 +22,7 @@
 //! Bad input → exit code 2 and one line on stderr.
 
 use serde::{Deserialize, Serialize};
-use sim::cli::{check_rows, finish, load_model, read_stdin};
+use sim::cli::{check_rows, finish, help_requested, load_model, print_help, read_stdin};
 use sim::model::{ActuatorKind, ImplicitTerms};
 use sim::{crba, forward, rnea, ControlMode, Data};
 use std::process::ExitCode;
@@ -231,7 +231,44 @@ fn run(args: &[String]) -> Result<String, String> {
     }
 }
 
+/// `sim-inspect --help`.
+const HELP: &str = r#"sim-inspect: the dynamics of an MJCF model, as JSON on stdin and stdout (MuJoCo's
+coordinates and meanings: q = qpos, free joint position then quaternion w,x,y,z; qd = qvel).
+
+usage:
+  sim-inspect dynamics MODEL.xml < in.json > out.json
+  sim-inspect rollout MODEL.xml < in.json > out.json
+
+dynamics: one record per state s (n states, rows of nq, nv, nv values)
+  in:  {"q": [[nq]...], "qd": [[nv]...], "tau": [[nv]...]}
+  out: {"nq", "nv", "nbody" (bodies without the world), "body_names", "total_mass" (kg),
+        "body_pos" [n][nbody][3] (m, world: MuJoCo's xpos), "body_quat" [n][nbody][4]
+        (w,x,y,z: xquat), "mass_matrix" [n][nv][nv] (qM), "bias" [n][nv] (qfrc_bias),
+        "passive" [n][nv] (qfrc_passive), "qacc" [n][nv] (unconstrained, with
+        qfrc_applied = tau)}
+
+rollout: steps from one state, with contacts and joint limits
+  in:  {"q0": [nq], "qd0": [nv], "dt": s, "steps": N, "mode": "torque" | "pd",
+        "ctrl": [[nu]...] (one row per step, or one row held throughout),
+        "contacts": true | false, "record_every": k,
+        "integrator": "implicit_pd" (default) | "mujoco_euler" (optional)}
+  out: {"time": [...] (s), "q": [[nq]...], "qd": [[nv]...], "ncon": [...] (contacts),
+        "bad_state_count"}: one record after every k-th step. "torque": ctrl x gear of every
+        actuator; "pd": position targets of the model's position actuators. "contacts": false
+        disables every constraint (contacts, joint limits, friction loss).
+
+example (ball.xml: one body "ball", a free joint and a 1 kg sphere of radius 0.1 m):
+  echo '{"q": [[0,0,1.2, 1,0,0,0]], "qd": [[0,0,0, 0,0,0]], "tau": [[0,0,0, 0,0,0]]}' \
+    | sim-inspect dynamics ball.xml
+  {"nq":7,"nv":6,"nbody":1,"body_names":["ball"],"total_mass":1.0,
+   "body_pos":[[[0.0,0.0,1.2]]],"body_quat":[[[1.0,0.0,0.0,0.0]]],"mass_matrix":...}
+
+Bad input: exit status 2 and one line on stderr naming what was wrong."#;
+
 fn main() -> ExitCode {
     let args: Vec<String> = std::env::args().skip(1).collect();
+    if help_requested(&args) {
+        return print_help(HELP);
+    }
     finish("sim-inspect", run(&args))
 }
