@@ -8,7 +8,7 @@ CARGO ?= cargo
 
 .PHONY: train test venv build lint rust-test py-test stubs bench clean study
 
-$(VENV)/.installed: requirements.txt
+$(VENV)/.installed: requirements.txt requirements-client.txt
 	python3 -m venv $(VENV)
 	$(VENV)/bin/pip install --quiet --disable-pip-version-check -r requirements.txt
 	touch $@

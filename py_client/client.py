@@ -6,8 +6,9 @@ the .proto file, ``load_stubs`` regenerates them with that script (or, equivalen
 grpc_tools.protoc directly if the script is absent).
 
 Tensors (proto ``Tensor``: dtype, shape, little-endian row-major bytes) become NumPy arrays
-with ``np.frombuffer`` on the message's bytes: no copy, read-only. ``as_torch`` wraps such an
-array as a tensor sharing the same memory (also to be treated as read-only).
+with ``np.frombuffer`` on the message's bytes: no copy, read-only. This module, vec_env.py and
+server_process.py (the client library) do not import PyTorch; ``py_client.tensor_views.as_torch``
+wraps such an array as a tensor sharing its memory, for the learner.
 """
 
 from __future__ import annotations
@@ -15,14 +16,12 @@ from __future__ import annotations
 import importlib
 import subprocess
 import sys
-import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from types import ModuleType
 
 import numpy as np
-import torch
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 PROTO_ROOT = REPO_ROOT / "proto"
@@ -103,13 +102,6 @@ def to_numpy(t) -> np.ndarray:
     if len(t.data) != want:
         raise ValueError(f"tensor of shape {shape} {dtype} holds {len(t.data)} bytes, not {want}")
     return np.frombuffer(t.data, dtype=dtype).reshape(shape)
-
-
-def as_torch(a: np.ndarray) -> torch.Tensor:
-    """A tensor sharing `a`'s memory (read-only arrays too: do not write to the result)."""
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", UserWarning)  # "the given NumPy array is not writable"
-        return torch.from_numpy(a)
 
 
 def from_numpy(a: np.ndarray):

@@ -47,8 +47,9 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from py_client.client import RolloutClient, as_torch  # noqa: E402
+from py_client.client import RolloutClient  # noqa: E402
 from py_client.config import REPO_ROOT, Config  # noqa: E402
+from py_client.tensor_views import as_torch  # noqa: E402
 
 SUCCESS_THRESHOLD_M = 0.5
 

@@ -44,7 +44,7 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from py_client import checkpoint as ckpt  # noqa: E402
-from py_client.client import RolloutClient, as_torch, pb  # noqa: E402
+from py_client.client import RolloutClient, pb  # noqa: E402
 from py_client.clip_sampling import ClipReweighter  # noqa: E402
 from py_client.config import (  # noqa: E402
     REPO_ROOT,
@@ -60,6 +60,7 @@ from py_client.normalizer import RunningNormalizer  # noqa: E402
 from py_client.ppo import PPO, Batch, compute_gae, lr_factor  # noqa: E402
 from py_client.replay import ReplayBuffer  # noqa: E402
 from py_client.server_process import ServerProcess  # noqa: E402
+from py_client.tensor_views import as_torch  # noqa: E402
 from py_client.vec_env import ReferenceAction, RolloutVecEnv  # noqa: E402
 
 #: The server's default pose-tracking reward weights and scales (crates/server reward.rs),

@@ -180,3 +180,21 @@ def test_an_unknown_autoreset_mode_is_refused(client):
     with pytest.raises(ValueError, match="autoreset_mode"):
         _make(client, autoreset_mode=AutoresetMode.DISABLED)
     assert isinstance(gym.vector.AutoresetMode.SAME_STEP, AutoresetMode)
+
+
+def test_the_client_library_does_not_import_torch():
+    """A learner of another stack drives the server with requirements-client.txt alone."""
+    import subprocess
+
+    code = (
+        "import sys; sys.path.insert(0, sys.argv[1]); "
+        "import py_client.client, py_client.vec_env, py_client.server_process; "
+        "print(sorted(m for m in sys.modules if m.split('.')[0] in ('torch', 'mujoco')))"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code, str(REPO)], capture_output=True, text=True, timeout=120
+    )
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "[]", out.stdout
+    required = (REPO / "requirements-client.txt").read_text()
+    assert "torch" not in required and "gymnasium==" in required and "grpcio==" in required

@@ -583,7 +583,8 @@ def test_every_config_field_is_documented():
 
 
 def test_tensor_round_trip_is_zero_copy_on_read():
-    from py_client.client import as_torch, from_numpy, to_numpy
+    from py_client.client import from_numpy, to_numpy
+    from py_client.tensor_views import as_torch
 
     for dtype in (np.float32, np.float64, np.int32, np.int64, np.uint8):
         a = (np.arange(12) % 7).astype(dtype).reshape(3, 4)
