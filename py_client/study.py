@@ -494,6 +494,9 @@ def run_study(
     )
     os.environ.setdefault("RAY_CHDIR_TO_TRIAL_DIR", "0")
     os.environ.setdefault("TUNE_DISABLE_AUTO_CALLBACK_LOGGERS", "1")
+    # Ray starts its workers at nice 15, so any other process (a build, a test) would take the
+    # cores from the trials; a trial is this machine's main job.
+    os.environ.setdefault("RAY_worker_niceness", "0")
     env_vars = {"PYTHONPATH": str(REPO_ROOT)}
     if stop_by is not None:
         os.environ[STOP_BY_ENV] = env_vars[STOP_BY_ENV] = repr(stop_by)
