@@ -12,8 +12,9 @@ Every field is listed, with type, default and meaning, by ``python py_client/tra
 and by ``python py_client/config.py --markdown`` (the table in py_client/README.md).
 
 Defaults are chosen for a 2-core CPU machine: 128 envs x 32 steps = 4096 transitions per
-iteration keeps one iteration near a second, the MLPs are [256, 256] (the [1024, 512] of the
-published AMP code would make the learn phase dominate on 2 cores), Adam instead of SGD with
+iteration keeps one iteration near a second (measured: docs/benchmarks.md, "Training speed on
+the study's datasets"), the MLPs are [256, 256] (the [1024, 512] of the published AMP code
+would make the learn phase dominate on 2 cores), Adam instead of SGD with
 momentum (fewer samples to the same loss), gamma 0.95 as in DeepMimic's imitation setting (the
 pose-tracking reward is dense, so a short horizon learns faster), and a fixed action std of 0.1
 in normalised action units (MimicKit uses 0.05 with 64x more samples per iteration; a little more

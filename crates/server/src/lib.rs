@@ -259,8 +259,9 @@ pub async fn serve_with_signals(
 
     let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
     // TCP_NODELAY on every accepted stream: the builder's `tcp_nodelay` only reaches listeners
-    // tonic binds itself. Without it a small response (a session of under ~16 envs) waited
-    // ~40 ms per step for the client's delayed ACK (Nagle).
+    // tonic binds itself. Without it a response small enough to go out in pieces (a small
+    // session's) waits for the client's delayed ACK (Nagle) on every step (before and after:
+    // docs/benchmarks.md#step-latency-of-small-sessions).
     let (incoming, closer) =
         ClosableIncoming::new(TcpIncoming::from(listener).with_nodelay(Some(true)));
     let server = tonic::transport::Server::builder()

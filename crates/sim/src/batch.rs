@@ -98,9 +98,10 @@ impl Batch {
                 data.save_state(state);
             })
         };
-        // One env per rayon task: envs cost unequally (a falling env's solve takes 10–30 sweeps,
-        // a resting one 1–2), and rayon's default split hands each thread runs of several envs,
-        // so the last long run would leave the other threads idle until the call returns.
+        // One env per rayon task: envs cost unequally (a falling env's contact solve takes many
+        // more sweeps than a resting one's), and rayon's default split hands each thread runs of
+        // several envs, so the last long run would leave the other threads idle until the call
+        // returns.
         if nu == 0 {
             self.envs
                 .par_iter_mut()

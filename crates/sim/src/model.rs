@@ -204,29 +204,29 @@ pub struct SolverSettings {
     /// Projected Gauss–Seidel sweeps of the penetration recovery at most.
     pub recovery_iterations: usize,
     /// Early exit when no impulse changed in a sweep (the sweep itself, not the momentum step
-    /// after it) by more than this fraction of the largest impulse. Default 1e-2: with
-    /// momentum, that leaves the lying humanoid's contacts closing slower than they did with
-    /// 1e-4 under over-relaxation alone (docs/benchmarks.md); 3e-3 costs about 40 % more sweeps
-    /// and halves the ragdoll's deepest penetration.
+    /// after it) by more than this fraction of the largest impulse. Default 1e-2; smaller
+    /// values take more sweeps and leave less contact violation and penetration (why 1e-2:
+    /// docs/benchmarks.md#solver-settings).
     pub tolerance: f64,
     /// Early exit when the sweeps stall: the largest relative impulse change of a sweep has not
     /// fallen below 0.9 of its best for this many sweeps (PGS with friction can settle into a
     /// cycle, e.g. of a lying humanoid's contacts, that further sweeps only repeat). 0 disables.
+    /// Default 6 (why: docs/benchmarks.md#solver-settings).
     pub stall_sweeps: usize,
     /// Contacts kept per env and step (the deepest ones are kept).
     pub max_contacts: usize,
     /// Over-relaxation factor ω (0 < ω < 2) of the velocity solve's sweeps after the first
     /// `relaxation_after`: each impulse moves ω times its Gauss–Seidel update, then is
     /// projected back onto its admissible set. The fixed point, where every Gauss–Seidel update
-    /// is zero, is the same. Default 1 (plain projected Gauss–Seidel): with `momentum` on,
-    /// ω = 1.2 left the lying humanoid's contacts closing faster than ω = 1 at the same cost
-    /// (docs/benchmarks.md).
+    /// is zero, is the same. Default 1 (plain projected Gauss–Seidel; why:
+    /// docs/benchmarks.md#solver-settings).
     pub relaxation: f64,
     pub relaxation_after: usize,
     /// Momentum between the velocity solve's sweeps (nonsmooth nonlinear conjugate gradient:
     /// each sweep's change is extended along the previous direction while the changes shrink
     /// and the step lowers the solve's objective; see `constraint::accelerate`). The solve
-    /// still ends on a plain sweep, so its impulses are admissible.
+    /// still ends on a plain sweep, so its impulses are admissible. Default on (why:
+    /// docs/benchmarks.md#solver-settings).
     pub momentum: bool,
 }
 

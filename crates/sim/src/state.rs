@@ -4,10 +4,10 @@
 //! (kinematics, mass matrix, factor, constraint rows, solver scratch) is recomputed from them.
 //! So many envs can share one `Data` per thread as their workspace, each keeping only a
 //! `State` of a few kB (about 8 kB allocated for the humanoid) between steps:
-//! [`Data::load_state`] before its steps, [`Data::save_state`] after. The results are bit-identical to stepping each env in its own
-//! `Data` (tested), and the workspace stays in the core's cache while the states are streamed
-//! (a `Data` touches about 50 kB per step; 128 envs with one each leave the 1 MB L2 between
-//! two turns of an env).
+//! [`Data::load_state`] before its steps, [`Data::save_state`] after. The results are
+//! bit-identical to stepping each env in its own `Data` (tested), and the workspace stays in
+//! the core's cache while the states are streamed through it (why this layout and not a `Data`
+//! per env: docs/benchmarks.md#one-workspace-per-thread).
 
 use crate::collision::Contact;
 use crate::data::Data;
