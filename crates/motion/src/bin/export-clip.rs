@@ -1,23 +1,32 @@
-//! `export-clip MODEL.xml IN.npz OUT.glb|OUT.bvh`
+//! `export-clip MODEL.xml IN.npz [IN2.npz ...] OUT.glb|OUT.bvh`
 //!
 //! Exports a clip on an MJCF model to glTF 2.0 binary (`.glb`) or BVH, chosen by the output's
 //! extension (see `motion::export::gltf` and `motion::export::bvh`). IN.npz holds `q` [T, nq]
 //! (MuJoCo `qpos` layout, f64 or f32) and a scalar `fps`, as written by the `retarget` CLI or by
-//! `numpy.savez(path, q=q, fps=fps)`. Any error prints one line and exits with status 2.
+//! `numpy.savez(path, q=q, fps=fps)`. Several inputs (`.glb` only) give one character each in one
+//! file, named after the input's file stem (`policy.npz`, `reference.npz`: nodes `policy_pelvis`,
+//! `reference_pelvis`, ...), as `py_client/evaluate.py` writes a rollout beside its reference.
+//! Any error prints one line and exits with status 2.
 
 use motion::export;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-const USAGE: &str = "usage: export-clip MODEL.xml IN.npz OUT.glb|OUT.bvh";
+const USAGE: &str = "usage: export-clip MODEL.xml IN.npz [IN2.npz ...] OUT.glb|OUT.bvh";
 
 fn run() -> Result<(), String> {
     let args: Vec<String> = std::env::args().skip(1).collect();
     if args.iter().any(|a| a == "-h" || a == "--help") {
         return Err(USAGE.into());
     }
-    let [model_path, input, output] = args.as_slice() else {
-        return Err(format!("expected 3 arguments, got {}; {USAGE}", args.len()));
+    let (model_path, inputs, output) = match args.as_slice() {
+        [model, inputs @ .., output] if !inputs.is_empty() => (model, inputs, output),
+        _ => {
+            return Err(format!(
+                "expected 3 arguments (or more: one IN.npz per character), got {}; {USAGE}",
+                args.len()
+            ))
+        }
     };
     let output = PathBuf::from(output);
     let ext = output
@@ -30,11 +39,30 @@ fn run() -> Result<(), String> {
             output.display()
         ));
     }
+    if ext == "bvh" && inputs.len() > 1 {
+        return Err(format!(
+            "{}: a .bvh holds one character, {} inputs given; {USAGE}",
+            output.display(),
+            inputs.len()
+        ));
+    }
     let model = sim::mjcf::load_file(model_path).map_err(|e| e.to_string())?;
-    let clip = export::npz::read_clip(input.as_ref(), &model).map_err(|e| e.to_string())?;
+    let clips = inputs
+        .iter()
+        .map(|input| export::npz::read_clip(input.as_ref(), &model))
+        .collect::<Result<Vec<_>, _>>()
+        .map_err(|e| e.to_string())?;
+    for (i, a) in clips.iter().enumerate() {
+        if clips[..i].iter().any(|b| b.name == a.name) {
+            return Err(format!(
+                "two inputs are named {:?}: each character needs its own file name",
+                a.name
+            ));
+        }
+    }
     match ext.as_str() {
-        "glb" => export::gltf::write_clip(&model, &clip, &output),
-        _ => export::bvh::write_clip(&model, &clip, &output),
+        "glb" => export::gltf::write_characters(&model, &clips, &output),
+        _ => export::bvh::write_clip(&model, &clips[0], &output),
     }
     .map_err(|e| e.to_string())
 }

@@ -19,6 +19,9 @@
 //!   `C⁻¹: (x, y, z)_mujoco ↦ (x, z, −y)_gltf`, the inverse of [`crate::axes::y_up_to_z_up_vec`].
 //!   Reading the file back and applying `y_up_to_z_up` gives the model's body frames.
 //! * Values are f32, as glTF requires for these accessors: positions round to ~1e-7 m.
+//! * Several characters (a policy's rollout and its reference, say) go into one file with
+//!   [`to_glb_bytes_characters`]: one skeleton, skin, mesh and colour each, in one scene and one
+//!   animation, node names prefixed with the clip's name.
 
 use super::{ExportError, ExportTree};
 use crate::clip::Clip;
@@ -35,19 +38,118 @@ pub fn write_clip(model: &Model, clip: &Clip, path: &Path) -> Result<(), ExportE
 
 /// The `.glb` bytes of `clip` on `model` (see the module docs).
 pub fn to_glb_bytes(model: &Model, clip: &Clip) -> Result<Vec<u8>, ExportError> {
+    to_glb_bytes_characters(model, std::slice::from_ref(clip))
+}
+
+/// Writes several characters on `model`, one per clip, into one `.glb` file (see
+/// [`to_glb_bytes_characters`]).
+pub fn write_characters(model: &Model, clips: &[Clip], path: &Path) -> Result<(), ExportError> {
+    let bytes = to_glb_bytes_characters(model, clips)?;
+    std::fs::write(path, bytes).map_err(|e| ExportError::file(path, e))
+}
+
+/// Colours of the characters' meshes in a file of several (RGBA, linear): blue, orange, green,
+/// purple, then again.
+pub const CHARACTER_COLOURS: [[f32; 4]; 4] = [
+    [0.25, 0.5, 0.9, 1.0],
+    [0.95, 0.55, 0.15, 1.0],
+    [0.3, 0.75, 0.35, 1.0],
+    [0.6, 0.4, 0.8, 1.0],
+];
+
+/// The `.glb` bytes of one character per clip, all on `model`, in one scene and one animation
+/// (each character keeps its own time accessor, so clips may differ in length and rate).
+///
+/// One clip gives exactly [`to_glb_bytes`]'s file. With several, character `k` is laid out as
+/// one clip is (its joint nodes, then its mesh node, its own skin `k`, mesh `k` and material `k`
+/// coloured [`CHARACTER_COLOURS`]`[k % 4]`), its nodes after those of the characters before it,
+/// and every node name, the skin and the mesh node are prefixed with the clip's name and `_`
+/// (`policy_pelvis`, `reference_bones`), so that Blender and three.js see distinct armatures.
+/// The clips are written where their `q` puts them: place characters side by side by shifting
+/// their root positions before the export.
+pub fn to_glb_bytes_characters(model: &Model, clips: &[Clip]) -> Result<Vec<u8>, ExportError> {
+    if clips.is_empty() {
+        return Err(ExportError::Clip("no clip to export".into()));
+    }
+    let several = clips.len() > 1;
+    let mut bin = Bin::default();
+    let mut doc = Doc::default();
+    for (k, clip) in clips.iter().enumerate() {
+        let prefix = if several {
+            format!("{}_", clip.name)
+        } else {
+            String::new()
+        };
+        let colour = if several {
+            CHARACTER_COLOURS[k % CHARACTER_COLOURS.len()]
+        } else {
+            [0.8, 0.8, 0.8, 1.0]
+        };
+        add_character(model, clip, &prefix, colour, &mut bin, &mut doc)?;
+    }
+    let name = clips
+        .iter()
+        .map(|c| c.name.as_str())
+        .collect::<Vec<_>>()
+        .join(" + ");
+    let mut json = json!({
+        "asset": {"version": "2.0", "generator": "amp motion export (crates/motion)"},
+        "scene": 0,
+        "scenes": [{"name": name, "nodes": doc.scene_nodes}],
+        "nodes": doc.nodes,
+        "skins": doc.skins,
+        "animations": [{"name": name, "channels": doc.channels, "samplers": doc.samplers}],
+        "buffers": [{"byteLength": bin.data.len()}],
+        "bufferViews": bin.views,
+        "accessors": bin.accessors,
+    });
+    if !doc.meshes.is_empty() {
+        json["meshes"] = json!(doc.meshes);
+        json["materials"] = json!(doc.materials);
+    }
+    let json = serde_json::to_vec(&json).map_err(|e| ExportError::Clip(e.to_string()))?;
+    if json.len() + bin.data.len() + 32 > u32::MAX as usize {
+        return Err(ExportError::Clip(format!(
+            "clip {name:?} is too large for a .glb (over 4 GiB)"
+        )));
+    }
+    Ok(glb(json, bin.data))
+}
+
+/// The JSON arrays of a file being built, character by character.
+#[derive(Default)]
+struct Doc {
+    nodes: Vec<Value>,
+    scene_nodes: Vec<usize>,
+    skins: Vec<Value>,
+    channels: Vec<Value>,
+    samplers: Vec<Value>,
+    meshes: Vec<Value>,
+    materials: Vec<Value>,
+}
+
+/// Appends one character (`clip` on `model`): its joint nodes (named `prefix` + body name), its
+/// animation channels, its skin, and its bone mesh and material (`colour`) when it has bones.
+fn add_character(
+    model: &Model,
+    clip: &Clip,
+    prefix: &str,
+    colour: [f32; 4],
+    bin: &mut Bin,
+    doc: &mut Doc,
+) -> Result<(), ExportError> {
     let tree = ExportTree::new(model, clip)?;
     let n = tree.len();
     let frames = tree.frames.len();
     let children = tree.children();
-    let mut bin = Bin::default();
+    // Node index of this character's joint j: o + j.
+    let o = doc.nodes.len();
 
     // Time accessor: t_k = k / fps (s).
     let times: Vec<f32> = (0..frames).map(|k| (k as f64 / clip.fps) as f32).collect();
     let t_max = times.last().copied().unwrap_or(0.0);
     let time_acc = bin.accessor(&times, "SCALAR", Some((vec![0.0], vec![t_max])));
 
-    let mut channels = Vec::with_capacity(2 * n);
-    let mut samplers = Vec::with_capacity(2 * n);
     for j in 0..n {
         let mut rot = Vec::with_capacity(4 * frames);
         let mut tra = Vec::with_capacity(3 * frames);
@@ -65,11 +167,12 @@ pub fn to_glb_bytes(model: &Model, clip: &Clip) -> Result<Vec<u8>, ExportError> 
         }
         for (data, kind, path) in [(rot, "VEC4", "rotation"), (tra, "VEC3", "translation")] {
             let acc = bin.accessor(&data, kind, None);
-            channels.push(json!({
-                "sampler": samplers.len(),
-                "target": {"node": j, "path": path}
+            doc.channels.push(json!({
+                "sampler": doc.samplers.len(),
+                "target": {"node": o + j, "path": path}
             }));
-            samplers.push(json!({"input": time_acc, "output": acc, "interpolation": "LINEAR"}));
+            doc.samplers
+                .push(json!({"input": time_acc, "output": acc, "interpolation": "LINEAR"}));
         }
     }
 
@@ -110,6 +213,7 @@ pub fn to_glb_bytes(model: &Model, clip: &Clip) -> Result<Vec<u8>, ExportError> 
         })
         .collect();
     let (bpos, bjoints, bidx) = bone_boxes(&world0, &children, &com);
+    let material = doc.materials.len();
     let mesh = (!bidx.is_empty() && n <= u16::MAX as usize).then(|| {
         let (mut lo, mut hi) = ([f32::INFINITY; 3], [f32::NEG_INFINITY; 3]);
         for p in bpos.chunks_exact(3) {
@@ -131,56 +235,44 @@ pub fn to_glb_bytes(model: &Model, clip: &Clip) -> Result<Vec<u8>, ExportError> 
         let ib: Vec<u8> = bidx.iter().flat_map(|v| v.to_le_bytes()).collect();
         let indices = bin.raw(&ib, 5125, bidx.len(), "SCALAR", None);
         let indices = bin.set_target(indices, 34963);
-        json!({"name": "bones", "primitives": [{
+        json!({"name": format!("{prefix}bones"), "primitives": [{
             "attributes": {"POSITION": position, "JOINTS_0": joints, "WEIGHTS_0": weights},
-            "indices": indices, "material": 0, "mode": 4}]})
+            "indices": indices, "material": material, "mode": 4}]})
     });
 
-    let mut nodes: Vec<Value> = (0..n)
-        .map(|j| {
-            let (t, r) = tree.frames[0][j];
-            let r = r.normalize();
-            let mut node = json!({
-                "name": tree.names[j],
-                "translation": [t.x as f32, t.y as f32, t.z as f32],
-                "rotation": [r.x as f32, r.y as f32, r.z as f32, r.w as f32],
-            });
-            if !children[j].is_empty() {
-                node["children"] = json!(children[j]);
-            }
-            node
-        })
-        .collect();
-    let mut scene_nodes = vec![0];
-    if mesh.is_some() {
-        scene_nodes.push(n);
-        nodes.push(json!({"name": "bones", "mesh": 0, "skin": 0}));
+    for ((name, &(t, r)), kids) in tree.names.iter().zip(&tree.frames[0]).zip(&children) {
+        let r = r.normalize();
+        let mut node = json!({
+            "name": format!("{prefix}{name}"),
+            "translation": [t.x as f32, t.y as f32, t.z as f32],
+            "rotation": [r.x as f32, r.y as f32, r.z as f32, r.w as f32],
+        });
+        if !kids.is_empty() {
+            node["children"] = json!(kids.iter().map(|c| o + c).collect::<Vec<_>>());
+        }
+        doc.nodes.push(node);
     }
-    let mut doc = json!({
-        "asset": {"version": "2.0", "generator": "amp motion export (crates/motion)"},
-        "scene": 0,
-        "scenes": [{"name": clip.name, "nodes": scene_nodes}],
-        "nodes": nodes,
-        "skins": [{"name": "skeleton", "joints": (0..n).collect::<Vec<_>>(),
-                   "skeleton": 0, "inverseBindMatrices": ibm_acc}],
-        "animations": [{"name": clip.name, "channels": channels, "samplers": samplers}],
-        "buffers": [{"byteLength": bin.data.len()}],
-        "bufferViews": bin.views,
-        "accessors": bin.accessors,
-    });
+    let skin = doc.skins.len();
+    doc.scene_nodes.push(o);
+    let (skin_name, material_name) = match prefix.strip_suffix('_') {
+        Some(name) => (name.to_string(), name.to_string()),
+        None => ("skeleton".to_string(), "bone".to_string()),
+    };
+    let joints: Vec<usize> = (o..o + n).collect();
+    doc.skins.push(json!({
+        "name": skin_name, "joints": joints, "skeleton": o, "inverseBindMatrices": ibm_acc
+    }));
     if let Some(mesh) = mesh {
-        doc["meshes"] = json!([mesh]);
-        doc["materials"] = json!([{"name": "bone", "pbrMetallicRoughness": {
-            "baseColorFactor": [0.8, 0.8, 0.8, 1.0], "metallicFactor": 0.0, "roughnessFactor": 0.8}}]);
+        doc.scene_nodes.push(o + n);
+        let mesh_node =
+            json!({"name": format!("{prefix}bones"), "mesh": doc.meshes.len(), "skin": skin});
+        doc.nodes.push(mesh_node);
+        doc.meshes.push(mesh);
+        let material = json!({"name": material_name, "pbrMetallicRoughness": {
+            "baseColorFactor": colour, "metallicFactor": 0.0, "roughnessFactor": 0.8}});
+        doc.materials.push(material);
     }
-    let json = serde_json::to_vec(&doc).map_err(|e| ExportError::Clip(e.to_string()))?;
-    if json.len() + bin.data.len() + 32 > u32::MAX as usize {
-        return Err(ExportError::Clip(format!(
-            "clip {:?} is too large for a .glb (over 4 GiB)",
-            clip.name
-        )));
-    }
-    Ok(glb(json, bin.data))
+    Ok(())
 }
 
 /// The binary buffer and its views and accessors (one view per accessor, all f32).
