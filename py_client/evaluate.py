@@ -1,4 +1,5 @@
-"""Evaluate a checkpoint: pose-error table, .glb export and a GIF beside the reference.
+"""Evaluate a checkpoint: pose-error table, and the policy beside its reference as .glb, MP4
+and GIF.
 
     python py_client/evaluate.py RUN_DIR_OR_CHECKPOINT [--dataset NAME] [--server HOST:PORT]
         [--envs N] [--steps T] [--out DIR] [--no-gif] [--no-glb]
@@ -26,10 +27,21 @@ saw. Reported, in metres (DESIGN.md):
   per clip, averaged over clips likewise.
 
 Per-clip rows use the clip index the server reports for each env (StepResponse.ref_clip).
-The export records env 0 with ``return_state``: the simulated world body positions and the
-reference's at the same clip time (StepResponse.body_pos / ref_body_pos), written to
-rollout.glb (both characters, the reference shifted 1 m sideways) and drawn as stick figures
-side by side in rollout.gif, the camera following the simulated root.
+The export records env 0 with ``return_state``: its simulated state ``q`` (MuJoCo ``qpos``)
+and body positions, and its reference at the same clip times (QueryReference ``q``,
+StepResponse.ref_body_pos), written (``export_rollout``) as
+
+- rollout.glb: policy and reference as two skinned characters (armature with rotations, a
+  mesh along the bones; ``target/release/export-clip``, py_client/gltf_export.py), the
+  reference 1.2 m to the policy's left;
+- rollout.mp4 (every control step, at the control rate) and rollout.gif (every second step,
+  real time): MuJoCo's renderer on the model's MJCF, policy and reference side by side in one
+  scene, a following camera, clip name, time and pose error on the frame
+  (py_client/render.py).
+
+Where MuJoCo cannot render (no EGL or OSMesa), one line says so and rollout.gif is the
+matplotlib stick-figure figure instead (no MP4); without the exporter, rollout.glb holds the
+body positions only.
 """
 
 from __future__ import annotations
@@ -98,6 +110,9 @@ class EvalResult:
     body_pos: np.ndarray | None = None  # [T, nbody, 3] env 0, world, m (when recorded)
     ref_body_pos: np.ndarray | None = None  # [T, nbody, 3] env 0's reference
     body_names: list[str] = field(default_factory=list)
+    q: np.ndarray | None = None  # [T, nq] env 0's MuJoCo qpos (when recorded)
+    ref_q: np.ndarray | None = None  # [T, nq] its reference at the same clip times
+    recorded_pose_error: np.ndarray | None = None  # [T] env 0's pose error at those states, m
 
     def success(self) -> np.ndarray:
         """[N] bool: the global error stayed <= 0.5 m throughout (the counted steps)."""
@@ -144,6 +159,18 @@ class EvalResult:
             row.update({key: by_clip[c] for key, by_clip in means.items()})
             rows.append(row)
         return rows
+
+    def clip_scalars(self) -> dict[str, float]:
+        """Per clip, on a dataset of several: ``clips/<metric>/<clip>`` (pose_error,
+        global_error, success_rate), the keys of training's per-clip scalars; logged under
+        ``eval/`` they are the per-clip lines of ``plot.py --source eval``. {} for one clip."""
+        if len(self.clip_names) < 2:
+            return {}
+        return {
+            f"clips/{key}/{row['clip']}": row[key]
+            for row in self.per_clip()
+            for key in ("pose_error", "global_error", "success_rate")
+        }
 
 
 @torch.no_grad()
@@ -210,10 +237,14 @@ def _evaluate_session(
         end = np.array([math.inf if loops[c] else durations[c] for c in clip_of_env])
         t0 = np.asarray(start_times, np.float64)
         pose, glob, sim_pos, ref_pos = [], [], [], []
+        sim_q, ref_times, rec_err = [], [], []
         for k in range(cfg.eval_steps):
             if record:  # the state the action is taken in (before the step)
                 sim_pos.append(np.array(info["body_pos"][0]))
                 ref_pos.append(np.array(info["ref_body_pos"][0]))
+                sim_q.append(np.array(info["q"][0], np.float64))
+                ref_times.append(float(info["ref_time"][0]))
+                rec_err.append(float(info["pose_error"][0]))
             x = obs_norm(as_torch(obs).float())
             action = ppo.actor(x).numpy()
             if ref_action is not None:
@@ -222,6 +253,7 @@ def _evaluate_session(
             past = t0 + (k + 1) * env.control_dt > end + 1e-6
             pose.append(np.where(past, np.nan, np.array(info["pose_error"], np.float64)))
             glob.append(np.where(past, np.nan, np.array(info["global_error"], np.float64)))
+        ref_q = reference_q(env, int(clip_of_env[0]), ref_times) if record else None
     finally:
         env.close()
     return EvalResult(
@@ -235,6 +267,9 @@ def _evaluate_session(
         body_pos=np.stack(sim_pos) if record else None,
         ref_body_pos=np.stack(ref_pos) if record else None,
         body_names=env.body_names,
+        q=np.stack(sim_q) if record else None,
+        ref_q=ref_q,
+        recorded_pose_error=np.array(rec_err) if record else None,
     )
 
 
@@ -243,10 +278,30 @@ def _evaluate_session(
 # --------------------------------------------------------------------------------------------
 
 
+def reference_q(env, clip: int, times: list[float], chunk: int = 256) -> np.ndarray | None:
+    """[T, nq] reference ``q`` of `clip` at clip `times` (s) from the server (QueryReference,
+    the reference that ref_body_pos shows), or None for an unknown clip (-1)."""
+    from py_client.client import to_numpy
+
+    if clip < 0 or not times:
+        return None
+    parts = [
+        to_numpy(env.session.query_reference(clip, times[i : i + chunk]).q)
+        for i in range(0, len(times), chunk)
+    ]
+    return np.concatenate(parts).astype(np.float64)
+
+
+def model_file(model: str) -> Path:
+    """The MJCF of server model name `model`: models/<model>.xml (models/amp_humanoid.xml for
+    the default, '')."""
+    return REPO_ROOT / "models" / f"{model or 'amp_humanoid'}.xml"
+
+
 def skeleton_parents(model: str, body_names: list[str]) -> list[int]:
     """Parent index (into `body_names`; -1 for none) of each body, from the MJCF of `model`
     (models/<model>.xml, or models/amp_humanoid.xml for the default); [] if not found."""
-    path = REPO_ROOT / "models" / f"{model or 'amp_humanoid'}.xml"
+    path = model_file(model)
     if not path.is_file():
         return []
     parent_name: dict[str, str] = {}
@@ -263,9 +318,12 @@ def skeleton_parents(model: str, body_names: list[str]) -> list[int]:
 
 
 def render_gif(path: Path, sim: np.ndarray, ref: np.ndarray, parents: list[int], dt: float):
-    """Stick figures of `sim` and `ref` body positions [T, B, 3], side by side, to a GIF."""
+    """Stick figures of `sim` and `ref` body positions [T, B, 3], side by side, to a GIF (the
+    fallback where MuJoCo cannot render, py_client/render.py), playing in real time."""
     import imageio.v2 as imageio
     import matplotlib
+
+    from py_client.render import gif_durations_ms
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -297,24 +355,64 @@ def render_gif(path: Path, sim: np.ndarray, ref: np.ndarray, parents: list[int],
         fig.canvas.draw()
         frames.append(np.asarray(fig.canvas.buffer_rgba())[..., :3].copy())
     plt.close(fig)
-    imageio.mimsave(path, frames, duration=stride * dt, loop=0)
+    # imageio 2.38 takes GIF durations in milliseconds (seconds gave 0 ms, i.e. ~3x slow).
+    imageio.mimsave(path, frames, duration=gif_durations_ms(len(frames), stride * dt), loop=0)
     return path
 
 
-def export_rollout(cfg: Config, result: EvalResult, out: Path, gif: bool, glb: bool) -> dict:
-    """Write env 0's recorded rollout (sim and reference) as rollout.glb and rollout.gif."""
-    from py_client.gltf_export import write_glb
+def export_rollout(
+    cfg: Config, result: EvalResult, out: Path, gif: bool, glb: bool, mp4: bool | None = None
+) -> dict:
+    """Write env 0's recorded rollout (policy and reference) as rollout.glb (two skinned
+    characters, through export-clip), rollout.mp4 and rollout.gif (MuJoCo's renderer,
+    py_client/render.py; `mp4` defaults to `gif`). Where one cannot be made, one line says
+    why and the fallback is written: the octahedra .glb, the matplotlib GIF (no MP4)."""
+    from py_client import render
+    from py_client.gltf_export import export_characters, write_glb
 
+    mp4 = gif if mp4 is None else mp4
     sim, ref = result.body_pos, result.ref_body_pos
-    times = np.arange(len(sim)) * result.control_dt
+    dt = result.control_dt
+    q, ref_q = result.q, result.ref_q
+    model = model_file(cfg.env.model)
+    usable = q is not None and ref_q is not None and model.is_file()
+    why = "" if usable else f"no MJCF {model}" if q is not None else "no q recorded"
+    clip = ""
+    if result.clip_of_env.size and 0 <= result.clip_of_env[0] < len(result.clip_names):
+        clip = result.clip_names[result.clip_of_env[0]]
     written = {}
     if glb:
-        side = np.array([0.0, 1.0, 0.0])
-        chars = {"policy": sim, "reference": ref + side}
-        written["glb"] = str(write_glb(out / "rollout.glb", times, chars, result.body_names))
-    if gif:
-        parents = skeleton_parents(cfg.env.model, result.body_names)
-        written["gif"] = str(render_gif(out / "rollout.gif", sim, ref, parents, result.control_dt))
+        path = out / "rollout.glb"
+        try:
+            if not usable:
+                raise RuntimeError(why)
+            # Beside each other as in the video: the reference SIDE_M to the policy's left.
+            shifted = ref_q.copy()
+            shifted[:, :2] += render.side_offset(ref_q)
+            chars = {"policy": q, "reference": shifted}
+            written["glb"] = str(export_characters(path, model, chars, 1.0 / dt))
+        except (OSError, RuntimeError) as e:
+            print(f"rollout.glb: body positions only (octahedra), not skinned: {e}")
+            chars = {"policy": sim, "reference": ref + np.array([0.0, 1.0, 0.0])}
+            times = np.arange(len(sim)) * dt
+            written["glb"] = str(write_glb(path, times, chars, result.body_names))
+    if gif or mp4:
+        try:
+            if not usable:
+                raise render.RenderUnavailable(why)
+            err = result.recorded_pose_error
+            written.update(
+                render.render_rollout(out, model, q, ref_q, dt, clip, err, mp4=mp4, gif=gif)
+            )
+        except Exception as e:  # noqa: BLE001 (a picture must not cost the evaluation report)
+            known = isinstance(e, render.RenderUnavailable)
+            print(
+                f"{e if known else render.one_line(e)}: no rollout.mp4"
+                + ("; rollout.gif drawn with matplotlib instead" if gif else "")
+            )
+            if gif:
+                parents = skeleton_parents(cfg.env.model, result.body_names)
+                written["gif"] = str(render_gif(out / "rollout.gif", sim, ref, parents, dt))
     return written
 
 
@@ -351,7 +449,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--envs", type=int, default=0, help="evaluation envs (0 = config eval_envs)")
     p.add_argument("--steps", type=int, default=0, help="control steps (0 = config eval_steps)")
     p.add_argument("--out", type=Path, default=None, help="output folder (default <run>/eval)")
-    p.add_argument("--no-gif", action="store_true", help="skip the GIF")
+    p.add_argument("--no-gif", action="store_true", help="skip the GIF and the MP4")
     p.add_argument("--no-glb", action="store_true", help="skip the .glb export")
     args = p.parse_args(argv)
 

@@ -1,18 +1,31 @@
-"""A minimal NumPy -> glTF 2.0 binary (.glb) writer for animated body positions.
+"""glTF 2.0 binary (.glb) of rollouts: skinned characters through the Rust exporter, and a
+minimal NumPy writer of animated body positions as the fallback.
 
-Each body becomes a node carrying a small octahedron mesh, animated by a translation
-channel (LINEAR interpolation) through its world positions; a second character (for
-instance the reference) can be written beside the first under its own root node. Units:
-metres, Z up converted to glTF's Y up (x, y, z) -> (x, z, -y).
+``export_characters`` writes one skinned character per ``q`` rollout (MuJoCo ``qpos`` of an
+MJCF model) with ``target/release/export-clip`` (crates/motion: an armature whose joints carry
+rotation and translation channels, and a box mesh along its bones; one skin, mesh and colour
+per character, node names prefixed with the character's name), so that Blender and three.js
+show the bodies moving as simulated.
+
+``write_glb`` (the fallback where only body positions are known, or the exporter is not
+built): each body becomes a node carrying a small octahedron mesh, animated by a translation
+channel (LINEAR interpolation) through its world positions; a second character (for instance
+the reference) can be written beside the first under its own root node. Units: metres, Z up
+converted to glTF's Y up (x, y, z) -> (x, z, -y).
 """
 
 from __future__ import annotations
 
 import json
 import struct
+import subprocess
+import tempfile
 from pathlib import Path
 
 import numpy as np
+
+#: The Rust exporter (``cargo build --release -p motion``; ``make train`` builds it).
+EXPORT_CLIP = Path(__file__).resolve().parent.parent / "target" / "release" / "export-clip"
 
 _OCTA = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], np.float32)
 _OCTA_IDX = np.array(
@@ -135,6 +148,35 @@ def write_glb(
         f.write(struct.pack("<II", len(blob), 0x004E4942))
         f.write(bytes(blob))
     return path
+
+
+def export_characters(
+    path: Path,
+    model_path: Path,
+    characters: dict[str, np.ndarray],
+    fps: float,
+    binary: Path = EXPORT_CLIP,
+) -> Path:
+    """Write `characters` (name -> ``q`` [T, nq], MuJoCo ``qpos`` rows of the MJCF at
+    `model_path`, `fps` rows per second) as skinned characters in one .glb at `path`, through
+    the Rust exporter `binary` (module docs). Names must be distinct file stems (``policy``,
+    ``reference``). Raises FileNotFoundError when the exporter is not built, RuntimeError with
+    its one-line message when it refuses the input."""
+    binary = Path(binary)
+    if not binary.is_file():
+        raise FileNotFoundError(f"{binary} is not built (cargo build --release -p motion)")
+    with tempfile.TemporaryDirectory(prefix="export-characters-") as tmp:
+        inputs = []
+        for name, q in characters.items():
+            npz = Path(tmp) / f"{name}.npz"
+            np.savez(npz, q=np.asarray(q, np.float64), fps=np.float64(fps))
+            inputs.append(str(npz))
+        cmd = [str(binary), str(model_path), *inputs, str(path)]
+        done = subprocess.run(cmd, capture_output=True, text=True)
+    if done.returncode != 0:
+        lines = done.stderr.strip().splitlines()
+        raise RuntimeError(lines[-1] if lines else f"{binary} exited with {done.returncode}")
+    return Path(path)
 
 
 def read_glb(path: Path) -> tuple[dict, bytes]:
