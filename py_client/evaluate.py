@@ -450,8 +450,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--steps", type=int, default=0, help="control steps (0 = config eval_steps)")
     p.add_argument("--out", type=Path, default=None, help="output folder (default <run>/eval)")
     p.add_argument("--no-gif", action="store_true", help="skip the GIF and the MP4")
+    p.add_argument("--no-mp4", action="store_true", help="skip the MP4 (keep the GIF)")
     p.add_argument("--no-glb", action="store_true", help="skip the .glb export")
     args = p.parse_args(argv)
+    for flag, value in (("--envs", args.envs), ("--steps", args.steps)):
+        if value < 0:
+            p.error(f"{flag} must be a count >= 1 (or 0 for the run's config), got {value}")
 
     state = ckpt.load(args.checkpoint)
     cfg = from_dict(state["config"])
@@ -485,7 +489,14 @@ def main(argv: list[str] | None = None) -> int:
             "per_clip": result.per_clip(),
         }
         if record:
-            report["files"] = export_rollout(cfg, result, out, not args.no_gif, not args.no_glb)
+            report["files"] = export_rollout(
+                cfg,
+                result,
+                out,
+                not args.no_gif,
+                not args.no_glb,
+                mp4=not (args.no_gif or args.no_mp4),
+            )
             for kind, path in report["files"].items():
                 print(f"{kind}: {path}")
         (out / "eval_report.json").write_text(json.dumps(report, indent=2))
@@ -497,4 +508,6 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from py_client import cli
+
+    sys.exit(cli.run(main))

@@ -620,14 +620,15 @@ def evaluate_all(client: RolloutClient, cfg: Config, learner: Learner) -> dict:
     ``cfg.eval_datasets`` as eval/<name>/<metric> (py_client/evaluate.py)."""
     from py_client.evaluate import run_evaluation
 
-    own = run_evaluation(client, cfg, learner.ppo, learner.obs_norm).summary()
-    out = {f"eval/{k}": v for k, v in own.items()}
+    own = run_evaluation(client, cfg, learner.ppo, learner.obs_norm)
+    # Dataset means, and per clip on a dataset of several (eval/clips/<metric>/<clip>).
+    out = {f"eval/{k}": v for k, v in {**own.summary(), **own.clip_scalars()}.items()}
     for name in cfg.eval_datasets:
         res = own
         if name != cfg.env.dataset:  # the training dataset's is not run twice
             res = run_evaluation(client, cfg, learner.ppo, learner.obs_norm, dataset=name)
-            res = res.summary()
-        out.update({f"eval/{name}/{k}": v for k, v in res.items()})
+        scalars = {**res.summary(), **res.clip_scalars()}
+        out.update({f"eval/{name}/{k}": v for k, v in scalars.items()})
     return out
 
 

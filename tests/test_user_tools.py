@@ -181,3 +181,28 @@ def test_progress_bar_in_a_log_is_not_redrawn_every_iteration(server, tmp_path):
     bar = out.stderr.replace("\r", "\n").splitlines()
     redraws = [x for x in bar if x.startswith("amp:")]
     assert 1 <= len(redraws) <= 3, redraws  # start and end, not 6 redraws
+
+
+def test_evaluate_refuses_a_negative_count(tmp_path):
+    evaluate = REPO / "py_client" / "evaluate.py"
+    out = _run([PY, evaluate, tmp_path / "run", "--envs", "-3"], tmp_path, 60)
+    _one_line_error(out, "evaluate.py", "--envs must be a count >= 1", "-3")
+    out = _run([PY, evaluate, tmp_path / "no_such_run"], tmp_path, 60)
+    _one_line_error(out, "evaluate.py", "no_such_run")
+
+
+def test_evaluations_log_every_clip_and_plot_draws_them(tmp_path):
+    run = tmp_path / "walk"
+    args = ["--algo", "amp", "--dataset", "walk", "--iterations", "1", "--eval_every", "1"]
+    args += ["--eval_envs", "3", "--eval_steps", "5", "--run-dir", run]
+    out = _run([PY, TRAIN, *TINY, *args], tmp_path)
+    assert out.returncode == 0, out.stderr[-2000:]
+    rows = [json.loads(x) for x in (run / "eval.jsonl").read_text().splitlines()]
+    clips = ("humanoid3d_walk", "humanoid3d_stealthy_walk", "humanoid3d_zombie_walk")
+    for row in rows:
+        for clip in clips:
+            assert 0 < row[f"eval/clips/pose_error/{clip}"] < 2, (clip, row)
+    plot = REPO / "py_client" / "plot.py"
+    out = _run([PY, plot, run, "--source", "eval", "--out", tmp_path / "p.png"], tmp_path, 120)
+    assert out.returncode == 0, out.stderr
+    assert (tmp_path / "p.png").stat().st_size > 5_000
