@@ -158,11 +158,21 @@ def test_plot_of_a_missing_or_empty_run_says_so(tmp_path):
 # --------------------------------------------------------------------------------------------
 
 
-def test_sim_inspect_help_explains_its_json_and_exits_0(tmp_path):
-    out = _run([REPO / "target" / "release" / "sim-inspect", "--help"], tmp_path, 30)
-    assert out.returncode == 0, out.stderr
-    for needle in ("dynamics", "rollout", '"mass_matrix"', '"record_every"', "example"):
-        assert needle in out.stdout, needle
+@pytest.mark.parametrize(
+    "tool, needles",
+    [
+        ("sim-inspect", ("dynamics", "rollout", '"mass_matrix"', '"record_every"', "example")),
+        ("motion-inspect", ("features", "metrics", "clip DATASET", '"pose_error"', "example")),
+        ("retarget", ("--skeleton", "--map", "OUT.npz", "keypoint_mpjpe_m", "example")),
+        ("export-clip", ("IN.npz", "OUT.glb", "policy_pelvis", "OUT.bvh", "example")),
+    ],
+)
+def test_tool_help_explains_inputs_and_outputs_and_exits_0(tool, needles, tmp_path):
+    for flag in ("--help", "-h"):
+        out = _run([REPO / "target" / "release" / tool, flag], tmp_path, 30)
+        assert out.returncode == 0, out.stderr
+        for needle in needles:
+            assert needle in out.stdout, (tool, needle)
 
 
 def test_cargo_run_p_server_runs_the_server(tmp_path):

@@ -14,11 +14,32 @@ use std::process::ExitCode;
 
 const USAGE: &str = "usage: export-clip MODEL.xml IN.npz [IN2.npz ...] OUT.glb|OUT.bvh";
 
+/// `export-clip --help`.
+const HELP: &str = r#"export-clip: clips on an MJCF model as glTF 2.0 binary (.glb) or BVH, for Blender and
+three.js.
+
+usage:
+  export-clip MODEL.xml IN.npz [IN2.npz ...] OUT.glb|OUT.bvh
+
+inputs:
+  MODEL.xml   the model the clips are on (e.g. models/amp_humanoid.xml)
+  IN.npz      q [T, nq] (MuJoCo qpos layout, f64 or f32) and a scalar fps, as `retarget`
+              writes it or numpy.savez(path, q=q, fps=fps)
+output (chosen by the extension):
+  OUT.glb     one skinned character per input (an armature with a joint per body, rotation
+              and root translation channels, a box mesh per body), named after the input's
+              file stem: policy.npz and reference.npz give nodes policy_pelvis,
+              reference_pelvis, ... in one scene and one animation
+  OUT.bvh     one input only: the armature and its channels (metres, Y up, Euler angles
+              in degrees)
+
+example:
+  export-clip models/amp_humanoid.xml policy.npz reference.npz rollout.glb
+
+Any error prints one line on stderr and exits with status 2."#;
+
 fn run() -> Result<(), String> {
     let args: Vec<String> = std::env::args().skip(1).collect();
-    if args.iter().any(|a| a == "-h" || a == "--help") {
-        return Err(USAGE.into());
-    }
     let (model_path, inputs, output) = match args.as_slice() {
         [model, inputs @ .., output] if !inputs.is_empty() => (model, inputs, output),
         _ => {
@@ -68,6 +89,10 @@ fn run() -> Result<(), String> {
 }
 
 fn main() -> ExitCode {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    if sim::cli::help_requested(&args) {
+        return sim::cli::print_help(HELP);
+    }
     match run() {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {

@@ -31,7 +31,7 @@ use glam::{DQuat, DVec3};
 use motion::features::{body_local_rotations, FeatureConfig};
 use motion::{metrics, MotionLibrary};
 use serde::{Deserialize, Serialize};
-use sim::cli::{check_rows, finish, load_model, read_stdin};
+use sim::cli::{check_rows, finish, help_requested, load_model, print_help, read_stdin};
 use sim::{kinematics, velocity, Data};
 use std::path::Path;
 use std::process::ExitCode;
@@ -292,7 +292,44 @@ fn run(args: &[String]) -> Result<String, String> {
     }
 }
 
+/// `motion-inspect --help`.
+const HELP: &str = r#"motion-inspect: the motion crate's features, metrics and clips as JSON (used by the
+Python cross-checks; MuJoCo coordinates: q = qpos, qd = qvel, Z up, metres).
+
+usage:
+  motion-inspect features MODEL.xml < in.json > out.json
+  motion-inspect metrics < in.json > out.json
+  motion-inspect clip DATASET MODEL.xml [FPS] > out.json
+
+features: the discriminator features of states
+  in:  {"q": [[nq]...], "qd": [[nv]...], "window": k (optional, 10), "dt": s (optional, 1/30)}
+  out: {"local_names", "local": [[...]] (one row per state), "global_names", "global": [[...]]
+        (one row per window of k consecutive states, dt apart), "body_names", "body_pos"
+        [[[x,y,z]]] (world), "body_quat" [[[w,x,y,z]]] (world), "body_local_quat" (relative to
+        the parent), "key_bodies", "root_body"}
+
+metrics: the study's pose error and its companions, per step
+  in:  {"sim": [[[x,y,z] per body] per step], "ref": same shape,
+        "sim_quat"/"ref_quat": [[[w,x,y,z] per body] per step] (optional, body-local)}
+  out: {"pose_error", "global_mean_error", "global_max_error", "root_position_error",
+        "joint_rotation_error" (with quaternions): one value per step, in m (rad);
+        "success": the global mean error stayed <= 0.5 m}
+
+clip: a dataset's reference states
+  DATASET: default (the generated walk) or a manifest path (e.g. datasets/walk.yaml)
+  out: {"clips": [{"name", "weight", "looping", "fps", "duration" (s), "q": [[nq]...],
+        "qd": [[nv]...]}]}, each clip sampled at FPS (default 30 Hz) from t = 0 to its end
+
+example:
+  echo '{"sim": [[[0,0,1],[0,0,2]]], "ref": [[[0,0,1],[0,0.1,2]]]}' | motion-inspect metrics
+  {"pose_error":[0.05],...}
+
+Bad input: exit status 2 and one line on stderr."#;
+
 fn main() -> ExitCode {
     let args: Vec<String> = std::env::args().skip(1).collect();
+    if help_requested(&args) {
+        return print_help(HELP);
+    }
     finish("motion-inspect", run(&args))
 }

@@ -10,6 +10,37 @@ use motion::retarget::{self, mapping::MappingFile, RetargetOptions};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
+/// `retarget --help`.
+const HELP: &str = r#"retarget: a mocap clip onto an MJCF model, as MuJoCo qpos frames and a quality report.
+
+usage:
+  retarget INPUT --model MODEL.xml [--out OUT.npz] [--report REPORT.json]
+           [--skeleton FILE.asf] [--clip NAME] [--map FILE.toml]
+
+inputs:
+  INPUT          BVH (.bvh), ASF/AMC motion (.amc, with --skeleton FILE.asf) or glTF 2.0
+                 (.gltf/.glb; --clip NAME picks one of its animations, default the first)
+  --model        the simulated character (MJCF), e.g. models/amp_humanoid.xml
+  --map          a TOML mapping file: which source joint drives each target body, scale
+                 and axes overrides (docs/retarget_map_cmu_bvh.toml is an example);
+                 without it the mapping comes from the joint names (Mixamo, CMU, ...)
+outputs (at least one):
+  --out OUT.npz  q [T, nq] and qd [T, nv] (MuJoCo qpos / qvel layouts, f64), fps (scalar),
+                 joint_names; export-clip and the motion manifests read it
+  --report FILE  JSON, lengths in m, speeds in m/s, angles in rad:
+                 frames, fps, duration_s, scale (source -> target length factor),
+                 ground_offset_m, keypoint_mpjpe_m, keypoint_max_m (against the scaled,
+                 grounded source), keypoint_mean_by_body_m, foot_skate_m_per_s,
+                 contact_fraction, max_penetration_m, joint_limit_violations,
+                 max_hinge_step_rad, flips (hinge steps over pi), correspondence
+                 [[target body, source joint], ...]
+
+example:
+  retarget $SHARED_DATA/bvh_cmu/02_01.bvh --model models/amp_humanoid.xml \
+    --out /tmp/02_01.npz --report /tmp/02_01.json
+
+Any error prints one line on stderr and exits with status 2."#;
+
 const USAGE: &str = "usage: retarget INPUT [--skeleton FILE.asf] [--clip NAME] [--map FILE.toml] \
 --model MODEL.xml --out OUT.npz --report REPORT.json";
 
@@ -39,7 +70,6 @@ fn parse_args() -> Result<Args, String> {
             "--model" => a.model = Some(val()?.into()),
             "--out" => a.out = Some(val()?.into()),
             "--report" => a.report = Some(val()?.into()),
-            "-h" | "--help" => return Err(USAGE.into()),
             s if s.starts_with("--") => return Err(format!("unknown option {s}; {USAGE}")),
             _ if a.input.is_none() => a.input = Some(arg.into()),
             _ => return Err(format!("unexpected argument {arg:?}; {USAGE}")),
@@ -127,6 +157,10 @@ fn write_npz(
 }
 
 fn main() -> ExitCode {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    if sim::cli::help_requested(&args) {
+        return sim::cli::print_help(HELP);
+    }
     match run() {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
