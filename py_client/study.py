@@ -460,7 +460,12 @@ def run_experiment(
                 failure_config=tune.FailureConfig(max_failures=1),
             ),
         )
-    results = tuner.fit()
+    try:
+        results = tuner.fit()
+    except RuntimeError as e:  # Tune itself gave up (e.g. a worker killed by Ray)
+        first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+        print(f"study: Tune stopped in {label}: {first}", file=sys.stderr)
+        return 0, len(trials), []
     errors = [r for r in results if r.error is not None]
     deferred = [r for r in errors if TrialDeferred.__name__ in str(r.error)]
     errors = [r for r in errors if r not in deferred]
@@ -497,6 +502,11 @@ def run_study(
     # Ray starts its workers at nice 15, so any other process (a build, a test) would take the
     # cores from the trials; a trial is this machine's main job.
     os.environ.setdefault("RAY_worker_niceness", "0")
+    if not address:
+        # Ray's memory monitor kills a Ray worker (here: the running trial) when the machine
+        # runs low on memory, whoever uses it; without it the kernel's OOM killer picks the
+        # process that uses the most (a trial holds well under 1 GB).
+        os.environ.setdefault("RAY_memory_monitor_refresh_ms", "0")
     env_vars = {"PYTHONPATH": str(REPO_ROOT)}
     if stop_by is not None:
         os.environ[STOP_BY_ENV] = env_vars[STOP_BY_ENV] = repr(stop_by)
