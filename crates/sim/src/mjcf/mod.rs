@@ -6,6 +6,12 @@
 //! `actuator` (`motor`, `position`), `contact/exclude`, and `include`. Visual-only elements and
 //! tendons are skipped with a logged warning; anything else is an error that names the file,
 //! line, element and attribute.
+//!
+//! Limits, each an error naming where it was crossed: files are read only when they are
+//! regular files of at most [`MAX_FILE_BYTES`] ([`MAX_TOTAL_BYTES`] with all includes);
+//! elements nest at most [`MAX_ELEMENT_DEPTH`] deep; a model has at most [`MAX_BODIES`] bodies,
+//! [`MAX_JOINTS`] joints, [`MAX_DOFS`] dofs, [`MAX_GEOMS`] geoms and [`MAX_ACTUATORS`]
+//! actuators.
 
 mod attrs;
 pub mod error;
@@ -15,6 +21,26 @@ mod xml;
 
 pub use error::MjcfError;
 pub use inertia::{principal_inertia, volume};
+pub use xml::{MAX_ELEMENT_DEPTH, MAX_FILE_BYTES, MAX_TOTAL_BYTES};
+
+/// Most bodies (the world not counted) a model may have. A `Data` holds per-body and
+/// per-dof work arrays (Jacobians, the mass matrix' ancestor rows) that grow with
+/// bodies × dofs: a model of about 2,000 dofs took 1.7 GB before it had stepped once. Humanoids
+/// have 15–60 bodies; the limits leave room for many more, and a model beyond them is refused
+/// naming the element that crossed the limit.
+pub const MAX_BODIES: usize = 512;
+
+/// Most joints a model may have (see [`MAX_BODIES`]).
+pub const MAX_JOINTS: usize = 512;
+
+/// Most degrees of freedom (`nv`) a model may have (see [`MAX_BODIES`]).
+pub const MAX_DOFS: usize = 512;
+
+/// Most geoms a model may have (collision pairs grow with their square).
+pub const MAX_GEOMS: usize = 4096;
+
+/// Most actuators a model may have.
+pub const MAX_ACTUATORS: usize = 512;
 
 use crate::model::{
     Actuator, ActuatorKind, Body, Geom, GeomKind, Joint, JointKind, Model, Options,
@@ -30,7 +56,7 @@ use xml::Element;
 /// Loads an MJCF file; `include` paths are relative to the including file.
 pub fn load_file(path: impl AsRef<Path>) -> Result<Model, MjcfError> {
     let path = path.as_ref();
-    let text = std::fs::read_to_string(path).map_err(|e| MjcfError {
+    let text = xml::read_bounded(path, xml::MAX_FILE_BYTES).map_err(|e| MjcfError {
         file: path.display().to_string(),
         line: 0,
         element: "mujoco".into(),
@@ -567,6 +593,8 @@ impl Loader {
         if a.f64_or("gravcomp", 0.0)? != 0.0 {
             return Err(a.error("gravcomp", "gravity compensation is not supported"));
         }
+        // `bodies` holds the world too.
+        Self::within(e, "bodies", self.bodies.len(), MAX_BODIES)?;
         let pos = DVec3::from_array(a.array::<3>("pos")?.unwrap_or([0.0; 3]));
         let quat = read_orientation(&a, &self.compiler.angles)?;
         let id = self.bodies.len();
@@ -663,8 +691,31 @@ impl Loader {
         self.joints.push(joint);
     }
 
+    /// Fails at `e` when `count` (the count of `what` with `e`'s) is over `max`.
+    fn within(e: &Element, what: &str, count: usize, max: usize) -> Result<(), MjcfError> {
+        if count > max {
+            return Err(e.error(
+                None,
+                format!("the model has more than {max} {what}, the loader's limit"),
+            ));
+        }
+        Ok(())
+    }
+
+    /// Fails at `e` when a joint of `nv` dofs would exceed [`MAX_JOINTS`] or [`MAX_DOFS`].
+    fn room_for_joint(&self, e: &Element, nv: usize) -> Result<(), MjcfError> {
+        Self::within(e, "joints", self.joints.len() + 1, MAX_JOINTS)?;
+        Self::within(
+            e,
+            "degrees of freedom",
+            self.dof_parent.len() + nv,
+            MAX_DOFS,
+        )
+    }
+
     fn read_freejoint(&mut self, e: &Element, body: usize) -> Result<(), MjcfError> {
         e.check_attrs(&["name", "group", "align"])?;
+        self.room_for_joint(e, 6)?;
         if self.bodies[body].parent != 0 {
             return Err(e.error(
                 None,
@@ -711,6 +762,7 @@ impl Loader {
             "slide" => JointKind::Slide,
             _ => JointKind::Hinge,
         };
+        self.room_for_joint(e, kind.nv())?;
         // A free joint must be alone in its body, whichever comes first (MuJoCo: "free joint can
         // only appear by itself"); the joints of `body` are the last ones read.
         let body_joints = &self.joints[self.bodies[body].joint_adr..];
@@ -832,6 +884,7 @@ impl Loader {
         childclass: usize,
     ) -> Result<Option<MassProps>, MjcfError> {
         e.check_attrs(GEOM_ATTRS)?;
+        Self::within(e, "geoms", self.geoms.len() + 1, MAX_GEOMS)?;
         let a = self.resolve(e, &["geom"], childclass)?;
         let kind = match a.keyword(
             "type",
@@ -1014,6 +1067,7 @@ impl Loader {
     fn read_actuators(&mut self, e: &Element) -> Result<(), MjcfError> {
         e.check_attrs(&[])?;
         for child in &e.children {
+            Self::within(child, "actuators", self.actuators.len() + 1, MAX_ACTUATORS)?;
             let tag = child.name.as_str();
             let allowed: Vec<&str> = match tag {
                 "motor" => ACTUATOR_COMMON.to_vec(),
