@@ -45,6 +45,14 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
+/// Largest manifest (and retargeting mapping file) read, bytes; the real ones are a few kB.
+pub const MAX_MANIFEST_BYTES: u64 = 1 << 20;
+
+/// Deepest nesting of YAML flow collections (`[` and `{`) accepted in a manifest. The YAML
+/// parser takes quadratic time in this depth (100,000 nested `[` took over 10 s before failing
+/// on its own recursion limit); a manifest needs depth 2 at most.
+pub const MAX_FLOW_DEPTH: usize = 32;
+
 /// The `file` value naming the project's generated walking clip.
 pub const BUILTIN_DEFAULT_WALK: &str = "builtin:default_walk";
 
@@ -172,8 +180,73 @@ fn check_excluded(m: &Manifest, text: &str, file: &Path) -> Result<(), MotionErr
     Ok(())
 }
 
+/// Fails, naming the line, where YAML flow collections nest deeper than [`MAX_FLOW_DEPTH`]:
+/// a scan of brackets outside quoted scalars and comments, linear in the text, before the YAML
+/// parser sees it. (Brackets inside plain scalars are counted too: a conservative overcount.)
+fn check_flow_depth(text: &str, file: &Path) -> Result<(), MotionError> {
+    #[derive(PartialEq)]
+    enum In {
+        Plain,
+        Single,
+        Double,
+        Comment,
+    }
+    let mut state = In::Plain;
+    let (mut depth, mut line) = (0usize, 1usize);
+    let mut prev = '\n';
+    let mut chars = text.chars().peekable();
+    while let Some(c) = chars.next() {
+        match state {
+            In::Plain => match c {
+                '[' | '{' => {
+                    depth += 1;
+                    if depth > MAX_FLOW_DEPTH {
+                        return Err(manifest_error(
+                            file,
+                            line,
+                            format!("'[' and '{{' nest deeper than {MAX_FLOW_DEPTH}"),
+                        ));
+                    }
+                }
+                ']' | '}' => depth = depth.saturating_sub(1),
+                // A quote opens a quoted scalar only where a token starts.
+                '\'' | '"' if prev.is_whitespace() || "[{,:-?".contains(prev) => {
+                    state = if c == '"' { In::Double } else { In::Single };
+                }
+                '#' if prev.is_whitespace() => state = In::Comment,
+                _ => {}
+            },
+            // `''` inside a single-quoted scalar is an escaped quote.
+            In::Single if c == '\'' && chars.next_if_eq(&'\'').is_none() => state = In::Plain,
+            In::Double if c == '"' => state = In::Plain,
+            In::Double if c == '\\' && chars.next_if_eq(&'\n').is_some() => line += 1,
+            In::Double if c == '\\' => {
+                chars.next();
+            }
+            In::Comment if c == '\n' => state = In::Plain,
+            _ => {}
+        }
+        if c == '\n' {
+            line += 1;
+        }
+        prev = c;
+    }
+    Ok(())
+}
+
 /// Parses manifest text; `file` is used in error messages.
 pub fn parse(text: &str, file: &Path) -> Result<Manifest, MotionError> {
+    if text.len() as u64 > MAX_MANIFEST_BYTES {
+        return Err(manifest_error(
+            file,
+            0,
+            format!(
+                "{} bytes, more than the limit of {MAX_MANIFEST_BYTES}",
+                text.len()
+            ),
+        ));
+    }
+    check_flow_depth(text, file)?;
     let m: Manifest = serde_norway::from_str(text).map_err(|e| {
         let line = e.location().map_or(0, |l| l.line());
         let msg = e.to_string();
@@ -240,10 +313,14 @@ fn expand(s: &str, vars: &BTreeMap<String, String>, dir: &Path) -> Result<String
 
 /// Loads every clip of the manifest at `path` onto `model` and builds the library.
 pub fn load_library(path: &Path, model: Arc<Model>) -> Result<MotionLibrary, MotionError> {
-    let text = std::fs::read_to_string(path).map_err(|source| MotionError::Io {
-        path: path.to_path_buf(),
-        source,
+    let bytes = crate::readers::read_bounded(path, MAX_MANIFEST_BYTES).map_err(|source| {
+        MotionError::Io {
+            path: path.to_path_buf(),
+            source,
+        }
     })?;
+    let text = String::from_utf8(bytes)
+        .map_err(|e| manifest_error(path, 0, format!("not UTF-8 text: {e}")))?;
     let manifest = parse(&text, path)?;
     let dir = path.parent().unwrap_or(Path::new("."));
     let mut clips = Vec::with_capacity(manifest.clips.len());

@@ -83,9 +83,38 @@ impl ReadError {
     }
 }
 
-/// Reads a whole file, mapping I/O failures to a [`ReadError`] about that file.
+/// Largest mocap file a reader reads (bytes), glTF external buffers included: the real files
+/// are at most a few MB. The limit, and the refusal of anything that is not a regular file
+/// (`/dev/zero`, a pipe), bound what a path can make a reader read.
+pub const MAX_FILE_BYTES: u64 = 256 << 20;
+
+/// Reads a whole regular file of at most `max` bytes (checked before reading, and again while
+/// reading, for a file that grows); a file that is not regular or is too large is an
+/// `InvalidInput` error that says so.
+pub(crate) fn read_bounded(path: &std::path::Path, max: u64) -> std::io::Result<Vec<u8>> {
+    use std::io::{Error, ErrorKind, Read};
+    let refuse = |msg: String| Error::new(ErrorKind::InvalidInput, msg);
+    let meta = std::fs::metadata(path)?;
+    if !meta.is_file() {
+        return Err(refuse("not a regular file".into()));
+    }
+    if meta.len() > max {
+        let n = meta.len();
+        return Err(refuse(format!("{n} bytes, more than the limit of {max}")));
+    }
+    let file = std::fs::File::open(path)?;
+    let mut bytes = Vec::with_capacity(meta.len() as usize);
+    file.take(max + 1).read_to_end(&mut bytes)?;
+    if bytes.len() as u64 > max {
+        return Err(refuse(format!("more than the limit of {max} bytes")));
+    }
+    Ok(bytes)
+}
+
+/// Reads a whole file ([`read_bounded`] to [`MAX_FILE_BYTES`]), mapping failures to a
+/// [`ReadError`] about that file.
 pub(crate) fn read_file(path: &std::path::Path) -> Result<Vec<u8>, ReadError> {
-    std::fs::read(path)
+    read_bounded(path, MAX_FILE_BYTES)
         .map_err(|e| ReadError::in_file(&path.display().to_string(), format!("cannot read: {e}")))
 }
 

@@ -12,7 +12,8 @@ mod error;
 pub mod gltf;
 mod text;
 
-pub use error::{Location, ReadError};
+pub(crate) use error::read_bounded;
+pub use error::{Location, ReadError, MAX_FILE_BYTES};
 pub use text::Axis;
 
 /// A frame rate computed as `1 / frame_time`, snapped to the nearest integer when within 1e-4

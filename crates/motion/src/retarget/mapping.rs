@@ -72,10 +72,13 @@ impl MappingFile {
 
     /// Reads and parses a mapping file.
     pub fn load(path: &Path) -> Result<Self, RetargetError> {
-        let text = std::fs::read_to_string(path).map_err(|e| RetargetError::Mapping {
+        let fail = |message: String| RetargetError::Mapping {
             file: path.display().to_string(),
-            message: format!("cannot read: {e}"),
-        })?;
+            message,
+        };
+        let bytes = crate::readers::read_bounded(path, crate::manifest::MAX_MANIFEST_BYTES)
+            .map_err(|e| fail(format!("cannot read: {e}")))?;
+        let text = String::from_utf8(bytes).map_err(|e| fail(format!("not UTF-8 text: {e}")))?;
         Self::parse(&text, &path.display().to_string())
     }
 }

@@ -212,7 +212,8 @@ fn load_uri(uri: &str, base: Option<&Path>) -> Result<Vec<u8>, String> {
         ));
     };
     let path = base.join(percent_decode(uri));
-    std::fs::read(&path).map_err(|e| format!("cannot read external buffer {}: {e}", path.display()))
+    crate::readers::read_bounded(&path, crate::readers::MAX_FILE_BYTES)
+        .map_err(|e| format!("cannot read external buffer {}: {e}", path.display()))
 }
 
 /// Decodes `%XX` escapes of a URI path (invalid escapes are kept as written).
