@@ -461,9 +461,9 @@ fn read_tracks(c: &Container, rig: &Rig, a: usize) -> Result<Vec<Track>, ReadErr
         return Ok(Vec::new());
     };
     let mut tracks = Vec::new();
-    for channel in anim.channels() {
-        let node = channel.target().node().index();
-        let property = match channel.target().property() {
+    for (k, channel) in anim.channels().enumerate() {
+        let (node, property) = channel_target(c, a, k)?;
+        let property = match property {
             ::gltf::animation::Property::Translation => Property::Translation,
             ::gltf::animation::Property::Rotation => Property::Rotation,
             ::gltf::animation::Property::Scale => Property::Scale,
@@ -527,6 +527,35 @@ fn read_tracks(c: &Container, rig: &Rig, a: usize) -> Result<Vec<Track>, ReadErr
         });
     }
     Ok(tracks)
+}
+
+/// The node and property of channel `k` of animation `a`, checked here: the `gltf` crate's
+/// validation does not look at channel targets, and its accessors panic on an unknown
+/// `target.path` or a `target.node` out of range.
+fn channel_target(
+    c: &Container,
+    a: usize,
+    k: usize,
+) -> Result<(usize, ::gltf::animation::Property), ReadError> {
+    use ::gltf::json::validation::Checked;
+    let item = format!("animations[{a}].channels[{k}].target");
+    let fail = |msg: String| ReadError::new(&c.file, Location::Item(item.clone()), msg);
+    let json = c.doc.as_json();
+    let target = &json.animations[a].channels[k].target;
+    let node = target.node.value();
+    if node >= json.nodes.len() {
+        return Err(fail(format!(
+            "node {node} does not exist (the file has {} nodes)",
+            json.nodes.len()
+        )));
+    }
+    match target.path {
+        Checked::Valid(p) => Ok((node, p)),
+        Checked::Invalid => Err(fail(format!(
+            "unknown path (known: {})",
+            ::gltf::json::animation::VALID_PROPERTIES.join(", ")
+        ))),
+    }
 }
 
 /// The keyframe rate: the highest `1 / dt` among tracks where at least 90 % of the key

@@ -116,9 +116,13 @@ pub(super) fn open(bytes: &[u8], file: &str, base: Option<&Path>) -> Result<Cont
     } else {
         (bytes, None, None)
     };
-    let gltf =
-        ::gltf::Gltf::from_slice(json).map_err(|e| document_error(e, json, json_offset, file))?;
-    let doc = gltf.document;
+    let root = ::gltf::Gltf::from_slice_without_validation(json)
+        .map_err(|e| document_error(e, json, json_offset, file))?
+        .document
+        .into_json();
+    check_before_validation(&root, file)?;
+    let doc = ::gltf::Document::from_json(root)
+        .map_err(|e| document_error(e, json, json_offset, file))?;
     let mut buffers = Vec::new();
     let mut bin_offset = None;
     for buffer in doc.buffers() {
@@ -150,6 +154,33 @@ pub(super) fn open(bytes: &[u8], file: &str, base: Option<&Path>) -> Result<Cont
         bin_offset,
         file: file.to_string(),
     })
+}
+
+/// The checks the `gltf` crate's validation assumes: it indexes `accessors` with a mesh
+/// primitive's `POSITION` attribute unchecked (and panics when the index is out of range).
+fn check_before_validation(root: &::gltf::json::Root, file: &str) -> Result<(), ReadError> {
+    use ::gltf::json::mesh::Semantic;
+    use ::gltf::json::validation::Checked;
+    for (m, mesh) in root.meshes.iter().enumerate() {
+        for (p, primitive) in mesh.primitives.iter().enumerate() {
+            let Some(index) = primitive
+                .attributes
+                .get(&Checked::Valid(Semantic::Positions))
+            else {
+                continue;
+            };
+            if index.value() >= root.accessors.len() {
+                let item = format!("meshes[{m}].primitives[{p}].attributes.POSITION");
+                let msg = format!(
+                    "accessor {} does not exist (the file has {} accessors)",
+                    index.value(),
+                    root.accessors.len()
+                );
+                return Err(ReadError::new(file, Location::Item(item), msg));
+            }
+        }
+    }
+    Ok(())
 }
 
 fn document_error(
