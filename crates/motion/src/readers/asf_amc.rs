@@ -31,6 +31,11 @@
 mod amc;
 mod asf;
 
+/// Largest magnitude accepted for any ASF or AMC number (lengths in file units, angles,
+/// translations): 1e5, about 5.6 km in CMU units or 280 turns in degrees. Beyond it a number
+/// is corrupt; the error names the line.
+pub const MAX_VALUE: f64 = 1e5;
+
 pub use amc::parse_amc;
 pub use asf::{parse_asf, AsfBone, AsfRoot, AsfSkeleton, RootDof};
 

@@ -11,15 +11,27 @@
 //! * Joint frames are world-aligned at rest (rest rotations are identity); the world is Y up.
 //! * `Frames:` must equal the number of motion rows, and every row must hold one value per
 //!   channel; anything else is an error naming the line.
+//! * Numbers outside physical ranges are errors naming the line: lengths (offsets, end sites,
+//!   position channels) beyond ±[`MAX_LENGTH`] file units, rotations beyond
+//!   ±[`MAX_ROTATION_DEG`].
 
 use super::error::{read_text, ReadError};
 use super::snap_rate;
-use super::text::{clip, parse_count, parse_f64, Axis, Token, TokenStream};
+use super::text::{check_range, clip, parse_count, parse_f64, Axis, Token, TokenStream};
 use crate::skeleton::{
     SourceAnimation, SourceClip, SourceJoint, SourcePose, SourceSkeleton, UpAxis,
 };
 use glam::{DQuat, DVec3};
 use std::path::Path;
+
+/// Largest magnitude accepted for a length in the file (an `OFFSET` or `End Site`
+/// coordinate, a position channel value), in file units: 100 m in millimetres, 5.6 km in CMU
+/// units. Beyond it a number is corrupt (`OFFSET 1e308` would put the root at 1e306 m and make
+/// every metric overflow); the error names the line.
+pub const MAX_LENGTH: f64 = 1e5;
+
+/// Largest magnitude accepted for a rotation channel value, degrees (about 280 turns).
+pub const MAX_ROTATION_DEG: f64 = 1e5;
 
 /// Metres per CMU length unit (1/0.45 inch), for the CMU BVH conversions: `0.0254 / 0.45`
 /// rounded as the CMU FAQ gives it.
@@ -174,17 +186,16 @@ impl<'t> Parser<'_, 't> {
         }
     }
 
-    fn number(&mut self, what: &str) -> Result<f64, ReadError> {
-        let t = self.next(what)?;
-        parse_f64(t.text).map_err(|m| self.err(t.line, format!("{what}: {m}")))
-    }
-
+    /// Three lengths, each within ±[`MAX_LENGTH`].
     fn vec3(&mut self, what: &str) -> Result<DVec3, ReadError> {
-        Ok(DVec3::new(
-            self.number(what)?,
-            self.number(what)?,
-            self.number(what)?,
-        ))
+        let mut v = [0.0; 3];
+        for x in &mut v {
+            let t = self.next(what)?;
+            *x = parse_f64(t.text)
+                .and_then(|x| check_range(x, MAX_LENGTH, "length"))
+                .map_err(|m| self.err(t.line, format!("{what}: {m}")))?;
+        }
+        Ok(DVec3::from_array(v))
     }
 
     /// The joint name after `ROOT` / `JOINT` (the rest of the line, so it may hold spaces),
@@ -384,6 +395,16 @@ fn read_rows(
     // the header's count alone.
     let rest_bytes: usize = lines.iter().skip(first).map(|l| l.len() + 1).sum();
     let mut values = Vec::with_capacity(frames.saturating_mul(n).min(rest_bytes / 2 + 1));
+    // The bound of each value, by channel kind.
+    let bounds: Vec<(f64, &str)> = h
+        .channels
+        .iter()
+        .flatten()
+        .map(|c| match c {
+            BvhChannel::Position(_) => (MAX_LENGTH, "position"),
+            BvhChannel::Rotation(_) => (MAX_ROTATION_DEG, "rotation (degrees)"),
+        })
+        .collect();
     let mut rows = 0usize;
     for (i, line) in lines.iter().enumerate().skip(first) {
         let line_no = i + 1;
@@ -401,9 +422,12 @@ fn read_rows(
         for tok in line.split_whitespace() {
             found += 1;
             if found <= n {
-                let v = parse_f64(tok).map_err(|m| {
-                    ReadError::at_line(file, line_no, format!("value {found}: {m}"))
-                })?;
+                let (max, what) = bounds[found - 1];
+                let v = parse_f64(tok)
+                    .and_then(|v| check_range(v, max, what))
+                    .map_err(|m| {
+                        ReadError::at_line(file, line_no, format!("value {found}: {m}"))
+                    })?;
                 values.push(v);
             }
         }

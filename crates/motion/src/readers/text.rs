@@ -76,6 +76,25 @@ pub(crate) fn parse_f64(text: &str) -> Result<f64, String> {
     }
 }
 
+/// `v` when `|v| <= max`, else a message naming it as `what`.
+pub(crate) fn check_range(v: f64, max: f64, what: &str) -> Result<f64, String> {
+    if v.abs() <= max {
+        Ok(v)
+    } else {
+        Err(format!("{what} {} is beyond ±{max}", show(v)))
+    }
+}
+
+/// A number for a message: plain when moderate, else in exponent form (`1e308`, not 309
+/// digits).
+pub(crate) fn show(v: f64) -> String {
+    if v == 0.0 || (1e-4..1e9).contains(&v.abs()) {
+        format!("{v}")
+    } else {
+        format!("{v:e}")
+    }
+}
+
 /// Parses a non-negative integer count.
 pub(crate) fn parse_count(text: &str) -> Result<usize, String> {
     text.parse::<usize>()

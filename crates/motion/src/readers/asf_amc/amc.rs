@@ -2,9 +2,10 @@
 //! skeleton (see the parent module for the semantics).
 
 use super::asf::{AsfSkeleton, RootDof};
+use super::MAX_VALUE;
 use super::{AsfAmcMotion, AsfAmcOptions};
 use crate::readers::error::ReadError;
-use crate::readers::text::{clip, parse_f64, Axis};
+use crate::readers::text::{check_range, clip, parse_f64, Axis};
 use crate::skeleton::{SourceAnimation, SourceClip, SourcePose, UpAxis};
 use glam::DQuat;
 use std::collections::HashMap;
@@ -176,9 +177,11 @@ impl<'a> AmcReader<'a> {
         let mut values = [0.0f64; 6];
         let mut count = 0usize;
         for t in toks {
-            let v = parse_f64(t).map_err(|m| {
-                ReadError::at_line(self.file, line, format!("bone '{}': {m}", clip(first)))
-            })?;
+            let v = parse_f64(t)
+                .and_then(|v| check_range(v, MAX_VALUE, "value"))
+                .map_err(|m| {
+                    ReadError::at_line(self.file, line, format!("bone '{}': {m}", clip(first)))
+                })?;
             if count < 6 {
                 values[count] = v;
             }

@@ -1,8 +1,9 @@
 //! The ASF skeleton file: units, root, bone data and hierarchy (see the parent module for the
 //! semantics).
 
+use super::MAX_VALUE;
 use crate::readers::error::ReadError;
-use crate::readers::text::{clip, parse_axis_order, parse_f64, Axis};
+use crate::readers::text::{check_range, clip, parse_axis_order, parse_f64, show, Axis};
 use crate::skeleton::{SourceJoint, SourceSkeleton};
 use glam::{DQuat, DVec3};
 use std::collections::HashMap;
@@ -202,7 +203,9 @@ impl AsfParser<'_> {
         }
         let mut out = [0.0; N];
         for (o, t) in out.iter_mut().zip(&toks[1..]) {
-            *o = parse_f64(t).map_err(|m| self.err(line, format!("{key}: {m}")))?;
+            *o = parse_f64(t)
+                .and_then(|v| check_range(v, MAX_VALUE, "value"))
+                .map_err(|m| self.err(line, format!("{key}: {m}")))?;
         }
         Ok(out)
     }
@@ -221,6 +224,13 @@ impl AsfParser<'_> {
                 let [l] = self.numbers::<1>(line, toks)?;
                 if l <= 0.0 {
                     return Err(self.err(line, "length unit must be positive"));
+                }
+                // 1/L inch per file unit: between 2.5 µm and 254 m.
+                if !(1e-4..=1e4).contains(&l) {
+                    return Err(self.err(
+                        line,
+                        format!("length unit {} is outside [1e-4, 1e4]", show(l)),
+                    ));
                 }
                 self.skel.length_unit = l;
             }
