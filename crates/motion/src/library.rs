@@ -57,6 +57,11 @@ use std::sync::Arc;
 /// such noise would bend a straight walk into a circle.
 pub const TURN_THRESHOLD: f64 = 0.5;
 
+/// Most frame intervals a resampled or cut clip may have ([`MotionLibrary::cut_clip`]): 2^20,
+/// 9.7 h at 30 Hz, 290 MB of `q` for a 35-value humanoid. A longer request (an absurd rate or
+/// duration from a corrupt file) is an error, never an allocation of that size.
+pub const MAX_RESAMPLED_FRAMES: usize = 1 << 20;
+
 /// The planar cycle transform of a looping clip: `z ↦ r·z + d` on the horizontal plane written
 /// as complex numbers (`r = e^{iΔψ}`).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -485,7 +490,16 @@ impl MotionLibrary {
         }
         let end = end.min(d);
         let span = end - start;
-        let n = ((span * fps).round() as usize).max(1);
+        let intervals = (span * fps).round();
+        // Also refuses NaN (`span * fps` of an infinite rate and a zero span).
+        if intervals.is_nan() || intervals > MAX_RESAMPLED_FRAMES as f64 {
+            return Err(MotionError::clip(
+                &c.name,
+                None,
+                format!("{span} s at {fps} Hz is more than {MAX_RESAMPLED_FRAMES} frames"),
+            ));
+        }
+        let n = (intervals as usize).max(1);
         let rate = n as f64 / span;
         let mut frames = vec![0.0; (n + 1) * c.nq];
         let mut qd = vec![0.0; c.nv];

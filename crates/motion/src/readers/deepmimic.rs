@@ -9,12 +9,17 @@
 //! **z** axis; `dt` is the duration of the frame in seconds (0 on the last frame). Other keys are
 //! ignored; a missing `Loop` means `none`.
 //!
+//! Values outside physical ranges are errors naming the line: `dt` outside
+//! [[`MIN_FRAME_DURATION`], [`MAX_FRAME_DURATION`]] (except a last `dt` of 0), a root coordinate
+//! beyond [`MAX_ROOT_POSITION`], a revolute angle beyond [`MAX_ANGLE`].
+//!
 //! DeepMimic's `KinTree` places each joint at `attach` in its parent's frame, with no attach
 //! rotation for humanoid3d, so the common FK of [`SourceSkeleton`] applies unchanged; the
 //! wrists are fixed joints (identity rotation).
 
 use super::error::{read_text, Location, ReadError};
 use super::snap_rate;
+use super::text::show;
 use crate::skeleton::{
     SourceAnimation, SourceClip, SourceJoint, SourcePose, SourceSkeleton, UpAxis,
 };
@@ -26,6 +31,21 @@ use std::path::Path;
 
 /// Numbers per humanoid3d frame (dt + 43 pose numbers).
 pub const FRAME_LEN: usize = 44;
+
+/// Shortest frame duration `dt` accepted (s; 10 kHz). Only the last frame may have `dt = 0`.
+/// The real clips have 1/120 to 1/16 s; a duration outside the range is refused where it is
+/// read, before the rate `1/dt` sizes anything downstream (resampling, ground-fit windows).
+pub const MIN_FRAME_DURATION: f64 = 1e-4;
+
+/// Longest frame duration `dt` accepted (s; 0.1 Hz), see [`MIN_FRAME_DURATION`].
+pub const MAX_FRAME_DURATION: f64 = 10.0;
+
+/// Largest root position coordinate accepted (m): a capture is metres to a few hundred metres
+/// across; anything beyond is a corrupt number, not a motion.
+pub const MAX_ROOT_POSITION: f64 = 1e4;
+
+/// Largest revolute angle accepted (rad, about 1,600 turns).
+pub const MAX_ANGLE: f64 = 1e4;
 
 /// Kind of a humanoid3d joint.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -387,6 +407,19 @@ fn check_frame(index: usize, f: &[f64; FRAME_LEN]) -> Result<(), String> {
     if f[0] < 0.0 {
         return Err(format!("frame {index}: negative duration {}", f[0]));
     }
+    if f[0] != 0.0 && !(MIN_FRAME_DURATION..=MAX_FRAME_DURATION).contains(&f[0]) {
+        return Err(format!(
+            "frame {index}: duration {} s is outside [{MIN_FRAME_DURATION}, \
+             {MAX_FRAME_DURATION}] s",
+            show(f[0])
+        ));
+    }
+    if let Some(i) = (1..4).find(|&i| f[i].abs() > MAX_ROOT_POSITION) {
+        return Err(format!(
+            "frame {index}: root position value {i} = {} m is beyond ±{MAX_ROOT_POSITION} m",
+            show(f[i])
+        ));
+    }
     let mut k = 4;
     for j in &HUMANOID3D {
         match j.kind {
@@ -402,7 +435,16 @@ fn check_frame(index: usize, f: &[f64; FRAME_LEN]) -> Result<(), String> {
                 }
                 k += 4;
             }
-            JointKind::Revolute => k += 1,
+            JointKind::Revolute => {
+                if f[k].abs() > MAX_ANGLE {
+                    return Err(format!(
+                        "frame {index}: {} angle {} rad is beyond ±{MAX_ANGLE} rad",
+                        j.name,
+                        show(f[k])
+                    ));
+                }
+                k += 1;
+            }
             JointKind::Fixed => {}
         }
     }

@@ -66,7 +66,8 @@ pub const GROUND_PERCENTILE: f64 = 0.1;
 /// stance feet rest on z = 0.
 pub fn ground_offsets(lowest: &[f64], fps: f64) -> Vec<f64> {
     let n = lowest.len();
-    let w = ((GROUND_WINDOW_S * fps).round() as usize).max(1);
+    // No wider than the clip, whatever the rate (`as` saturates a huge or infinite product).
+    let w = ((GROUND_WINDOW_S * fps).round() as usize).clamp(1, n.max(1));
     let win = |t: usize| (t.saturating_sub(w), (t + w + 1).min(n));
     let mut buf = Vec::with_capacity(2 * w + 1);
     let runmin: Vec<f64> = (0..n)
@@ -97,7 +98,8 @@ pub const LIFT_WINDOW_S: f64 = 0.1;
 /// no frame penetrates, and the lift ramps in and out smoothly over about 2w instead of jumping.
 pub fn lift_offsets(need: &[f64], fps: f64) -> Vec<f64> {
     let n = need.len();
-    let w = ((LIFT_WINDOW_S * fps).round() as usize).max(1);
+    // No wider than the clip, whatever the rate (`as` saturates a huge or infinite product).
+    let w = ((LIFT_WINDOW_S * fps).round() as usize).clamp(1, n.max(1));
     let win = |t: usize| (t.saturating_sub(w), (t + w + 1).min(n));
     let runmax: Vec<f64> = (0..n)
         .map(|t| {
