@@ -1,0 +1,4 @@
+clips:
+  - file: builtin:default_walk
+    name: 'walk [default]'
+    weight: 1
