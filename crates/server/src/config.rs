@@ -56,6 +56,9 @@ pub struct EnvConfig {
     pub global_window: usize,
     /// What a step does when an episode ends (`SessionConfig.autoreset`).
     pub autoreset: Autoreset,
+    /// Global index of env 0 (`SessionConfig.env_id_offset`): env i draws its episodes from
+    /// the RNG stream of env `env_id_offset + i`.
+    pub env_id_offset: u32,
 }
 
 /// When a done env starts its next episode.
@@ -166,6 +169,13 @@ pub fn resolve(
             )))
         }
     };
+    if cfg.env_id_offset.checked_add(cfg.num_envs).is_none() {
+        return Err(ApiError::invalid(format!(
+            "env_id_offset + num_envs = {} + {} overflows uint32 (global env indices must \
+             be below 2^32)",
+            cfg.env_id_offset, cfg.num_envs
+        )));
+    }
     let reward = match &cfg.reward {
         None => RewardParams::default(),
         Some(w) => RewardParams::from_proto(w)?,
@@ -207,6 +217,7 @@ pub fn resolve(
         reference_frames_in_obs: cfg.reference_frames_in_obs as usize,
         global_window: global_window as usize,
         autoreset,
+        env_id_offset: cfg.env_id_offset,
     };
     let mut filled = cfg.clone();
     filled.control_hz = control_hz;

@@ -20,7 +20,8 @@
 //!    ignored, reward 0, not done).
 //!
 //! # Reference state initialisation (RSI)
-//! An episode draws, from a ChaCha8 stream seeded by (session seed, env id, episode number),
+//! An episode draws, from a ChaCha8 stream seeded by (session seed, global env id = the
+//! session's `env_id_offset` + the env's index, episode number),
 //! a clip by weight, a start time uniform in [0, duration) — or t = 0 with probability
 //! `rsi_start_at_zero_prob` — and starts from the reference state (q, q̇) there. An env with a
 //! fixed start (`SessionConfig.start_clips` / `start_times`, [`EnvConfig::fixed_starts`])
@@ -239,7 +240,10 @@ impl EnvState {
     /// would.
     pub fn begin_episode(&mut self, sh: &EnvShared, s: &mut Scratch) {
         let cfg = &sh.cfg;
-        let mut rng = stream(cfg.seed, self.id as u64, self.episodes);
+        // The global env index (the session's offset + its own), so a learner's env draws the
+        // same episodes whichever server holds it.
+        let global_id = cfg.env_id_offset as u64 + self.id as u64;
+        let mut rng = stream(cfg.seed, global_id, self.episodes);
         self.episodes += 1;
         // Drawn with a fixed start too: every episode takes the same three numbers.
         let (u_clip, u_time, u_zero): (f64, f64, f64) = (rng.random(), rng.random(), rng.random());

@@ -294,6 +294,11 @@ async fn bad_input_gets_the_matching_status() {
             contact_allowed_bodies: vec!["tail".into()],
             ..Default::default()
         },
+        SessionConfig {
+            num_envs: 2,
+            env_id_offset: u32::MAX - 1,
+            ..Default::default()
+        },
     ] {
         let st = c
             .create_session(CreateSessionRequest { config: Some(cfg) })
@@ -459,6 +464,85 @@ async fn same_seed_gives_the_same_bytes_for_any_thread_count() {
     for (k, (a, b)) in one.iter().zip(&three).enumerate() {
         assert!(a == b, "message {k} differs between 1 and 3 threads");
     }
+}
+
+/// Observation, reward, done and final-observation bytes of `steps` steps of a session of
+/// `n` envs whose env 0 is global env `offset`, for global envs `offset..offset + n`; the
+/// action of global env g is a function of g.
+async fn block_rows(
+    c: &mut RolloutClient<Channel>,
+    offset: u32,
+    n: u32,
+    steps: usize,
+) -> Vec<Vec<Vec<u8>>> {
+    let cfg = SessionConfig {
+        env_id_offset: offset,
+        ..session_config(n, 7)
+    };
+    let id = create(c, cfg).await.session_id;
+    let r = c
+        .reset(ResetRequest {
+            session_id: id.clone(),
+            env_ids: vec![],
+            return_state: false,
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    let rows = |t: &Option<Tensor>| -> Vec<Vec<u8>> {
+        let t = t.as_ref().expect("tensor");
+        let per = t.data.len() / n as usize;
+        t.data.chunks(per).map(|c| c.to_vec()).collect()
+    };
+    let mut out = vec![rows(&r.observation)];
+    for k in 0..steps {
+        let a = actions(n as usize, 28, |i, j| {
+            (((i + offset as usize) * 31 + j * 7 + k) as f32).sin()
+        });
+        let s = c
+            .step(StepRequest {
+                session_id: id.clone(),
+                actions: Some(a),
+                return_state: false,
+            })
+            .await
+            .unwrap()
+            .into_inner();
+        for t in [
+            &s.observation,
+            &s.reward,
+            &s.terminated,
+            &s.truncated,
+            &s.final_observation,
+        ] {
+            out.push(rows(t));
+        }
+    }
+    c.close_session(CloseSessionRequest { session_id: id })
+        .await
+        .unwrap();
+    out
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn env_id_offset_splits_a_session_into_identical_blocks() {
+    let srv = TestServer::start(small_config()).await;
+    let mut c = srv.client().await;
+    // Episodes of 5 steps: 12 steps cross two resets.
+    let whole = block_rows(&mut c, 0, 6, 12).await;
+    let head = block_rows(&mut c, 0, 2, 12).await;
+    let tail = block_rows(&mut c, 2, 4, 12).await;
+    for (k, w) in whole.iter().enumerate() {
+        let joined: Vec<Vec<u8>> = head[k].iter().chain(&tail[k]).cloned().collect();
+        assert!(
+            *w == joined,
+            "tensor {k}: the split session differs from the whole"
+        );
+    }
+    // A different offset draws different episodes.
+    let shifted = block_rows(&mut c, 1, 2, 0).await;
+    assert!(shifted[0] != head[0]);
+    srv.stop().await;
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
