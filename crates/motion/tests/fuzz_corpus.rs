@@ -7,11 +7,14 @@
 
 mod fuzz;
 
+#[path = "../../sim/tests/corpus_support/mod.rs"]
+mod corpus_support;
+
+use corpus_support::{expectations, in_memory_limited_child};
 use fuzz::{Ctx, Format, Outcome};
 use motion::library::{MotionLibrary, MAX_RESAMPLED_FRAMES};
 use motion::readers::{bvh, deepmimic, MAX_FILE_BYTES};
 use motion::MotionError;
-use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Instant;
@@ -20,64 +23,16 @@ fn corpus_dir() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fuzz_corpus")
 }
 
-/// `EXPECTED`: file (relative to the corpus folder) → expected error text, or `read`.
-fn expectations() -> BTreeMap<String, String> {
-    let text = std::fs::read_to_string(corpus_dir().join("EXPECTED")).unwrap();
-    let mut out = BTreeMap::new();
-    for (i, line) in text.lines().enumerate() {
-        let line = line.trim();
-        if line.is_empty() || line.starts_with('#') {
-            continue;
-        }
-        let (file, want) = line
-            .split_once(" | ")
-            .unwrap_or_else(|| panic!("EXPECTED:{}: not `file | outcome`", i + 1));
-        assert!(
-            out.insert(file.to_string(), want.to_string()).is_none(),
-            "EXPECTED:{}: {file} listed twice",
-            i + 1
-        );
-    }
-    out
-}
-
 #[test]
 fn every_corpus_file_gives_its_expected_outcome() {
     in_memory_limited_child("corpus_files_under_a_memory_limit");
-}
-
-/// Runs the ignored test `name` of this test binary in a child process whose address space is
-/// limited to 4 GiB (`ulimit -v`): a regression that reads or allocates without bound (a frame
-/// duration of 1e9 s once asked for 16.8 TB) then fails the test
-/// instead of exhausting the machine's memory.
-fn in_memory_limited_child(name: &str) {
-    let exe = std::env::current_exe().unwrap();
-    let out = std::process::Command::new("sh")
-        .arg("-c")
-        .arg("ulimit -v 4194304 && exec \"$0\" \"$@\"")
-        .arg(&exe)
-        .args([
-            name,
-            "--exact",
-            "--ignored",
-            "--nocapture",
-            "--test-threads=1",
-        ])
-        .output()
-        .unwrap();
-    let text = String::from_utf8_lossy(&out.stdout) + String::from_utf8_lossy(&out.stderr);
-    assert!(
-        out.status.success() && text.contains("1 passed"),
-        "{name} (4 GiB address space): {}\n{text}",
-        out.status
-    );
 }
 
 #[test]
 #[ignore = "run by every_corpus_file_gives_its_expected_outcome, under a memory limit"]
 fn corpus_files_under_a_memory_limit() {
     let ctx = Ctx::new();
-    let mut expected = expectations();
+    let mut expected = expectations(&corpus_dir());
     let mut problems = Vec::new();
     let mut dirs: Vec<PathBuf> = std::fs::read_dir(corpus_dir())
         .unwrap()

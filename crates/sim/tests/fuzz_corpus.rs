@@ -3,10 +3,12 @@
 //! files (8,000 nested bodies, 2,000 dofs, oversized includes) are generated here, each against
 //! its limit: one past the limit is refused naming the element's line, the limit itself loads.
 
+mod corpus_support;
+
+use corpus_support::{expectations, in_memory_limited_child};
 use sim::mjcf::{self, MAX_ACTUATORS, MAX_BODIES, MAX_DOFS, MAX_ELEMENT_DEPTH, MAX_FILE_BYTES};
 use sim::mjcf::{MAX_GEOMS, MAX_JOINTS, MAX_TOTAL_BYTES};
 use sim::{forward, Data};
-use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -14,63 +16,15 @@ fn corpus_dir() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fuzz_corpus")
 }
 
-/// `EXPECTED`: file (relative to the corpus folder) → expected error text, or `loads`.
-fn expectations() -> BTreeMap<String, String> {
-    let text = std::fs::read_to_string(corpus_dir().join("EXPECTED")).unwrap();
-    let mut out = BTreeMap::new();
-    for (i, line) in text.lines().enumerate() {
-        let line = line.trim();
-        if line.is_empty() || line.starts_with('#') {
-            continue;
-        }
-        let (file, want) = line
-            .split_once(" | ")
-            .unwrap_or_else(|| panic!("EXPECTED:{}: not `file | outcome`", i + 1));
-        assert!(
-            out.insert(file.to_string(), want.to_string()).is_none(),
-            "EXPECTED:{}: {file} listed twice",
-            i + 1
-        );
-    }
-    out
-}
-
 #[test]
 fn every_corpus_file_gives_its_expected_outcome() {
     in_memory_limited_child("corpus_files_under_a_memory_limit");
 }
 
-/// Runs the ignored test `name` of this test binary in a child process whose address space is
-/// limited to 4 GiB (`ulimit -v`): a regression that reads or allocates without bound (the
-/// loader once read `/dev/zero` until the machine's 24 GB were gone) then fails the test
-/// instead of exhausting the machine's memory.
-fn in_memory_limited_child(name: &str) {
-    let exe = std::env::current_exe().unwrap();
-    let out = std::process::Command::new("sh")
-        .arg("-c")
-        .arg("ulimit -v 4194304 && exec \"$0\" \"$@\"")
-        .arg(&exe)
-        .args([
-            name,
-            "--exact",
-            "--ignored",
-            "--nocapture",
-            "--test-threads=1",
-        ])
-        .output()
-        .unwrap();
-    let text = String::from_utf8_lossy(&out.stdout) + String::from_utf8_lossy(&out.stderr);
-    assert!(
-        out.status.success() && text.contains("1 passed"),
-        "{name} (4 GiB address space): {}\n{text}",
-        out.status
-    );
-}
-
 #[test]
 #[ignore = "run by every_corpus_file_gives_its_expected_outcome, under a memory limit"]
 fn corpus_files_under_a_memory_limit() {
-    let mut expected = expectations();
+    let mut expected = expectations(&corpus_dir());
     let mut problems = Vec::new();
     let mut files: Vec<PathBuf> = std::fs::read_dir(corpus_dir().join("mjcf"))
         .unwrap()
