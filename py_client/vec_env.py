@@ -1,4 +1,6 @@
-"""A Gymnasium vector env over one rollout session (all envs stepped by one RPC).
+"""A Gymnasium vector env over one rollout session (all envs stepped by one RPC), or over
+sessions on several servers (``RolloutVecEnv([client_a, client_b], config)``: the envs split
+across them, each server stepped concurrently, results merged in env order).
 
 ``RolloutVecEnv(client, config)`` creates the session and follows Gymnasium's VectorEnv API.
 Its autoreset mode (``metadata["autoreset_mode"]``) is chosen at construction:
@@ -33,11 +35,14 @@ SessionSpec message) is ``env.session_spec``; ``env.spec`` is Gymnasium's (None)
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
+
 import gymnasium as gym
 import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
 
 from py_client.client import RolloutClient, Session, StepResult, pb
+from py_client.multi_session import MultiSession
 
 
 def _per_env(a: np.ndarray, n: int) -> np.ndarray:
@@ -101,13 +106,18 @@ class RolloutVecEnv(VectorEnv):
 
     def __init__(
         self,
-        client: RolloutClient,
+        client: RolloutClient | Sequence[RolloutClient],
         config,
         autoreset_mode: AutoresetMode = AutoresetMode.SAME_STEP,
         writable: bool = True,
+        replace: Callable[[int], RolloutClient] | None = None,
     ):
         """`config`: a rollout.v1 SessionConfig message (its `autoreset` is set from
-        `autoreset_mode`); `writable`: return copies (True) or read-only zero-copy views."""
+        `autoreset_mode`); `writable`: return copies (True) or read-only zero-copy views.
+
+        `client` may be a list of clients of several servers: the envs are then split across
+        them (``py_client.multi_session.MultiSession``; a list of one is the plain session),
+        and `replace` (block index → client of a new server) replaces a server that dies."""
         modes = {
             AutoresetMode.SAME_STEP: pb.AUTORESET_SAME_STEP,
             AutoresetMode.NEXT_STEP: pb.AUTORESET_NEXT_STEP,
@@ -119,12 +129,17 @@ class RolloutVecEnv(VectorEnv):
             )
         self.metadata = {"autoreset_mode": autoreset_mode}
         self.render_mode = None
-        self.client = client
+        self.client = client if isinstance(client, RolloutClient) else client[0]
         self.config = config
         self.config.autoreset = modes[autoreset_mode]
         self.writable = writable
         self.closed = False
-        self.session: Session = client.create_session(config)
+        # A list given is kept (not copied): MultiSession writes replaced servers into it.
+        self.clients = [client] if isinstance(client, RolloutClient) else client
+        if not isinstance(self.clients, list):
+            self.clients = list(self.clients)
+        self.replace = replace
+        self.session: Session | MultiSession = self._create_session()
         spec = self.session.spec
         #: The server's SessionSpec (Gymnasium's own ``spec`` attribute stays None).
         self.session_spec = spec
@@ -149,6 +164,11 @@ class RolloutVecEnv(VectorEnv):
         #: Ask the server for q, body_pos and ref_body_pos with every reset and step.
         self.return_state = False
 
+    def _create_session(self) -> Session | MultiSession:
+        if len(self.clients) == 1:
+            return self.clients[0].create_session(self.config)
+        return MultiSession(self.clients, self.config, replace=self.replace)
+
     def __repr__(self) -> str:
         dataset = self.config.dataset or "default"
         mode = self.metadata["autoreset_mode"].name
@@ -172,7 +192,7 @@ class RolloutVecEnv(VectorEnv):
             if not 0 <= int(seed) < 2**64:
                 raise ValueError(f"RolloutVecEnv.reset: seed must be in [0, 2^64), got {seed}")
             self.config.seed = int(seed)
-            old, self.session = self.session, self.client.create_session(self.config)
+            old, self.session = self.session, self._create_session()
             old.close()
             self.session_spec = self.session.spec
         r = self.session.reset(env_ids, return_state=self.return_state)
