@@ -51,14 +51,17 @@ class ServerProcess:
         threads: int = 0,
         extra_args: list[str] | None = None,
         startup_timeout_s: float = STARTUP_TIMEOUT_S,
+        bind_host: str = "127.0.0.1",
     ):
-        """`threads`: physics threads (0 = the server's default, all cores)."""
+        """`threads`: physics threads (0 = the server's default, all cores); `bind_host`:
+        the interface to listen on (loopback; "0.0.0.0" for the other nodes of a cluster)."""
         self.binary = Path(binary)
         if not self.binary.is_absolute():
             self.binary = REPO_ROOT / self.binary
         self.threads = threads
         self.extra_args = list(extra_args or [])
         self.startup_timeout_s = startup_timeout_s
+        self.bind_host = bind_host
         self.proc: subprocess.Popen | None = None
         self.address = ""
         self.log_path: Path | None = None
@@ -74,7 +77,7 @@ class ServerProcess:
         fd, log = tempfile.mkstemp(prefix="rollout-server-", suffix=".log")
         self.log_path = Path(log)
         self._port_file = self.log_path.with_suffix(".addr")
-        args = ["--addr", "127.0.0.1:0", "--port-file", str(self._port_file), "--no-ansi"]
+        args = ["--addr", f"{self.bind_host}:0", "--port-file", str(self._port_file), "--no-ansi"]
         if self.threads:
             args += ["--threads", str(self.threads)]
         self.proc = subprocess.Popen(
