@@ -96,6 +96,29 @@ class EnvConfig:
         "fields: pose, velocity, end_effector, root and *_scale); {} = server defaults",
     )
     server_threads: int = doc(0, "physics threads of a server that train.py starts; 0 = all")
+    servers: list[str] = doc(
+        [],
+        "HOST:PORT of running servers to split the envs across (as --server A,B does; added "
+        "to --server's); every server must serve env.dataset; [] = --server's, or one server "
+        "train.py starts",
+    )
+    local_servers: int = doc(
+        0,
+        "start this many servers on loopback (server_threads physics threads each) and split "
+        "the envs across them; a server that dies is replaced; 0 or 1 = the one server "
+        "train.py starts",
+    )
+    cluster_servers: int = doc(
+        0,
+        "start this many servers through Ray (py_client/rollout_cluster.py: one actor each, "
+        "max(server_threads, 1) CPUs) and split the envs across them; a server that dies is "
+        "replaced; 0 = off",
+    )
+    ray_address: str = doc(
+        "",
+        "with cluster_servers: the Ray cluster (head HOST:PORT or 'auto'); '' = a local Ray "
+        "instance of train.py's own",
+    )
 
 
 @dataclass
@@ -232,7 +255,11 @@ class Config:
     )
     keep_checkpoints: int = doc(3, "checkpoints kept in the run directory (oldest removed)")
     run_dir: str = doc("", "run directory; '' = runs/<algo>_<dataset>_s<seed>_<timestamp>")
-    server: str = doc("", "HOST:PORT of a running server; '' = start target/release/server")
+    server: str = doc(
+        "",
+        "HOST:PORT of a running server (HOST:PORT,HOST:PORT,...: several, the envs split "
+        "across them); '' = start target/release/server",
+    )
     server_binary: str = doc("target/release/server", "server binary train.py starts")
     torch_threads: int = doc(
         1,
@@ -411,6 +438,16 @@ def validate(cfg: Config) -> None:
         (cfg.hier.weight_temperature > 0, "hier.weight_temperature must be > 0"),
         (0 < cfg.hier.w_local_init < 1, "hier.w_local_init must be in (0, 1)"),
         (cfg.checkpoint_every >= 1, "checkpoint_every must be >= 1"),
+        (cfg.env.local_servers >= 0, "env.local_servers must be >= 0"),
+        (cfg.env.cluster_servers >= 0, "env.cluster_servers must be >= 0"),
+        (
+            not (cfg.env.local_servers > 1 and cfg.env.cluster_servers > 0),
+            "env.local_servers and env.cluster_servers: one or the other",
+        ),
+        (
+            cfg.env.num_envs >= max(cfg.env.local_servers, cfg.env.cluster_servers),
+            "env.num_envs must be at least the number of servers (one env each)",
+        ),
     ]
     for ok, msg in checks:
         if not ok:

@@ -5,7 +5,10 @@
         [--resume RUN_DIR_OR_CHECKPOINT]
 
 Without --server the script starts target/release/server on a free loopback port and stops
-it at exit. Every config field is listed by ``--help`` (and in py_client/README.md).
+it at exit. With several servers (--server A,B, env.servers, env.local_servers = N or, placed
+by Ray, env.cluster_servers = N) the envs are split across them and stepped concurrently
+(py_client/multi_session.py); the rollouts are the same as on one server. Every config field
+is listed by ``--help`` (and in py_client/README.md).
 
 One iteration, in the order of this file:
   1. env      (re)create the session when due (seeded from (seed, iteration); see below)
@@ -249,10 +252,16 @@ def dataset_args(cfg: Config) -> list[str]:
     return args
 
 
+def server_addresses(cfg: Config) -> list[str]:
+    """The running servers to use: ``--server``'s (comma-separated), then ``env.servers``."""
+    return [a.strip() for a in cfg.server.split(",") if a.strip()] + list(cfg.env.servers)
+
+
 def connect_server(cfg: Config) -> tuple[RolloutClient, ServerProcess | None]:
-    """A client of ``cfg.server``, or of a server process started here."""
+    """A client of ``cfg.server`` (the first of several), or of a server process started
+    here."""
     proc = None
-    address = cfg.server
+    address = (server_addresses(cfg) or [""])[0]
     if not address:
         proc = ServerProcess(
             cfg.server_binary, threads=cfg.env.server_threads, extra_args=dataset_args(cfg)
@@ -268,6 +277,57 @@ def connect_server(cfg: Config) -> tuple[RolloutClient, ServerProcess | None]:
             proc.stop()
         raise
     return client, proc
+
+
+class Servers:
+    """The servers the training envs are split across (py_client/multi_session.py):
+    ``clients`` in block order, and ``replace`` (block index → a client of a new server), or
+    None where train.py cannot start a replacement (servers it was given)."""
+
+    def __init__(self, clients: list[RolloutClient], pool=None):
+        self.clients = clients
+        self.pool = pool
+        self.replace = None if pool is None else pool.replace
+        if pool is not None:
+            self.clients = pool.clients
+
+    def close(self) -> None:
+        if self.pool is not None:
+            self.pool.stop()
+        else:
+            for c in self.clients:
+                c.close()
+
+
+def connect_servers(cfg: Config) -> Servers | None:
+    """Several servers to split the envs across (``--server A,B``, ``env.servers``,
+    ``env.local_servers`` or ``env.cluster_servers``), or None for the single server of
+    :func:`connect_server`."""
+    e = cfg.env
+    addresses = server_addresses(cfg)
+    if e.cluster_servers > 0 or e.local_servers > 1:
+        if addresses:
+            raise ValueError("--server/env.servers and env.local_servers/cluster_servers")
+        from py_client.rollout_cluster import LocalServers, RolloutCluster
+
+        args = (cfg.server_binary, e.server_threads, dataset_args(cfg))
+        if e.cluster_servers > 0:
+            pool = RolloutCluster(e.cluster_servers, *args, ray_address=e.ray_address)
+        else:
+            pool = LocalServers(e.local_servers, *args)
+        pool.start()
+        return Servers(pool.clients, pool)
+    if len(addresses) <= 1:
+        return None
+    clients = [RolloutClient(a) for a in addresses]
+    try:
+        for c in clients:
+            c.wait_ready(5.0)
+    except BaseException:
+        for c in clients:
+            c.close()
+        raise
+    return Servers(clients)
 
 
 # ============================================================================================
@@ -688,9 +748,18 @@ def restore(learner: Learner, state: dict) -> None:
 # ============================================================================================
 
 
-def train(cfg: Config, client: RolloutClient, run_dir: Path, resume: dict | None) -> dict:
+def train(
+    cfg: Config,
+    client: RolloutClient | None,
+    run_dir: Path,
+    resume: dict | None,
+    servers: Servers | None = None,
+) -> dict:
     """Run iterations until ``cfg.iterations`` (or the time budget); returns the last
-    iteration's scalars (with the last evaluation's under 'eval/...')."""
+    iteration's scalars (with the last evaluation's under 'eval/...').
+
+    With `servers` the training envs are split across them (evaluation runs on the first:
+    fixed starts, one session); `client` is then unused."""
     torch.set_num_threads(cfg.torch_threads)
     start = int(resume["iteration"]) if resume else 0
     step = int(resume["global_step"]) if resume else 0
@@ -705,9 +774,15 @@ def train(cfg: Config, client: RolloutClient, run_dir: Path, resume: dict | None
     def new_session(iteration: int) -> RolloutVecEnv:
         weights = clip_sampling.next_weights()
         config = session_config(cfg, derived_seed(cfg.seed, iteration, 0), clip_weights=weights)
-        env = RolloutVecEnv(client, config, writable=False)  # zero-copy views, read only
+        if servers is None:
+            env = RolloutVecEnv(client, config, writable=False)  # zero-copy views, read only
+        else:
+            env = RolloutVecEnv(servers.clients, config, writable=False, replace=servers.replace)
         clip_sampling.attach(env.session_spec.config.clip_weights)
         return env
+
+    def eval_client() -> RolloutClient:
+        return client if servers is None else servers.clients[0]
 
     env = new_session(start)
     learner = build_learner(cfg, env)
@@ -737,7 +812,7 @@ def train(cfg: Config, client: RolloutClient, run_dir: Path, resume: dict | None
     iteration = start
     try:
         if cfg.eval_every and start == 0:  # the untrained policy: the curves' first point
-            last_eval = evaluate_all(client, cfg, learner)
+            last_eval = evaluate_all(eval_client(), cfg, learner)
             logger.write("eval.jsonl", 0, 0, {**last_eval, "perf/wall_time_s": 0.0})
         while iteration < cfg.iterations:
             if cfg.time_budget_s and wall_before + time.monotonic() - t0 >= cfg.time_budget_s:
@@ -797,13 +872,16 @@ def train(cfg: Config, client: RolloutClient, run_dir: Path, resume: dict | None
                     "ppo/lr_factor": lr,
                 }
             )
+            if servers is not None:
+                scalars["perf/servers"] = len(servers.clients)
+                scalars["perf/servers_replaced"] = getattr(servers.pool, "replaced", 0)
             logger.write("metrics.jsonl", iteration, step, scalars)
             last = scalars
             is_last = iteration >= cfg.iterations or (
                 cfg.time_budget_s and wall_before + time.monotonic() - t0 >= cfg.time_budget_s
             )
             if cfg.eval_every and (iteration % cfg.eval_every == 0 or is_last):
-                last_eval = evaluate_all(client, cfg, learner)
+                last_eval = evaluate_all(eval_client(), cfg, learner)
                 wall = {"perf/wall_time_s": scalars["perf/wall_time_s"]}
                 logger.write("eval.jsonl", iteration, step, {**last_eval, **wall})
             if bar is not None:
@@ -841,13 +919,20 @@ def main(argv: list[str] | None = None) -> int:
     with open(run_dir / "git.txt", "a") as f:
         f.write(f"{time.strftime('%Y-%m-%dT%H:%M:%S')} {git_revision()}\n")
     print(f"run directory: {run_dir}", file=sys.stderr)
-    client, proc = connect_server(cfg)
-    try:
-        result = train(cfg, client, run_dir, resume)
-    finally:
-        client.close()
-        if proc is not None:
-            proc.stop()
+    servers = connect_servers(cfg)
+    if servers is not None:
+        try:
+            result = train(cfg, None, run_dir, resume, servers=servers)
+        finally:
+            servers.close()
+    else:
+        client, proc = connect_server(cfg)
+        try:
+            result = train(cfg, client, run_dir, resume)
+        finally:
+            client.close()
+            if proc is not None:
+                proc.stop()
     summary = {k: result[k] for k in sorted(result) if k.startswith(("eval/", "tracking/"))}
     print(json.dumps({"run_dir": str(run_dir), "iteration": result["iteration"], **summary}))
     return 0
