@@ -188,7 +188,8 @@ def test_the_client_library_does_not_import_torch():
 
     code = (
         "import sys; sys.path.insert(0, sys.argv[1]); "
-        "import py_client.client, py_client.vec_env, py_client.server_process; "
+        "import py_client.client, py_client.vec_env, py_client.server_process, "
+        "py_client.multi_session, py_client.rollout_cluster; "
         "print(sorted(m for m in sys.modules if m.split('.')[0] in ('torch', 'mujoco')))"
     )
     out = subprocess.run(
