@@ -24,8 +24,9 @@ restart, so fresh episodes) and reset. The step that failed returns, for that bl
 the new episodes' first observations, reward 0, ``truncated`` True and as ``final_*`` rows the
 last observation and features the learner saw for them: the learner bootstraps there, losing
 at most those envs' last transition (the action that was never stepped). A reference request
-to a dead first server is answered by the next server. Without ``replace`` the error
-propagates.
+to a dead first server is answered by the next server. A server found dead when
+the sessions are created (train.py re-seeds them at every checkpoint boundary) is replaced
+first. Without ``replace`` the error propagates.
 """
 
 from __future__ import annotations
@@ -96,7 +97,13 @@ class MultiSession:
         self.sessions: list[Session] = []
         try:
             for b in range(len(self.clients)):
-                self.sessions.append(self._create(b))
+                try:
+                    self.sessions.append(self._create(b))
+                except grpc.RpcError as e:  # a server gone between sessions: replace it
+                    if self.replace is None or e.code() not in LOST_SERVER_CODES:
+                        raise
+                    self.clients[b] = self.replace(b)
+                    self.sessions.append(self._create(b))
         except BaseException:
             self.close()
             raise

@@ -208,6 +208,20 @@ def test_a_killed_server_is_replaced_and_training_goes_on(tmp_path, block):
                 assert np.isfinite(value), f"iteration {x['iteration']}: {key} = {value}"
 
 
+def test_a_server_dead_before_the_session_is_replaced():
+    from py_client.rollout_cluster import LocalServers
+
+    with LocalServers(2, DEFAULT_BINARY, threads=1) as pool:
+        os.kill(pool.pids()[1], signal.SIGKILL)
+        time.sleep(0.3)
+        s = MultiSession(pool.clients, _config(4), replace=pool.replace)
+        try:
+            assert pool.replaced == 1
+            assert s.reset().observation.shape[0] == 4
+        finally:
+            s.close()
+
+
 def test_rollout_cluster_on_local_ray():
     pytest.importorskip("ray")
     from py_client.rollout_cluster import RolloutCluster
