@@ -4,11 +4,13 @@
 //! with this crate's glTF reader gives its clip's forward-kinematics body positions within
 //! 1e-5 m. Plus the `export-clip` CLI with several inputs.
 
+mod common;
+
+use common::{assert_fails_with, export_clip};
 use motion::export::{self, npz::NpyArray};
 use motion::readers::gltf as gltf_reader;
 use motion::Clip;
 use std::path::{Path, PathBuf};
-use std::process::Command;
 use std::sync::Arc;
 
 /// Round-trip tolerance (metres), as in export_roundtrip.rs.
@@ -168,20 +170,6 @@ fn write_npz(path: &Path, clip: &Clip) {
     .unwrap();
 }
 
-fn cli(args: &[&Path]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_export-clip"))
-        .args(args)
-        .output()
-        .expect("export-clip runs")
-}
-
-fn assert_fails_with(out: &std::process::Output, needle: &str) {
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(2), "stderr: {err}");
-    assert_eq!(err.trim_end().lines().count(), 1, "one line: {err}");
-    assert!(err.contains(needle), "{err:?} should mention {needle:?}");
-}
-
 #[test]
 fn export_clip_cli_writes_one_character_per_input() {
     let model = sim::mjcf::load_file(model_path()).expect("default humanoid loads");
@@ -193,7 +181,7 @@ fn export_clip_cli_writes_one_character_per_input() {
     write_npz(&b, &reference);
     let mp = model_path();
     let glb = dir.join("rollout.glb");
-    let out = cli(&[&mp, &a, &b, &glb]);
+    let out = export_clip(&[&mp, &a, &b, &glb]);
     assert!(
         out.status.success(),
         "{}",
@@ -205,9 +193,9 @@ fn export_clip_cli_writes_one_character_per_input() {
     let e1 = skin_error(&model, &reference, &glb, 1, "reference_");
     assert!(e1 <= TOL, "reference via CLI: {e1} m");
     // A BVH holds one character; two inputs of one name would give clashing node names.
-    assert_fails_with(&cli(&[&mp, &a, &b, &dir.join("x.bvh")]), "one character");
+    assert_fails_with(&export_clip(&[&mp, &a, &b, &dir.join("x.bvh")]), "one character");
     let other = tmp("policy.npz");
     write_npz(&other, &reference);
-    assert_fails_with(&cli(&[&mp, &a, &other, &glb]), "named \"policy\"");
-    assert_fails_with(&cli(&[&mp, &glb]), "expected 3 arguments");
+    assert_fails_with(&export_clip(&[&mp, &a, &other, &glb]), "named \"policy\"");
+    assert_fails_with(&export_clip(&[&mp, &glb]), "expected 3 arguments");
 }

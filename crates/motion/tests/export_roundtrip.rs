@@ -5,13 +5,12 @@
 
 mod common;
 
-use common::data_dir;
+use common::{assert_fails_with, data_dir, export_clip};
 use motion::export::{self, npz::NpyArray};
 use motion::readers::{bvh, gltf as gltf_reader};
 use motion::skeleton::SourceClip;
 use motion::Clip;
 use std::path::{Path, PathBuf};
-use std::process::Command;
 use std::sync::Arc;
 
 /// Round-trip tolerance (metres), from issue 4 §6.
@@ -250,20 +249,6 @@ fn write_npz(path: &Path, shape: Vec<usize>, q: &[f64], fps: Option<f64>) {
     export::npz::write(path, &arrays).unwrap();
 }
 
-fn cli(args: &[&Path]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_export-clip"))
-        .args(args)
-        .output()
-        .expect("export-clip runs")
-}
-
-fn assert_fails_with(out: &std::process::Output, needle: &str) {
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(2), "stderr: {err}");
-    assert_eq!(err.trim_end().lines().count(), 1, "one line: {err}");
-    assert!(err.contains(needle), "{err:?} should mention {needle:?}");
-}
-
 #[test]
 fn export_clip_cli_writes_glb_and_bvh_that_round_trip() {
     let model = model();
@@ -278,7 +263,7 @@ fn export_clip_cli_writes_glb_and_bvh_that_round_trip() {
     let mp = model_path();
     for ext in ["glb", "bvh"] {
         let out_path = tmp(&format!("cli_walk.{ext}"));
-        let out = cli(&[&mp, &npz, &out_path]);
+        let out = export_clip(&[&mp, &npz, &out_path]);
         assert!(
             out.status.success(),
             "{}",
@@ -305,7 +290,7 @@ fn export_clip_cli_rejects_malformed_input_with_one_line() {
     let out_glb = tmp("bad.glb");
     // Missing input file.
     let missing = tmp("does_not_exist.npz");
-    assert_fails_with(&cli(&[&mp, &missing, &out_glb]), "does_not_exist.npz");
+    assert_fails_with(&export_clip(&[&mp, &missing, &out_glb]), "does_not_exist.npz");
     // An .npz without q.
     let no_q = tmp("no_q.npz");
     export::npz::write(
@@ -319,24 +304,24 @@ fn export_clip_cli_rejects_malformed_input_with_one_line() {
         )],
     )
     .unwrap();
-    assert_fails_with(&cli(&[&mp, &no_q, &out_glb]), "no array \"q\"");
+    assert_fails_with(&export_clip(&[&mp, &no_q, &out_glb]), "no array \"q\"");
     // Wrong nq for the model.
     let wrong = tmp("wrong_nq.npz");
     let nq = model.nq + 1;
     write_npz(&wrong, vec![2, nq], &vec![0.0; 2 * nq], Some(30.0));
-    assert_fails_with(&cli(&[&mp, &wrong, &out_glb]), "the model needs");
+    assert_fails_with(&export_clip(&[&mp, &wrong, &out_glb]), "the model needs");
     // No fps.
     let no_fps = tmp("no_fps.npz");
     write_npz(&no_fps, vec![1, model.nq], &vec![0.0; model.nq], None);
-    assert_fails_with(&cli(&[&mp, &no_fps, &out_glb]), "fps");
+    assert_fails_with(&export_clip(&[&mp, &no_fps, &out_glb]), "fps");
     // Not a zip file.
     let text = tmp("text.npz");
     std::fs::write(&text, "hello").unwrap();
-    assert_fails_with(&cli(&[&mp, &text, &out_glb]), "not an .npz");
+    assert_fails_with(&export_clip(&[&mp, &text, &out_glb]), "not an .npz");
     // Unknown output extension, wrong argument count, missing model.
-    assert_fails_with(&cli(&[&mp, &wrong, &tmp("x.fbx")]), ".glb or .bvh");
-    assert_fails_with(&cli(&[&mp]), "expected 3 arguments");
-    assert_fails_with(&cli(&[&tmp("nope.xml"), &wrong, &out_glb]), "nope.xml");
+    assert_fails_with(&export_clip(&[&mp, &wrong, &tmp("x.fbx")]), ".glb or .bvh");
+    assert_fails_with(&export_clip(&[&mp]), "expected 3 arguments");
+    assert_fails_with(&export_clip(&[&tmp("nope.xml"), &wrong, &out_glb]), "nope.xml");
 }
 
 /// A clip of `frames` random poses on `model`: free joints at random positions (±1 m, z 0.5–1.5
@@ -479,7 +464,7 @@ fn npz_from_numpy_with_float32_q_and_integer_fps_exports() {
     assert_eq!(read.fps, clip.fps.round());
     assert_eq!(read.num_frames(), t);
     let out = tmp("numpy_style.bvh");
-    let r = cli(&[&model_path(), &path, &out]);
+    let r = export_clip(&[&model_path(), &path, &out]);
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
     let back = bvh::load(&out, &Default::default()).unwrap();
     assert_eq!(back.clip.num_frames(), t);

@@ -93,3 +93,19 @@ pub fn floor_boundary(s: &str, mut i: usize) -> usize {
     }
     i
 }
+
+/// Runs this crate's `export-clip` binary with `args`.
+pub fn export_clip(args: &[&Path]) -> std::process::Output {
+    std::process::Command::new(env!("CARGO_BIN_EXE_export-clip"))
+        .args(args)
+        .output()
+        .expect("export-clip runs")
+}
+
+/// A command-line tool's refusal: exit status 2 and one line on stderr that mentions `needle`.
+pub fn assert_fails_with(out: &std::process::Output, needle: &str) {
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "stderr: {err}");
+    assert_eq!(err.trim_end().lines().count(), 1, "one line: {err}");
+    assert!(err.contains(needle), "{err:?} should mention {needle:?}");
+}
