@@ -193,7 +193,10 @@ fn export_clip_cli_writes_one_character_per_input() {
     let e1 = skin_error(&model, &reference, &glb, 1, "reference_");
     assert!(e1 <= TOL, "reference via CLI: {e1} m");
     // A BVH holds one character; two inputs of one name would give clashing node names.
-    assert_fails_with(&export_clip(&[&mp, &a, &b, &dir.join("x.bvh")]), "one character");
+    assert_fails_with(
+        &export_clip(&[&mp, &a, &b, &dir.join("x.bvh")]),
+        "one character",
+    );
     let other = tmp("policy.npz");
     write_npz(&other, &reference);
     assert_fails_with(&export_clip(&[&mp, &a, &other, &glb]), "named \"policy\"");
