@@ -290,7 +290,10 @@ fn export_clip_cli_rejects_malformed_input_with_one_line() {
     let out_glb = tmp("bad.glb");
     // Missing input file.
     let missing = tmp("does_not_exist.npz");
-    assert_fails_with(&export_clip(&[&mp, &missing, &out_glb]), "does_not_exist.npz");
+    assert_fails_with(
+        &export_clip(&[&mp, &missing, &out_glb]),
+        "does_not_exist.npz",
+    );
     // An .npz without q.
     let no_q = tmp("no_q.npz");
     export::npz::write(
@@ -321,7 +324,10 @@ fn export_clip_cli_rejects_malformed_input_with_one_line() {
     // Unknown output extension, wrong argument count, missing model.
     assert_fails_with(&export_clip(&[&mp, &wrong, &tmp("x.fbx")]), ".glb or .bvh");
     assert_fails_with(&export_clip(&[&mp]), "expected 3 arguments");
-    assert_fails_with(&export_clip(&[&tmp("nope.xml"), &wrong, &out_glb]), "nope.xml");
+    assert_fails_with(
+        &export_clip(&[&tmp("nope.xml"), &wrong, &out_glb]),
+        "nope.xml",
+    );
 }
 
 /// A clip of `frames` random poses on `model`: free joints at random positions (±1 m, z 0.5–1.5
