@@ -30,12 +30,21 @@ DEFAULT_BINARY = REPO_ROOT / "target" / "release" / "server"
 STARTUP_TIMEOUT_S = 180.0
 
 
-def _die_with_parent() -> None:  # runs in the child between fork and exec
+def _load_prctl():
+    """libc's prctl, resolved here in the parent: loading a library (dlopen) between fork and
+    exec in a process with other threads (gRPC's) can crash the child before it runs."""
     try:
-        libc = ctypes.CDLL("libc.so.6", use_errno=True)
-        libc.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
-    except OSError:
-        pass
+        return ctypes.CDLL("libc.so.6", use_errno=True).prctl
+    except (OSError, AttributeError):
+        return None
+
+
+_PRCTL = _load_prctl() if sys.platform.startswith("linux") else None
+
+
+def _die_with_parent() -> None:  # runs in the child between fork and exec
+    if _PRCTL is not None:
+        _PRCTL(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
 
 
 class ServerProcess:
