@@ -94,7 +94,12 @@ class ServerProcess:
             stdout=fd,
             stderr=subprocess.STDOUT,
             stdin=subprocess.DEVNULL,
-            preexec_fn=_die_with_parent if sys.platform.startswith("linux") else None,
+            # The server sets PR_SET_PDEATHSIG itself (no Python between fork and exec).
+            env={
+                **os.environ,
+                "ROLLOUT_SERVER_DIE_WITH_PARENT": "1",
+                "ROLLOUT_SERVER_PARENT_PID": str(os.getpid()),
+            },
         )
         os.close(fd)
         ServerProcess._live.append(self)

@@ -183,7 +183,35 @@ fn run(cli: Cli) -> Result<(), String> {
     Ok(())
 }
 
+/// With `ROLLOUT_SERVER_DIE_WITH_PARENT=1` (set by py_client's ServerProcess), the server gets
+/// SIGTERM when the process that started it dies (Linux `PR_SET_PDEATHSIG`), set here rather
+/// than between fork and exec in the parent's child, where a parent with threads may crash.
+#[cfg(target_os = "linux")]
+fn die_with_parent() {
+    extern "C" {
+        fn prctl(option: i32, ...) -> i32;
+        fn getppid() -> i32;
+    }
+    const PR_SET_PDEATHSIG: i32 = 1;
+    const SIGTERM: u64 = 15;
+    if std::env::var_os("ROLLOUT_SERVER_DIE_WITH_PARENT").is_some_and(|v| v == "1") {
+        let parent = std::env::var("ROLLOUT_SERVER_PARENT_PID").ok();
+        // SAFETY: prctl(PR_SET_PDEATHSIG, sig) and getppid() only read their arguments.
+        unsafe {
+            prctl(PR_SET_PDEATHSIG, SIGTERM);
+            // The parent may have died before the call: then the server is re-parented.
+            if parent.is_some_and(|p| p != getppid().to_string()) {
+                std::process::exit(1);
+            }
+        }
+    }
+}
+
+#[cfg(not(target_os = "linux"))]
+fn die_with_parent() {}
+
 fn main() -> ExitCode {
+    die_with_parent();
     let cli = Cli::parse();
     init_logs(&cli);
     match run(cli) {
