@@ -302,38 +302,34 @@ pub fn default_contact_bodies(model: &Model) -> Vec<String> {
 }
 
 impl RewardParams {
-    /// Weights are taken as given (0 switches a component off), each in
-    /// [0, [`MAX_REWARD_WEIGHT`]]; a scale of 0 means its default, others are in
-    /// (0, [`MAX_REWARD_SCALE`]].
+    /// The weights and scales in force: each field of `w` that is set, the default
+    /// ([`RewardParams::default`]) for each that is not. A set weight is taken as given (0
+    /// switches a component off) and must lie in [0, [`MAX_REWARD_WEIGHT`]]; a set scale of 0
+    /// means its default (as unset), others must lie in (0, [`MAX_REWARD_SCALE`]].
     pub fn from_proto(w: &RewardWeights) -> Result<Self, ApiError> {
         let d = RewardParams::default();
-        let weight = |name: &str, v: f64| {
-            if (0.0..=MAX_REWARD_WEIGHT).contains(&v) {
-                Ok(v)
-            } else {
-                Err(ApiError::invalid(format!(
-                    "reward.{name} must be a weight in [0, {MAX_REWARD_WEIGHT:e}], got {v}"
-                )))
-            }
+        let weight = |name: &str, v: Option<f64>, default: f64| match v {
+            None => Ok(default),
+            Some(v) if (0.0..=MAX_REWARD_WEIGHT).contains(&v) => Ok(v),
+            Some(v) => Err(ApiError::invalid(format!(
+                "reward.{name} must be a weight in [0, {MAX_REWARD_WEIGHT:e}], got {v}"
+            ))),
         };
-        let scale = |name: &str, v: f64, default: f64| {
-            if v == 0.0 {
-                Ok(default)
-            } else if v > 0.0 && v <= MAX_REWARD_SCALE {
-                Ok(v)
-            } else {
-                Err(ApiError::invalid(format!(
-                    "reward.{name} must be a scale in (0, {MAX_REWARD_SCALE:e}] (0 = default \
-                     {default}), got {v}"
-                )))
-            }
+        let scale = |name: &str, v: Option<f64>, default: f64| match v {
+            None => Ok(default),
+            Some(v) if v == 0.0 => Ok(default),
+            Some(v) if v > 0.0 && v <= MAX_REWARD_SCALE => Ok(v),
+            Some(v) => Err(ApiError::invalid(format!(
+                "reward.{name} must be a scale in (0, {MAX_REWARD_SCALE:e}] (0 = default \
+                 {default}), got {v}"
+            ))),
         };
         Ok(RewardParams {
             weights: [
-                weight("pose", w.pose)?,
-                weight("velocity", w.velocity)?,
-                weight("end_effector", w.end_effector)?,
-                weight("root", w.root)?,
+                weight("pose", w.pose, d.weights[0])?,
+                weight("velocity", w.velocity, d.weights[1])?,
+                weight("end_effector", w.end_effector, d.weights[2])?,
+                weight("root", w.root, d.weights[3])?,
             ],
             scales: [
                 scale("pose_scale", w.pose_scale, d.scales[0])?,
@@ -344,16 +340,17 @@ impl RewardParams {
         })
     }
 
+    /// Every weight and scale set: what the session spec echoes as the values in force.
     pub fn to_proto(&self) -> RewardWeights {
         RewardWeights {
-            pose: self.weights[0],
-            velocity: self.weights[1],
-            end_effector: self.weights[2],
-            root: self.weights[3],
-            pose_scale: self.scales[0],
-            velocity_scale: self.scales[1],
-            end_effector_scale: self.scales[2],
-            root_scale: self.scales[3],
+            pose: Some(self.weights[0]),
+            velocity: Some(self.weights[1]),
+            end_effector: Some(self.weights[2]),
+            root: Some(self.weights[3]),
+            pose_scale: Some(self.scales[0]),
+            velocity_scale: Some(self.scales[1]),
+            end_effector_scale: Some(self.scales[2]),
+            root_scale: Some(self.scales[3]),
         }
     }
 }

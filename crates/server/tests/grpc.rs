@@ -1429,7 +1429,7 @@ async fn reward_weights_out_of_range_are_invalid_argument() {
             "reward.pose",
             "[0, 1e6]",
             RewardWeights {
-                pose: 1e39,
+                pose: Some(1e39),
                 ..Default::default()
             },
         ),
@@ -1437,10 +1437,10 @@ async fn reward_weights_out_of_range_are_invalid_argument() {
             "reward.pose",
             "[0, 1e6]",
             RewardWeights {
-                pose: 1e308,
-                velocity: 1e308,
-                end_effector: 1e308,
-                root: 1e308,
+                pose: Some(1e308),
+                velocity: Some(1e308),
+                end_effector: Some(1e308),
+                root: Some(1e308),
                 ..Default::default()
             },
         ),
@@ -1448,7 +1448,7 @@ async fn reward_weights_out_of_range_are_invalid_argument() {
             "reward.root_scale",
             "(0, 1e6]",
             RewardWeights {
-                root_scale: 1e308,
+                root_scale: Some(1e308),
                 ..Default::default()
             },
         ),
@@ -1469,10 +1469,10 @@ async fn reward_weights_out_of_range_are_invalid_argument() {
     }
     // The largest weights accepted give a finite reward.
     let big = RewardWeights {
-        pose: 1e6,
-        velocity: 1e6,
-        end_effector: 1e6,
-        root: 1e6,
+        pose: Some(1e6),
+        velocity: Some(1e6),
+        end_effector: Some(1e6),
+        root: Some(1e6),
         ..Default::default()
     };
     let id = create(&mut c, with(big)).await.session_id;
@@ -1482,6 +1482,55 @@ async fn reward_weights_out_of_range_are_invalid_argument() {
         f32s(&s.reward).iter().all(|r| r.is_finite()),
         "{:?}",
         f32s(&s.reward)
+    );
+    bounded(30, "the server's stop", srv.stop()).await.unwrap();
+}
+
+/// RewardWeights fields have presence: unset fields take the server's defaults, set ones
+/// (0 included) are used, and the spec echoes all eight values in force. A session with only
+/// `pose` set to its default steps exactly like one with no reward message at all.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn unset_reward_weights_take_the_server_defaults() {
+    let srv = TestServer::start(small_config()).await;
+    let mut c = srv.client().await;
+    let with = |reward: Option<RewardWeights>| SessionConfig {
+        reward,
+        ..session_config(2, 5)
+    };
+    let defaults = server::reward::RewardParams::default().to_proto();
+    let plain = create(&mut c, with(None)).await;
+    assert_eq!(plain.config.as_ref().unwrap().reward, Some(defaults));
+    let only_pose = RewardWeights {
+        pose: Some(0.5),
+        ..Default::default()
+    };
+    let same = create(&mut c, with(Some(only_pose))).await;
+    assert_eq!(same.config.as_ref().unwrap().reward, Some(defaults));
+    let pose_off = RewardWeights {
+        pose: Some(0.0),
+        root_scale: Some(0.0), // 0 = the default scale
+        ..Default::default()
+    };
+    let off = create(&mut c, with(Some(pose_off))).await;
+    let echoed = off.config.as_ref().unwrap().reward.unwrap();
+    assert_eq!(
+        echoed,
+        RewardWeights {
+            pose: Some(0.0),
+            ..defaults
+        }
+    );
+    let mut rewards = Vec::new();
+    for spec in [&plain, &same, &off] {
+        reset_all(&mut c, &spec.session_id).await;
+        let r = c.step(step_request(&spec.session_id, 2, 0)).await.unwrap();
+        rewards.push(f32s(&r.into_inner().reward));
+    }
+    assert_eq!(rewards[0], rewards[1]);
+    // Without the pose component (weight 0.5 of a reward in (0, 1]) the reward is lower.
+    assert!(
+        rewards[2].iter().zip(&rewards[0]).all(|(off, on)| off < on),
+        "{rewards:?}"
     );
     bounded(30, "the server's stop", srv.stop()).await.unwrap();
 }
