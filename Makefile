@@ -8,9 +8,13 @@ CARGO ?= cargo
 
 .PHONY: train test venv build lint rust-test py-test stubs bench clean study
 
-$(VENV)/.installed: requirements.txt requirements-client.txt
+# The pinned requirements, then py_client itself as an editable package (pyproject.toml; its
+# dependencies are the pins above, hence --no-deps; setuptools, pinned in
+# requirements-client.txt, builds it without a download).
+$(VENV)/.installed: requirements.txt requirements-client.txt pyproject.toml
 	python3 -m venv $(VENV)
 	$(VENV)/bin/pip install --quiet --disable-pip-version-check -r requirements.txt
+	$(VENV)/bin/pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation -e .
 	touch $@
 
 venv: $(VENV)/.installed
@@ -28,6 +32,8 @@ lint: venv
 rust-test:
 	$(CARGO) test --release --workspace
 
+# The gRPC stubs (py_client/_gen/, gitignored) are made here and only here: py_client.client
+# raises an error naming this target where they are missing or older than the .proto.
 stubs: venv
 	$(PY) py_client/gen_proto.py
 
