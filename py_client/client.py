@@ -1,9 +1,9 @@
 """gRPC session wrapper of the rollout service, with zero-copy NumPy views of its tensors.
 
-The Python stubs are generated from proto/ into py_client/_gen/ by ``py_client/gen_proto.py``
-(the set-up command); no copy of them is kept in the tree. If they are missing or older than
-the .proto file, ``load_stubs`` regenerates them with that script (or, equivalently, with
-grpc_tools.protoc directly if the script is absent).
+The Python stubs are generated from proto/ into py_client/_gen/ by the build step, ``make
+stubs`` (``python py_client/gen_proto.py``); no copy of them is kept in the tree, and importing
+this module never runs protoc: where they are missing or older than the .proto file,
+``load_stubs`` raises :class:`StubsMissing`, which names that command.
 
 Tensors (proto ``Tensor``: dtype, shape, little-endian row-major bytes) become NumPy arrays
 with ``np.frombuffer`` on the message's bytes: no copy, read-only. This module, vec_env.py and
@@ -14,63 +14,58 @@ wraps such an array as a tensor sharing its memory, for the learner.
 from __future__ import annotations
 
 import importlib
-import subprocess
 import sys
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from types import ModuleType
 
+import grpc
 import numpy as np
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 PROTO_ROOT = REPO_ROOT / "proto"
 PROTO_FILE = PROTO_ROOT / "rollout" / "v1" / "rollout.proto"
 GEN_DIR = Path(__file__).resolve().parent / "_gen"
-GEN_SCRIPT = Path(__file__).resolve().parent / "gen_proto.py"
+
+#: The command that generates the stubs (the build step; `make stubs` runs it).
+GEN_COMMAND = "make stubs (or: python py_client/gen_proto.py)"
 
 #: Default gRPC message limit (both directions), bytes: 1 GiB, for large batches.
 MAX_MESSAGE_BYTES = 1 << 30
 
 
-def _generated_files() -> list[Path]:
+class StubsMissing(ImportError):
+    """The generated gRPC stubs are missing, or older than the .proto file they come from."""
+
+
+def _generated_files(gen_dir: Path) -> list[Path]:
     return [
-        GEN_DIR / "rollout" / "v1" / "rollout_pb2.py",
-        GEN_DIR / "rollout" / "v1" / "rollout_pb2_grpc.py",
+        gen_dir / "rollout" / "v1" / "rollout_pb2.py",
+        gen_dir / "rollout" / "v1" / "rollout_pb2_grpc.py",
     ]
 
 
-def _stale() -> bool:
-    files = _generated_files()
-    if not all(f.is_file() for f in files):
-        return True
-    return min(f.stat().st_mtime for f in files) < PROTO_FILE.stat().st_mtime
-
-
-def generate_stubs() -> None:
-    """Generate py_client/_gen/rollout/v1/rollout_pb2{,_grpc}.py from proto/."""
-    if GEN_SCRIPT.is_file():
-        cmd = [sys.executable, str(GEN_SCRIPT)]
-    else:
-        GEN_DIR.mkdir(parents=True, exist_ok=True)
-        cmd = [
-            sys.executable,
-            "-m",
-            "grpc_tools.protoc",
-            f"-I{PROTO_ROOT}",
-            f"--python_out={GEN_DIR}",
-            f"--grpc_python_out={GEN_DIR}",
-            str(PROTO_FILE),
-        ]
-    proc = subprocess.run(cmd, capture_output=True, text=True, cwd=REPO_ROOT)
-    if proc.returncode != 0:
-        raise RuntimeError(f"generating the gRPC stubs failed ({' '.join(cmd)}):\n{proc.stderr}")
+def check_stubs(gen_dir: Path = GEN_DIR, proto_file: Path = PROTO_FILE) -> None:
+    """Raise :class:`StubsMissing` (naming the command that generates them) where the stubs in
+    `gen_dir` are missing or older than `proto_file` (not checked where there is no proto)."""
+    files = _generated_files(gen_dir)
+    missing = [f for f in files if not f.is_file()]
+    if missing:
+        raise StubsMissing(
+            f"the gRPC stubs are not generated ({missing[0]} is missing): run {GEN_COMMAND}"
+        )
+    if proto_file.is_file() and min(f.stat().st_mtime for f in files) < proto_file.stat().st_mtime:
+        raise StubsMissing(
+            f"the gRPC stubs in {gen_dir} are older than {proto_file}: run {GEN_COMMAND}"
+        )
 
 
 def load_stubs() -> tuple[ModuleType, ModuleType]:
-    """(rollout_pb2, rollout_pb2_grpc), generating them first if missing or stale."""
-    if PROTO_FILE.is_file() and _stale():
-        generate_stubs()
+    """(rollout_pb2, rollout_pb2_grpc); :class:`StubsMissing` if missing or stale."""
+    check_stubs()
+    # protoc's Python code imports its own modules by the .proto's package path
+    # (``from rollout.v1 import rollout_pb2``), so py_client/_gen is a root on sys.path.
     if str(GEN_DIR) not in sys.path:
         sys.path.insert(0, str(GEN_DIR))
     pb2 = importlib.import_module("rollout.v1.rollout_pb2")
@@ -79,8 +74,6 @@ def load_stubs() -> tuple[ModuleType, ModuleType]:
 
 
 pb, pb_grpc = load_stubs()
-
-import grpc  # noqa: E402  (after the stubs, which import grpc themselves)
 
 _DTYPES = {
     pb.DTYPE_FLOAT32: np.dtype("<f4"),

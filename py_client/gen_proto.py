@@ -1,10 +1,12 @@
-"""Generate the Python gRPC stubs of proto/ into py_client/_gen/ (gitignored).
+"""Generate the Python gRPC stubs of proto/ into py_client/_gen/ (gitignored): the build step.
 
-    python py_client/gen_proto.py
+    make stubs        # or: python py_client/gen_proto.py
 
 writes py_client/_gen/rollout/v1/rollout_pb2.py and rollout_pb2_grpc.py with grpcio-tools'
-bundled protoc (no system protoc needed). Import them with py_client/_gen on sys.path as
-``rollout.v1.rollout_pb2``. Exits non-zero with protoc's message if the proto does not compile.
+bundled protoc (no system protoc needed). Nothing else generates them: py_client.client loads
+them (as ``rollout.v1.rollout_pb2``, with py_client/_gen on sys.path) and raises an error
+naming this command where they are missing or older than the .proto. Exits non-zero with
+protoc's message if the proto does not compile.
 """
 
 from __future__ import annotations

@@ -2,7 +2,8 @@
 
 ``Server`` starts the built binary target/release/server on 127.0.0.1 port 0 with
 ``--port-file``, waits until GetServerInfo answers, and always stops it (SIGTERM, then SIGKILL).
-Tensors go through ``to_numpy`` / ``tensor``; the stubs come from py_client/gen_proto.py.
+Tensors go through ``to_numpy`` / ``tensor``; the stubs are the build step's
+(``make stubs``), loaded as py_client.client does.
 Nothing here skips: an unbuilt binary fails the test with what to do.
 """
 
@@ -10,7 +11,6 @@ from __future__ import annotations
 
 import os
 import subprocess
-import sys
 import tempfile
 import time
 from pathlib import Path
@@ -19,32 +19,16 @@ import grpc
 import numpy as np
 import pytest
 
+# The stubs of the build step (`make stubs`): py_client.client raises a clear error where they
+# are missing or stale.
+from py_client.client import pb, pb_grpc
+
 REPO_ROOT = Path(__file__).resolve().parent.parent
 #: The binary under test; $ROLLOUT_SERVER_BINARY overrides the default build output.
 SERVER_BINARY = Path(
     os.environ.get("ROLLOUT_SERVER_BINARY", str(REPO_ROOT / "target" / "release" / "server"))
 )
-GEN_DIR = REPO_ROOT / "py_client" / "_gen"
 MAX_MESSAGE = 512 << 20
-
-
-def _load_stubs():
-    proto = REPO_ROOT / "proto" / "rollout" / "v1" / "rollout.proto"
-    out = GEN_DIR / "rollout" / "v1" / "rollout_pb2.py"
-    if not out.is_file() or out.stat().st_mtime < proto.stat().st_mtime:
-        subprocess.run(
-            [sys.executable, str(REPO_ROOT / "py_client" / "gen_proto.py")],
-            check=True,
-            cwd=REPO_ROOT,
-        )
-    if str(GEN_DIR) not in sys.path:
-        sys.path.insert(0, str(GEN_DIR))
-    from rollout.v1 import rollout_pb2, rollout_pb2_grpc
-
-    return rollout_pb2, rollout_pb2_grpc
-
-
-pb, pb_grpc = _load_stubs()
 
 _DTYPES = {
     pb.DTYPE_FLOAT32: np.float32,
