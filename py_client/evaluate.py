@@ -57,11 +57,19 @@ from pathlib import Path
 import numpy as np
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-
-from py_client.client import RolloutClient  # noqa: E402
-from py_client.config import REPO_ROOT, Config  # noqa: E402
-from py_client.tensor_views import as_torch  # noqa: E402
+from py_client import checkpoint as ckpt
+from py_client.client import RolloutClient, to_numpy
+from py_client.config import REPO_ROOT, Config, from_dict
+from py_client.learner_setup import (
+    build_learner,
+    connect_server,
+    derived_seed,
+    reference_action,
+    restore,
+    session_config,
+)
+from py_client.tensor_views import as_torch
+from py_client.vec_env import RolloutVecEnv
 
 SUCCESS_THRESHOLD_M = 0.5
 
@@ -185,9 +193,6 @@ def run_evaluation(
 ) -> EvalResult:
     """Run the deterministic policy on one evaluation session whose episodes tile every clip
     of `dataset` (None = the training dataset ``cfg.env.dataset``; see the module docs)."""
-    from py_client.train import derived_seed, session_config
-    from py_client.vec_env import RolloutVecEnv
-
     config = session_config(cfg, derived_seed(cfg.seed, seed, 7), True)
     if dataset is not None:
         config.dataset = dataset
@@ -222,8 +227,6 @@ def _evaluate_session(
     start_times: list[float],
 ) -> EvalResult:
     """Run one evaluation session for ``eval_steps`` steps, then close it."""
-    from py_client.train import reference_action
-
     env.return_state = record
     ref_action = reference_action(cfg, env)
     try:
@@ -281,8 +284,6 @@ def _evaluate_session(
 def reference_q(env, clip: int, times: list[float], chunk: int = 256) -> np.ndarray | None:
     """[T, nq] reference ``q`` of `clip` at clip `times` (s) from the server (QueryReference,
     the reference that ref_body_pos shows), or None for an unknown clip (-1)."""
-    from py_client.client import to_numpy
-
     if clip < 0 or not times:
         return None
     parts = [
@@ -433,11 +434,6 @@ def format_table(result: EvalResult) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from py_client import checkpoint as ckpt
-    from py_client.config import from_dict
-    from py_client.train import build_learner, connect_server, restore, session_config
-    from py_client.vec_env import RolloutVecEnv
-
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("checkpoint", type=Path, help="checkpoint file or run directory")
     p.add_argument("--server", default="", help="HOST:PORT of a running server")
