@@ -28,13 +28,12 @@ from pathlib import Path
 
 import numpy as np
 
-REPO = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(REPO))
+from py_client.config import Config
+from py_client.learner_setup import session_config
+from py_client.multi_session import MultiSession
+from py_client.rollout_cluster import LocalServers
 
-from py_client.config import Config  # noqa: E402
-from py_client.multi_session import MultiSession  # noqa: E402
-from py_client.rollout_cluster import LocalServers  # noqa: E402
-from py_client.train import session_config  # noqa: E402
+REPO = Path(__file__).resolve().parent.parent
 
 
 def collection_rate(n_servers: int, threads: int, envs: int, seconds: float) -> float:

@@ -22,10 +22,9 @@ from pathlib import Path
 
 import numpy as np
 
-REPO = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(REPO))
+from py_client.plot import plot, read_jsonl
 
-from py_client.plot import plot, read_jsonl  # noqa: E402
+REPO = Path(__file__).resolve().parent.parent
 
 
 def summarise(run: Path) -> dict:

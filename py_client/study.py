@@ -51,8 +51,6 @@ from pathlib import Path
 import yaml
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
-if str(REPO_ROOT) not in sys.path:
-    sys.path.insert(0, str(REPO_ROOT))
 
 DEFAULT_SPEC = REPO_ROOT / "configs" / "study.yaml"
 STUDY_ROOT = REPO_ROOT / "runs" / "study"
@@ -494,9 +492,6 @@ def run_study(
     trials = selected_trials(spec)
     if not trials:
         raise SystemExit("no trials selected")
-    os.environ["PYTHONPATH"] = os.pathsep.join(
-        [str(REPO_ROOT), *filter(None, [os.environ.get("PYTHONPATH")])]
-    )
     os.environ.setdefault("RAY_CHDIR_TO_TRIAL_DIR", "0")
     os.environ.setdefault("TUNE_DISABLE_AUTO_CALLBACK_LOGGERS", "1")
     # Ray starts its workers at nice 15, so any other process (a build, a test) would take the
@@ -507,7 +502,9 @@ def run_study(
         # runs low on memory, whoever uses it; without it the kernel's OOM killer picks the
         # process that uses the most (a trial holds well under 1 GB).
         os.environ.setdefault("RAY_memory_monitor_refresh_ms", "0")
-    env_vars = {"PYTHONPATH": str(REPO_ROOT)}
+    # Ray's workers import py_client as the installed package (make venv installs it), on a
+    # cluster's nodes too; env_vars carries what the trials read from the environment.
+    env_vars: dict[str, str] = {}
     if stop_by is not None:
         os.environ[STOP_BY_ENV] = env_vars[STOP_BY_ENV] = repr(stop_by)
     else:

@@ -17,14 +17,13 @@ import pytest
 from gymnasium.vector import AutoresetMode
 from gymnasium.wrappers import vector as wrappers
 
-REPO = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(REPO))
+from py_client.client import RolloutClient
+from py_client.config import Config
+from py_client.learner_setup import session_config
+from py_client.server_process import DEFAULT_BINARY, ServerProcess
+from py_client.vec_env import RolloutVecEnv
 
-from py_client.client import RolloutClient  # noqa: E402
-from py_client.config import Config  # noqa: E402
-from py_client.server_process import DEFAULT_BINARY, ServerProcess  # noqa: E402
-from py_client.train import session_config  # noqa: E402
-from py_client.vec_env import RolloutVecEnv  # noqa: E402
+REPO = Path(__file__).resolve().parent.parent
 
 N = 4
 EPISODE = 5
@@ -187,15 +186,39 @@ def test_the_client_library_does_not_import_torch():
     import subprocess
 
     code = (
-        "import sys; sys.path.insert(0, sys.argv[1]); "
+        "import sys; "
         "import py_client.client, py_client.vec_env, py_client.server_process, "
         "py_client.multi_session, py_client.rollout_cluster; "
         "print(sorted(m for m in sys.modules if m.split('.')[0] in ('torch', 'mujoco')))"
     )
+    # From outside the checkout: py_client is imported as the installed package.
     out = subprocess.run(
-        [sys.executable, "-c", code, str(REPO)], capture_output=True, text=True, timeout=120
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=120, cwd="/"
     )
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "[]", out.stdout
     required = (REPO / "requirements-client.txt").read_text()
     assert "torch" not in required and "gymnasium==" in required and "grpcio==" in required
+
+
+def test_the_stubs_come_from_the_build_step_only(tmp_path):
+    """Importing the client never runs protoc; where the stubs are missing or older than the
+    .proto, the error names the command that generates them (make stubs)."""
+    import os
+
+    from py_client.client import StubsMissing, check_stubs
+
+    proto = tmp_path / "rollout.proto"
+    proto.write_text("")
+    gen = tmp_path / "_gen"
+    with pytest.raises(StubsMissing, match=r"not generated .* run make stubs"):
+        check_stubs(gen, proto)
+    (gen / "rollout" / "v1").mkdir(parents=True)
+    for name in ("rollout_pb2.py", "rollout_pb2_grpc.py"):
+        (gen / "rollout" / "v1" / name).write_text("")
+    os.utime(proto, (2e9, 2e9))  # edited after the stubs were made
+    with pytest.raises(StubsMissing, match=r"older than .* run make stubs"):
+        check_stubs(gen, proto)
+    os.utime(proto, (1e9, 1e9))
+    check_stubs(gen, proto)
+    assert not (gen / "rollout" / "v1" / "rollout_pb2.py").read_text()  # not regenerated

@@ -19,15 +19,14 @@ import numpy as np
 import pytest
 import torch
 
-REPO = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(REPO))
+from py_client.client import RolloutClient
+from py_client.config import Config
+from py_client.learner_setup import session_config
+from py_client.multi_session import MultiSession, split_envs
+from py_client.server_process import DEFAULT_BINARY, ServerProcess
+from py_client.vec_env import RolloutVecEnv
 
-from py_client.client import RolloutClient  # noqa: E402
-from py_client.config import Config  # noqa: E402
-from py_client.multi_session import MultiSession, split_envs  # noqa: E402
-from py_client.server_process import DEFAULT_BINARY, ServerProcess  # noqa: E402
-from py_client.train import session_config  # noqa: E402
-from py_client.vec_env import RolloutVecEnv  # noqa: E402
+REPO = Path(__file__).resolve().parent.parent
 
 FIELDS = (
     "observation",

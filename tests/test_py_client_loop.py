@@ -8,19 +8,15 @@ real server are in test_py_client_smoke.py.
 
 from __future__ import annotations
 
-import sys
-from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-
-from py_client.config import Config  # noqa: E402
-from py_client.train import (  # noqa: E402
+from py_client.config import Config
+from py_client.learner_setup import build_learner
+from py_client.train import (
     EpisodeTracker,
-    build_learner,
     collect_rollout,
     disc_update,
     estimate_advantages,

@@ -10,19 +10,17 @@ from __future__ import annotations
 
 import json
 import math
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
 
-REPO = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(REPO))
+from py_client import checkpoint as ckpt
+from py_client.client import RolloutClient
+from py_client.server_process import DEFAULT_BINARY, ServerProcess
 
-from py_client import checkpoint as ckpt  # noqa: E402
-from py_client.client import RolloutClient  # noqa: E402
-from py_client.server_process import DEFAULT_BINARY, ServerProcess  # noqa: E402
+REPO = Path(__file__).resolve().parent.parent
 
 #: Smoke-run sizes: small enough for ~40 s per algorithm on 2 cores, large enough to learn.
 SMOKE = [
@@ -75,7 +73,7 @@ def _train(args: list[str]) -> dict:
 
 def test_vec_env_contract_on_the_real_server(server):
     from py_client.config import Config
-    from py_client.train import session_config
+    from py_client.learner_setup import session_config
     from py_client.vec_env import RolloutVecEnv
 
     cfg = Config()
@@ -208,7 +206,7 @@ def test_evaluation_tiles_every_clip_and_is_deterministic(walk_server):
     with the dataset's weights."""
     from py_client.config import Config
     from py_client.evaluate import run_evaluation
-    from py_client.train import build_learner, session_config
+    from py_client.learner_setup import build_learner, session_config
     from py_client.vec_env import RolloutVecEnv
 
     cfg = Config()

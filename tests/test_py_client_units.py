@@ -5,17 +5,13 @@ normaliser, checkpoints, config parsing, tensor conversion, glTF export and plot
 from __future__ import annotations
 
 import math
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-
-from py_client import checkpoint as ckpt  # noqa: E402
-from py_client.config import (  # noqa: E402
+from py_client import checkpoint as ckpt
+from py_client.config import (
     Config,
     add_config_arguments,
     config_from_args,
@@ -24,13 +20,13 @@ from py_client.config import (  # noqa: E402
     markdown_table,
     to_dict,
 )
-from py_client.discriminators import make_discriminator  # noqa: E402
-from py_client.discriminators.adaptive import (  # noqa: E402
+from py_client.discriminators import make_discriminator
+from py_client.discriminators.adaptive import (
     adaptive_alpha_step,
     normalized_alpha_step,
     normalized_alpha_target,
 )
-from py_client.discriminators.base import (  # noqa: E402
+from py_client.discriminators.base import (
     DiscNet,
     bce_loss,
     bce_reward,
@@ -39,9 +35,9 @@ from py_client.discriminators.base import (  # noqa: E402
     lsgan_loss,
     lsgan_reward,
 )
-from py_client.discriminators.hierarchical import weight_objective  # noqa: E402
-from py_client.normalizer import RunningNormalizer  # noqa: E402
-from py_client.ppo import (  # noqa: E402
+from py_client.discriminators.hierarchical import weight_objective
+from py_client.normalizer import RunningNormalizer
+from py_client.ppo import (
     PPO,
     Batch,
     bound_loss,
@@ -51,7 +47,7 @@ from py_client.ppo import (  # noqa: E402
     policy_loss,
     value_loss,
 )
-from py_client.replay import ReplayBuffer  # noqa: E402
+from py_client.replay import ReplayBuffer
 
 torch.set_num_threads(1)
 

@@ -11,7 +11,6 @@ export-clip is not built, the test that needs it fails and says what to do.
 from __future__ import annotations
 
 import json
-import sys
 from pathlib import Path
 
 import imageio.v2 as imageio
@@ -19,10 +18,8 @@ import imageio.v3 as iio
 import numpy as np
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-
-from py_client import render  # noqa: E402
-from py_client.gltf_export import EXPORT_CLIP, export_characters, read_glb  # noqa: E402
+from py_client import render
+from py_client.gltf_export import EXPORT_CLIP, export_characters, read_glb
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 MODEL = REPO_ROOT / "models" / "amp_humanoid.xml"

@@ -23,11 +23,10 @@ import pytest
 import yaml
 from conftest import require_shared_data
 
-REPO = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(REPO))
+from py_client.server_process import DEFAULT_BINARY, ServerProcess
+from py_client.stats import end_slope, first_reach, mean_ci, welch
 
-from py_client.server_process import DEFAULT_BINARY, ServerProcess  # noqa: E402
-from py_client.stats import end_slope, first_reach, mean_ci, welch  # noqa: E402
+REPO = Path(__file__).resolve().parent.parent
 
 RETARGET = REPO / "target" / "release" / "retarget"
 

@@ -17,10 +17,9 @@ from pathlib import Path
 
 import pytest
 
-REPO = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(REPO))
+from py_client.server_process import DEFAULT_BINARY, ServerProcess
 
-from py_client.server_process import DEFAULT_BINARY, ServerProcess  # noqa: E402
+REPO = Path(__file__).resolve().parent.parent
 
 PY = sys.executable
 TRAIN = REPO / "py_client" / "train.py"
@@ -173,6 +172,15 @@ def test_tool_help_explains_inputs_and_outputs_and_exits_0(tool, needles, tmp_pa
         assert out.returncode == 0, out.stderr
         for needle in needles:
             assert needle in out.stdout, (tool, needle)
+
+
+@pytest.mark.parametrize("script", ["train.py", "evaluate.py", "plot.py", "study.py"])
+def test_the_scripts_run_by_path_from_any_folder(script, tmp_path):
+    """`python py_client/<script>`, as the README says, from a folder outside the checkout:
+    the scripts import py_client as the installed package (make venv), no sys.path edit."""
+    out = _run([PY, REPO / "py_client" / script, "--help"], tmp_path, 120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.startswith(f"usage: {script}"), out.stdout[:200]
 
 
 def test_cargo_run_p_server_runs_the_server(tmp_path):
