@@ -19,15 +19,14 @@ torch_threads: 1
 env:
   dataset: ""                 # "" = the server's default clip
   num_envs: 128
-  control_hz: 30.0
-  substeps: 4
-  episode_length: 300
+  # control_hz, substeps and episode_length are not set here: the server's defaults apply
+  # (the run's session_config.json has the values in force).
   enable_termination: true
   rsi_start_at_zero_prob: 0.1
   tracking_termination_m: 0.5 # also end an episode when a body is 0.5 m off its reference
   clip_reweight: 0.5          # failure-weighted episode starts on datasets of several clips
   reference_frames_in_obs: 1  # the policy sees the next reference frame (tracking target)
-  reward: {}                  # server defaults: pose 0.5, velocity 0.1, end_effector 0.15, root 0.25
+  reward: {}                  # {} = the server's weights and scales (session_config.json)
 
 ppo:
   steps_per_iter: 32
@@ -69,8 +68,7 @@ adaptive:
   alpha_max: 0.9
   loss_ema: 0.9
 
-hier:
-  window: 10
+hier:                         # window: the server's default (see session_config.json)
   global_hidden: [256, 128]
   weight_lr: 0.01
   weight_temperature: 0.2

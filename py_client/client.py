@@ -23,7 +23,8 @@ from types import ModuleType
 import grpc
 import numpy as np
 
-REPO_ROOT = Path(__file__).resolve().parent.parent
+from py_client.constants import REPO_ROOT
+
 PROTO_ROOT = REPO_ROOT / "proto"
 PROTO_FILE = PROTO_ROOT / "rollout" / "v1" / "rollout.proto"
 GEN_DIR = Path(__file__).resolve().parent / "_gen"

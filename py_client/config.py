@@ -33,8 +33,8 @@ from typing import Any
 
 import yaml
 
-#: Repository root (the folder holding Cargo.toml).
-REPO_ROOT = Path(__file__).resolve().parent.parent
+from py_client.constants import REPO_ROOT
+
 
 #: The default YAML config.
 DEFAULT_CONFIG_PATH = REPO_ROOT / "configs" / "default.yaml"
@@ -62,9 +62,15 @@ class EnvConfig:
     )
     model: str = doc("", "character model name from ServerInfo.models; '' = default humanoid")
     num_envs: int = doc(128, "parallel envs of the training session")
-    control_hz: float = doc(30.0, "policy (control) rate, Hz; one env step is 1/control_hz s")
-    substeps: int = doc(4, "physics steps per control step (4 at 30 Hz = 120 Hz physics)")
-    episode_length: int = doc(300, "control steps before an episode is truncated (300 = 10 s)")
+    control_hz: float = doc(
+        0.0,
+        "policy (control) rate, Hz; one env step is 1/control_hz s; 0 = the server's default "
+        "(what is in force: the run's session_config.json)",
+    )
+    substeps: int = doc(0, "physics steps per control step; 0 = the server's default")
+    episode_length: int = doc(
+        0, "control steps before an episode is truncated; 0 = the server's default"
+    )
     enable_termination: bool = doc(
         True, "end an episode (terminated, no bootstrap) when a non-foot body touches the ground"
     )
@@ -93,7 +99,8 @@ class EnvConfig:
     reward: dict[str, float] = doc(
         {},
         "overrides of the server's pose-tracking reward weights and scales (RewardWeights "
-        "fields: pose, velocity, end_effector, root and *_scale); {} = server defaults",
+        "fields: pose, velocity, end_effector, root and *_scale); a field not given keeps the "
+        "server's default (what is in force: the run's session_config.json)",
     )
     server_threads: int = doc(0, "physics threads of a server that train.py starts; 0 = all")
     servers: list[str] = doc(
@@ -219,7 +226,9 @@ class AdaptiveConfig:
 class HierConfig:
     """Algorithm 2: hierarchical discriminator (see discriminators/hierarchical.py)."""
 
-    window: int = doc(10, "k: frames of the global window Phi_H(s_t:t+k) (SessionConfig)")
+    window: int = doc(
+        0, "k: frames of the global window Phi_H(s_t:t+k) (SessionConfig); 0 = the server's default"
+    )
     global_hidden: list[int] = doc([256, 128], "MLP hidden sizes of the global discriminator")
     weight_lr: float = doc(0.01, "Adam learning rate of the weight logits beta")
     weight_temperature: float = doc(
@@ -434,7 +443,7 @@ def validate(cfg: Config) -> None:
             f"adaptive.rule must be relative or normalized, got {cfg.adaptive.rule!r}",
         ),
         (cfg.adaptive.gain > 0, "adaptive.gain must be > 0"),
-        (cfg.hier.window >= 2, "hier.window must be >= 2"),
+        (cfg.hier.window == 0 or cfg.hier.window >= 2, "hier.window must be 0 or >= 2"),
         (cfg.hier.weight_temperature > 0, "hier.weight_temperature must be > 0"),
         (0 < cfg.hier.w_local_init < 1, "hier.w_local_init must be in (0, 1)"),
         (cfg.checkpoint_every >= 1, "checkpoint_every must be >= 1"),

@@ -59,7 +59,8 @@ import torch
 
 from py_client import checkpoint as ckpt
 from py_client.client import RolloutClient, to_numpy
-from py_client.config import REPO_ROOT, Config, from_dict
+from py_client.config import Config, from_dict
+from py_client.constants import REPO_ROOT, SUCCESS_THRESHOLD_M
 from py_client.learner_setup import (
     build_learner,
     connect_server,
@@ -70,8 +71,6 @@ from py_client.learner_setup import (
 )
 from py_client.tensor_views import as_torch
 from py_client.vec_env import RolloutVecEnv
-
-SUCCESS_THRESHOLD_M = 0.5
 
 
 def episode_starts(

@@ -23,27 +23,14 @@ import torch
 
 from py_client.client import RolloutClient, pb
 from py_client.clip_sampling import ClipReweighter
-from py_client.config import REPO_ROOT, Config, to_dict
+from py_client.config import Config, to_dict
+from py_client.constants import REPO_ROOT
 from py_client.discriminators import Discriminator, make_discriminator
 from py_client.normalizer import RunningNormalizer
 from py_client.ppo import PPO
 from py_client.replay import ReplayBuffer
 from py_client.server_process import ServerProcess
 from py_client.vec_env import ReferenceAction, RolloutVecEnv
-
-#: The server's default pose-tracking reward weights and scales (crates/server reward.rs),
-#: the base that ``env.reward`` overrides are applied to.
-DEFAULT_REWARD = {
-    "pose": 0.5,
-    "velocity": 0.1,
-    "end_effector": 0.15,
-    "root": 0.25,
-    "pose_scale": 0.25,
-    "velocity_scale": 0.01,
-    "end_effector_scale": 10.0,
-    "root_scale": 5.0,
-}
-
 
 def derived_seed(*parts: int) -> int:
     """A nonzero 63-bit seed that is a fixed function of the integer `parts`."""
@@ -79,10 +66,12 @@ def session_config(
         clip_weights=[] if evaluation else list(clip_weights or []),
     )
     if e.reward:
-        unknown = set(e.reward) - set(DEFAULT_REWARD)
+        # Only the overrides: the server fills in its defaults for the fields left unset.
+        known = set(pb.RewardWeights.DESCRIPTOR.fields_by_name)
+        unknown = set(e.reward) - known
         if unknown:
-            raise ValueError(f"env.reward: unknown keys {sorted(unknown)}")
-        msg.reward.CopyFrom(pb.RewardWeights(**{**DEFAULT_REWARD, **e.reward}))
+            raise ValueError(f"env.reward: unknown keys {sorted(unknown)}; known: {sorted(known)}")
+        msg.reward.CopyFrom(pb.RewardWeights(**e.reward))
     return msg
 
 

@@ -22,7 +22,8 @@ import tempfile
 import time
 from pathlib import Path
 
-REPO_ROOT = Path(__file__).resolve().parent.parent
+from py_client.constants import REPO_ROOT
+
 DEFAULT_BINARY = REPO_ROOT / "target" / "release" / "server"
 
 #: How long a start-up may take before it is abandoned, s (a server that retargets a dataset

@@ -50,7 +50,8 @@ from pathlib import Path
 
 import yaml
 
-REPO_ROOT = Path(__file__).resolve().parent.parent
+from py_client.constants import REPO_ROOT
+
 
 DEFAULT_SPEC = REPO_ROOT / "configs" / "study.yaml"
 STUDY_ROOT = REPO_ROOT / "runs" / "study"

@@ -41,18 +41,19 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from google.protobuf import json_format
 
 from py_client import checkpoint as ckpt
 from py_client.client import RolloutClient
 from py_client.clip_sampling import ClipReweighter
 from py_client.config import (
-    REPO_ROOT,
     Config,
     add_config_arguments,
     config_from_args,
     from_dict,
     to_dict,
 )
+from py_client.constants import REPO_ROOT, SUCCESS_THRESHOLD_M
 from py_client.discriminators.base import mean_stats
 from py_client.evaluate import run_evaluation
 from py_client.learner_setup import (
@@ -71,8 +72,6 @@ from py_client.ppo import Batch, compute_gae, lr_factor
 from py_client.tensor_views import as_torch
 from py_client.vec_env import RolloutVecEnv
 
-#: An episode fails when the mean global body position error exceeds this (m).
-SUCCESS_THRESHOLD_M = 0.5
 
 
 # ============================================================================================
@@ -512,6 +511,11 @@ def train(
         return client if servers is None else servers.clients[0]
 
     env = new_session(start)
+    # The session's config as the server filled it in: its defaults for what cfg left at 0.
+    session_json = json_format.MessageToDict(
+        env.session_spec.config, preserving_proto_field_name=True, always_print_fields_with_no_presence=True
+    )
+    (run_dir / "session_config.json").write_text(json.dumps(session_json, indent=1) + "\n")
     learner = build_learner(cfg, env)
     if resume:
         restore(learner, resume)
