@@ -9,8 +9,9 @@ use glam::{DMat3, DQuat, DVec3};
 
 /// Mutable state of one env and the workspace of its computations. Created by [`Data::new`];
 /// every array has its final size, so a step allocates nothing. What a step carries from one
-/// step to the next is [`crate::State`]'s part ([`Data::load_state`], [`Data::save_state`]);
-/// a field added here that a step reads before writing it belongs there too.
+/// step to the next is [`crate::State`]'s part ([`Data::load_state`], [`Data::save_state`],
+/// [`Data::reset`]); a field added here that a step reads before writing it gets a line in the
+/// list in `crate::state`, which generates those.
 #[derive(Clone, Debug)]
 pub struct Data {
     /// Simulation time (s).
@@ -204,22 +205,6 @@ impl Data {
             bad_state_count: 0,
             bad_state: false,
         }
-    }
-
-    /// Puts the state back at `qpos0`, at rest, time 0, with no contacts and no warm start
-    /// (keeps the health counter), as [`crate::State::reset`] does.
-    pub fn reset(&mut self, model: &Model) {
-        self.time = 0.0;
-        self.q.copy_from_slice(&model.qpos0);
-        self.qd.fill(0.0);
-        self.qacc.fill(0.0);
-        self.qfrc_applied.fill(0.0);
-        self.ctrl.fill(0.0);
-        self.efc.prev_keys.clear();
-        self.efc.prev_lambda.clear();
-        self.bad_state = false;
-        self.contacts.clear();
-        self.contacts_dropped = 0;
     }
 
     /// Sets `q` and `q̇`, checking lengths. Quaternions are used as given (normalised later).

@@ -8,42 +8,126 @@
 //! bit-identical to stepping each env in its own `Data` (tested), and the workspace stays in
 //! the core's cache while the states are streamed through it (why this layout and not a `Data`
 //! per env: docs/benchmarks.md#one-workspace-per-thread).
+//!
+//! The carried fields are listed once, in the `carried!` invocation below, which generates
+//! [`State`], [`Data::load_state`], [`Data::save_state`] and both resets ([`State::reset`],
+//! [`Data::reset`]) from that list. A field added to `Data` that a step reads before writing
+//! it gets a line there.
 
 use crate::collision::Contact;
 use crate::data::Data;
 use crate::model::Model;
 
-/// What a step carries over: the integration state, its inputs, the warm start of the
-/// constraint solve and the health flags, plus the last step's outputs that callers read
-/// (contacts and solver diagnostics). Field meanings as in [`Data`].
-#[derive(Clone, Debug, PartialEq)]
-pub struct State {
+/// Generates [`State`] and its copies to and from [`Data`] from one list of fields. Each entry
+/// is doc comments, then `name: Type = kind data.path [, reset |field, model| expression];`:
+///
+/// - `name: Type` is the field of [`State`], `data.path` the field of [`Data`] it mirrors
+///   (same type);
+/// - `kind` says how it is copied: `value` (a `Copy` scalar, assigned), `fixed` (a vector of a
+///   length fixed by the model: `copy_from_slice` into `Data`, so a `State` of another model
+///   panics), `list` (a vector whose length varies from step to step: `Vec::clone_from` both
+///   ways, which keeps the destination's buffer, so nothing allocates once the capacities
+///   fit). `Data` → `State` uses `clone_from` for both vector kinds;
+/// - `reset` (optional) is what both resets do to the field, with `field` bound to `&mut` it
+///   and `model` to the [`Model`]; a field without one keeps its value through a reset.
+macro_rules! carried {
+    (@new value $src:expr) => { $src };
+    (@new fixed $src:expr) => { Vec::with_capacity($src.capacity()) };
+    (@new list $src:expr) => { Vec::with_capacity($src.capacity()) };
+    (@load value $dst:expr, $src:expr) => { $dst = $src };
+    (@load fixed $dst:expr, $src:expr) => { $dst.copy_from_slice(&$src) };
+    (@load list $dst:expr, $src:expr) => { $dst.clone_from(&$src) };
+    (@reset $model:ident, $dst:expr, |$x:ident, $m:ident| $reset:expr) => {{
+        let $x = &mut $dst;
+        let $m = $model;
+        $reset;
+    }};
+    (@reset $model:ident, $dst:expr,) => {};
+    ($(
+        $(#[$doc:meta])*
+        $field:ident: $ty:ty = $kind:ident data.$($path:ident).+
+            $(, reset |$x:ident, $m:ident| $reset:expr)?;
+    )*) => {
+        /// What a step carries over: the integration state, its inputs, the warm start of the
+        /// constraint solve and the health flags, plus the last step's outputs that callers
+        /// read (contacts and solver diagnostics). Field meanings as in [`Data`].
+        #[derive(Clone, Debug, PartialEq)]
+        pub struct State {
+            $($(#[$doc])* pub $field: $ty,)*
+        }
+
+        impl State {
+            /// Empty vectors with the capacities of `data`'s, and `data`'s scalars.
+            fn with_capacities_of(data: &Data) -> Self {
+                State {
+                    $($field: carried!(@new $kind data.$($path).+),)*
+                }
+            }
+
+            /// Puts the state back at `qpos0`, at rest, time 0, with no contacts and no warm
+            /// start (keeps the health counter and the last step's diagnostics), as
+            /// [`Data::reset`] does.
+            pub fn reset(&mut self, model: &Model) {
+                $(carried!(@reset model, self.$field, $(|$x, $m| $reset)?);)*
+            }
+        }
+
+        impl Data {
+            /// Makes this `Data` continue from `state`: after it, a step gives bit for bit
+            /// what it gives on the `Data` that `state` was saved from.
+            pub fn load_state(&mut self, state: &State) {
+                $(carried!(@load $kind self.$($path).+, state.$field);)*
+            }
+
+            /// Saves what the next step needs (and the last step's outputs) into `state`.
+            /// Allocates only while `state`'s vectors are shorter than this model's sizes
+            /// (`Vec::clone_from` keeps the destination's buffer).
+            pub fn save_state(&self, state: &mut State) {
+                $(state.$field.clone_from(&self.$($path).+);)*
+            }
+
+            /// Puts the state back at `qpos0`, at rest, time 0, with no contacts and no warm
+            /// start (keeps the health counter and the last step's diagnostics), as
+            /// [`State::reset`] does.
+            pub fn reset(&mut self, model: &Model) {
+                $(carried!(@reset model, self.$($path).+, $(|$x, $m| $reset)?);)*
+            }
+        }
+    };
+}
+
+carried! {
     /// Simulation time (s).
-    pub time: f64,
-    /// Generalized positions (nq) and velocities (nv), MuJoCo's `qpos` and `qvel`.
-    pub q: Vec<f64>,
-    pub qd: Vec<f64>,
+    time: f64 = value data.time, reset |t, _model| *t = 0.0;
+    /// Generalized positions (nq), MuJoCo's `qpos`.
+    q: Vec<f64> = fixed data.q, reset |q, model| q.copy_from_slice(&model.qpos0);
+    /// Generalized velocities (nv), MuJoCo's `qvel`.
+    qd: Vec<f64> = fixed data.qd, reset |v, _model| v.fill(0.0);
     /// Generalized accelerations of the last step (nv).
-    pub qacc: Vec<f64>,
+    qacc: Vec<f64> = fixed data.qacc, reset |v, _model| v.fill(0.0);
     /// Applied generalized force (nv), an input kept until changed.
-    pub qfrc_applied: Vec<f64>,
+    qfrc_applied: Vec<f64> = fixed data.qfrc_applied, reset |v, _model| v.fill(0.0);
     /// Controls of the last step (nu).
-    pub ctrl: Vec<f64>,
-    /// Warm start: keys and impulses of the last step's constraint blocks
-    /// (`ConstraintRows::prev_keys`, `prev_lambda`).
-    pub warm_keys: Vec<u64>,
-    pub warm_lambda: Vec<[f64; 3]>,
-    /// Health flags (`Data::bad_state`, `Data::bad_state_count`).
-    pub bad_state: bool,
-    pub bad_state_count: u64,
-    /// The last step's contacts (capacity `max_contacts`) and how many were dropped.
-    pub contacts: Vec<Contact>,
-    pub contacts_dropped: usize,
-    /// The last step's constraint-solve sweeps, whether it was warm-started, and its servo
-    /// Newton iterations.
-    pub solver_sweeps: usize,
-    pub warm_started: bool,
-    pub servo_newton_iterations: usize,
+    ctrl: Vec<f64> = fixed data.ctrl, reset |v, _model| v.fill(0.0);
+    /// Warm start: keys of the last step's constraint blocks (`ConstraintRows::prev_keys`).
+    warm_keys: Vec<u64> = list data.efc.prev_keys, reset |v, _model| v.clear();
+    /// Warm start: impulses of the last step's constraint blocks
+    /// (`ConstraintRows::prev_lambda`).
+    warm_lambda: Vec<[f64; 3]> = list data.efc.prev_lambda, reset |v, _model| v.clear();
+    /// Health flag: the state went non-finite or ran away (`Data::bad_state`).
+    bad_state: bool = value data.bad_state, reset |b, _model| *b = false;
+    /// How many times the state went bad (`Data::bad_state_count`); kept through resets.
+    bad_state_count: u64 = value data.bad_state_count;
+    /// The last step's contacts (capacity `max_contacts`).
+    contacts: Vec<Contact> = list data.contacts, reset |v, _model| v.clear();
+    /// Contacts the last step found beyond capacity.
+    contacts_dropped: usize = value data.contacts_dropped, reset |n, _model| *n = 0;
+    /// The last step's constraint-solve sweeps (`ConstraintRows::iterations_used`).
+    solver_sweeps: usize = value data.efc.iterations_used;
+    /// Whether the last step's constraint solve was warm-started.
+    warm_started: bool = value data.efc.warm_started;
+    /// The last step's servo Newton iterations.
+    servo_newton_iterations: usize = value data.servo_newton_iterations;
 }
 
 impl State {
@@ -51,83 +135,8 @@ impl State {
     /// capacities a step can need, so that saving into it never allocates.
     pub fn new(model: &Model) -> Self {
         let data = Data::new(model);
-        let mut state = State {
-            time: 0.0,
-            q: Vec::with_capacity(model.nq),
-            qd: Vec::with_capacity(model.nv),
-            qacc: Vec::with_capacity(model.nv),
-            qfrc_applied: Vec::with_capacity(model.nv),
-            ctrl: Vec::with_capacity(model.nu()),
-            warm_keys: Vec::with_capacity(data.efc.prev_keys.capacity()),
-            warm_lambda: Vec::with_capacity(data.efc.prev_lambda.capacity()),
-            bad_state: false,
-            bad_state_count: 0,
-            contacts: Vec::with_capacity(data.contacts.capacity()),
-            contacts_dropped: 0,
-            solver_sweeps: 0,
-            warm_started: false,
-            servo_newton_iterations: 0,
-        };
+        let mut state = State::with_capacities_of(&data);
         data.save_state(&mut state);
         state
-    }
-
-    /// Puts the state back at `qpos0`, at rest, time 0, with no warm start (keeps the health
-    /// counter), as [`Data::reset`] does.
-    pub fn reset(&mut self, model: &Model) {
-        self.time = 0.0;
-        self.q.copy_from_slice(&model.qpos0);
-        self.qd.fill(0.0);
-        self.qacc.fill(0.0);
-        self.qfrc_applied.fill(0.0);
-        self.ctrl.fill(0.0);
-        self.warm_keys.clear();
-        self.warm_lambda.clear();
-        self.bad_state = false;
-        self.contacts.clear();
-        self.contacts_dropped = 0;
-    }
-}
-
-impl Data {
-    /// Makes this `Data` continue from `state`: after it, a step gives bit for bit what it gives
-    /// on the `Data` that `state` was saved from.
-    pub fn load_state(&mut self, state: &State) {
-        self.time = state.time;
-        self.q.copy_from_slice(&state.q);
-        self.qd.copy_from_slice(&state.qd);
-        self.qacc.copy_from_slice(&state.qacc);
-        self.qfrc_applied.copy_from_slice(&state.qfrc_applied);
-        self.ctrl.copy_from_slice(&state.ctrl);
-        self.efc.prev_keys.clone_from(&state.warm_keys);
-        self.efc.prev_lambda.clone_from(&state.warm_lambda);
-        self.bad_state = state.bad_state;
-        self.bad_state_count = state.bad_state_count;
-        self.contacts.clone_from(&state.contacts);
-        self.contacts_dropped = state.contacts_dropped;
-        self.efc.iterations_used = state.solver_sweeps;
-        self.efc.warm_started = state.warm_started;
-        self.servo_newton_iterations = state.servo_newton_iterations;
-    }
-
-    /// Saves what the next step needs (and the last step's outputs) into `state`. Allocates
-    /// only while `state`'s vectors are shorter than this model's sizes (`Vec::clone_from`
-    /// keeps the destination's buffer).
-    pub fn save_state(&self, state: &mut State) {
-        state.time = self.time;
-        state.q.clone_from(&self.q);
-        state.qd.clone_from(&self.qd);
-        state.qacc.clone_from(&self.qacc);
-        state.qfrc_applied.clone_from(&self.qfrc_applied);
-        state.ctrl.clone_from(&self.ctrl);
-        state.warm_keys.clone_from(&self.efc.prev_keys);
-        state.warm_lambda.clone_from(&self.efc.prev_lambda);
-        state.bad_state = self.bad_state;
-        state.bad_state_count = self.bad_state_count;
-        state.contacts.clone_from(&self.contacts);
-        state.contacts_dropped = self.contacts_dropped;
-        state.solver_sweeps = self.efc.iterations_used;
-        state.warm_started = self.efc.warm_started;
-        state.servo_newton_iterations = self.servo_newton_iterations;
     }
 }
