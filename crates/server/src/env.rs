@@ -40,6 +40,7 @@ use crate::tensor::write_f32;
 use glam::DVec3;
 use rand::Rng;
 use sim::{kinematics, velocity, ControlMode, Data, Model, State};
+use std::ops::ControlFlow;
 use std::sync::Arc;
 
 /// Everything the envs of a session share (read-only during a step).
@@ -78,7 +79,8 @@ impl EnvShared {
     }
 }
 
-/// Scratch of one thread (a session keeps one per thread, so it stays in that core's cache):
+/// Scratch of one thread (a session's [`sim::batch::EnvLoop`] keeps one per thread, so it stays
+/// in that core's cache):
 /// the `Data` an env is stepped and measured in, a second one for reference frames, and row
 /// buffers. Nothing in it outlives one env's turn.
 pub struct Scratch {
@@ -386,18 +388,24 @@ impl EnvState {
         let check_contacts = cfg.enable_termination && self.episode_step >= 1;
         let mut fallen = false;
         let mut bad = false;
-        s.work.load_state(&self.physics);
-        for _ in 0..cfg.substeps {
-            sim::step::step(model, &mut s.work, &self.ctrl, ControlMode::Native, true);
-            if s.work.bad_state {
-                bad = true;
-                break;
-            }
-            if check_contacts && !fallen {
-                fallen = Self::touches_ground(model, &s.work, &cfg.contact_allowed);
-            }
-        }
-        s.work.save_state(&mut self.physics);
+        sim::batch::step_substeps(
+            model,
+            &mut self.physics,
+            &mut s.work,
+            &self.ctrl,
+            ControlMode::Native,
+            cfg.substeps,
+            |work| {
+                if work.bad_state {
+                    bad = true;
+                    return ControlFlow::Break(());
+                }
+                if check_contacts && !fallen {
+                    fallen = Self::touches_ground(model, work, &cfg.contact_allowed);
+                }
+                ControlFlow::Continue(())
+            },
+        );
         kinematics_and_velocities(model, &mut s.work);
         self.episode_step += 1;
 

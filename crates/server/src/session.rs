@@ -18,7 +18,7 @@ use bytes::Bytes;
 use motion::ReferenceSampler;
 use rand::Rng;
 use rayon::prelude::*;
-use sim::batch::PerThread;
+use sim::batch::EnvLoop;
 use std::sync::Arc;
 
 pub struct Session {
@@ -29,9 +29,10 @@ pub struct Session {
     /// SampleReference calls served from the session's own stream.
     pub sample_calls: u64,
     pub spec: SessionSpec,
-    /// One scratch per thread of the pool that steps the session: the envs keep only their
-    /// own state ([`EnvState`]) and are stepped and measured in these.
-    scratch: PerThread<Scratch>,
+    /// The loop the envs are reset and stepped in (the one `sim::Batch` steps in), with one
+    /// scratch per thread of the pool that steps the session: the envs keep only their own
+    /// state ([`EnvState`]) and are stepped and measured in these.
+    env_loop: EnvLoop<Scratch>,
 }
 
 /// The response tensors of a Reset or Step, filled row by row.
@@ -306,7 +307,7 @@ impl Session {
             step_count: 0,
             sample_calls: 0,
             spec,
-            scratch: PerThread::new(),
+            env_loop: EnvLoop::new(),
         }
     }
 
@@ -335,23 +336,19 @@ impl Session {
         let sh = &*self.shared;
         let mut out = Outputs::new(sh, n, with_state);
         let rows = out.rows();
-        self.scratch.ensure(|| Scratch::new(sh));
-        let scratch = &self.scratch;
-        self.envs
-            .par_iter_mut()
-            .zip(rows)
-            .zip(selected)
-            .with_max_len(1)
-            .for_each(|((env, mut row), sel)| {
-                scratch.with(|s| {
-                    if sel {
-                        env.begin_episode(sh, s);
-                    } else {
-                        env.load(sh, s);
-                    }
-                    env.report(sh, s, &mut row);
-                })
-            });
+        self.env_loop.run(
+            &mut self.envs,
+            rows.into_par_iter().zip(selected),
+            || Scratch::new(sh),
+            |env, (mut row, sel), s| {
+                if sel {
+                    env.begin_episode(sh, s);
+                } else {
+                    env.load(sh, s);
+                }
+                env.report(sh, s, &mut row);
+            },
+        );
         let steps = self.episode_steps();
         Ok(out.into_response(sh, self.step_count, &steps))
     }
@@ -370,15 +367,12 @@ impl Session {
         debug_assert_eq!(actions.len(), n * nu);
         let mut out = Outputs::new(sh, n, with_state);
         let rows = out.rows();
-        self.scratch.ensure(|| Scratch::new(sh));
-        let scratch = &self.scratch;
-        // One env per rayon task: a falling env costs several times a standing one.
-        self.envs
-            .par_iter_mut()
-            .zip(rows)
-            .zip(actions.par_chunks(nu.max(1)))
-            .with_max_len(1)
-            .for_each(|((env, mut row), a)| scratch.with(|s| env.step(sh, a, s, &mut row)));
+        self.env_loop.run(
+            &mut self.envs,
+            rows.into_par_iter().zip(actions.par_chunks(nu.max(1))),
+            || Scratch::new(sh),
+            |env, (mut row, a), s| env.step(sh, a, s, &mut row),
+        );
         self.step_count += 1;
         let steps = self.episode_steps();
         Ok(out.into_response(sh, self.step_count, &steps))

@@ -4,7 +4,8 @@
 //! [`Model`] is immutable after loading and shared (`Arc<Model>`) by every env; [`Data`] holds
 //! one env's state and all its scratch, sized once, so that the dynamics allocate nothing.
 //! [`State`] is the part of `Data` a step carries to the next: [`batch`] keeps one `State` per
-//! env and steps them in one `Data` per thread.
+//! env and steps them in one `Data` per thread, in the env loop ([`batch::EnvLoop`]) that the
+//! server's sessions step their envs in too.
 //! `q` is MuJoCo's `qpos` (free joint: position, then quaternion w,x,y,z; ball: quaternion;
 //! hinge: angle), `qd` is MuJoCo's `qvel` (free joint: world linear velocity of the body origin,
 //! then angular velocity in the body frame; ball: angular velocity in the child frame).

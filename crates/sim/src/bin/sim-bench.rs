@@ -1,5 +1,8 @@
 //! `sim-bench`: times batched physics steps of a model, for the side-by-side benchmark script
-//! (bench/step_peers.py), which times MuJoCo in the same run.
+//! (bench/step_peers.py), which times MuJoCo in the same run. The batch (`sim::Batch`) steps
+//! its envs in the server's path: the env loop (`sim::batch::EnvLoop`, one workspace per
+//! thread) and per-env physics (`sim::batch::step_substeps`) that a session's Step runs, less
+//! the server's reward, observation and features.
 //!
 //! `sim-bench MODEL.xml --envs N --threads T --steps S [--mode torque|pd] [--seed K]
 //!  [--iterations N] [--tolerance X] [--stall-sweeps N] [--relaxation W]
