@@ -35,7 +35,6 @@ import yaml
 
 from py_client.constants import REPO_ROOT
 
-
 #: The default YAML config.
 DEFAULT_CONFIG_PATH = REPO_ROOT / "configs" / "default.yaml"
 

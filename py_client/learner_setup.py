@@ -32,6 +32,7 @@ from py_client.replay import ReplayBuffer
 from py_client.server_process import ServerProcess
 from py_client.vec_env import ReferenceAction, RolloutVecEnv
 
+
 def derived_seed(*parts: int) -> int:
     """A nonzero 63-bit seed that is a fixed function of the integer `parts`."""
     s = int(np.random.SeedSequence([int(p) & 0xFFFFFFFF for p in parts]).generate_state(2)[0])

@@ -52,7 +52,6 @@ import yaml
 
 from py_client.constants import REPO_ROOT
 
-
 DEFAULT_SPEC = REPO_ROOT / "configs" / "study.yaml"
 STUDY_ROOT = REPO_ROOT / "runs" / "study"
 ARCHIVE_ROOT = REPO_ROOT / "results" / "study"

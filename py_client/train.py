@@ -72,8 +72,6 @@ from py_client.ppo import Batch, compute_gae, lr_factor
 from py_client.tensor_views import as_torch
 from py_client.vec_env import RolloutVecEnv
 
-
-
 # ============================================================================================
 # 1. Config
 # ============================================================================================
@@ -513,7 +511,9 @@ def train(
     env = new_session(start)
     # The session's config as the server filled it in: its defaults for what cfg left at 0.
     session_json = json_format.MessageToDict(
-        env.session_spec.config, preserving_proto_field_name=True, always_print_fields_with_no_presence=True
+        env.session_spec.config,
+        preserving_proto_field_name=True,
+        always_print_fields_with_no_presence=True,
     )
     (run_dir / "session_config.json").write_text(json.dumps(session_json, indent=1) + "\n")
     learner = build_learner(cfg, env)
