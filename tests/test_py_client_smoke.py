@@ -122,6 +122,10 @@ def test_smoke_training_reduces_pose_error(server, tmp_path, algo):
     )
     evals = [e["eval/pose_error"] for e in out["eval"]]
     print(algo, "eval pose error", evals)
+    # The session config as the server filled it in: its defaults where the config left 0.
+    session = json.loads((run / "session_config.json").read_text())
+    assert (session["control_hz"], session["substeps"], session["global_window"]) == (30.0, 4, 10)
+    assert session["reward"]["pose"] == 0.5
     assert [e["iteration"] for e in out["eval"]] == [0, 24, 48]
     assert evals[-1] < 0.85 * evals[0], f"{algo}: eval pose error {evals} did not fall"
     m = out["metrics"][-1]

@@ -561,6 +561,28 @@ def test_config_layers_yaml_flags_and_set(tmp_path):
         _parse(["--env.num_envs", "1.5"])
 
 
+def test_session_config_leaves_the_server_defaults_to_the_server():
+    """Python keeps no copy of the server's defaults: fields it leaves at 0 or unset are the
+    server's to fill in (the server echoes them in the spec), and env.reward sends only its
+    overrides."""
+    from py_client.client import pb
+    from py_client.learner_setup import session_config
+
+    cfg = Config()
+    msg = session_config(cfg, seed=3)
+    assert (msg.control_hz, msg.substeps, msg.episode_length, msg.global_window) == (0, 0, 0, 0)
+    assert not msg.HasField("reward")
+    cfg.env.reward = {"pose": 0.0, "root_scale": 2.0}
+    msg = session_config(cfg, seed=3)
+    set_fields = {f.name: v for f, v in msg.reward.ListFields()}
+    assert set_fields == {"pose": 0.0, "root_scale": 2.0}
+    assert msg.reward.HasField("pose") and not msg.reward.HasField("velocity")
+    assert pb.RewardWeights().HasField("pose") is False
+    cfg.env.reward = {"pose_weight": 1.0}
+    with pytest.raises(ValueError, match="unknown keys.*pose_weight"):
+        session_config(cfg, seed=3)
+
+
 def test_default_yaml_matches_the_dataclass_defaults():
     """configs/default.yaml restates the documented defaults (no silent divergence)."""
     assert _parse([]) == Config()
