@@ -20,7 +20,7 @@ use std::sync::Arc;
 fn setup() -> (Arc<sim::Model>, MotionLibrary, FeatureConfig) {
     let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/amp_humanoid.xml");
     let m = Arc::new(sim::mjcf::load_file(p).unwrap());
-    let lib = MotionLibrary::default_walk(m.clone()).unwrap();
+    let lib = motion::default_clip::library(m.clone()).unwrap();
     let cfg = FeatureConfig::for_model(&m, 10).unwrap();
     (m, lib, cfg)
 }

@@ -3,8 +3,8 @@
 //! A [`Clip`] holds `T` frames of `q` (row-major `T × nq`, MuJoCo's `qpos` layout: free joint
 //! position in metres then quaternion w, x, y, z; hinges in radians), sampled at `fps` frames per
 //! second, so frame `i` is at time `i / fps` and the clip lasts `(T − 1) / fps` seconds.
-//! Velocities are not stored: the [`MotionLibrary`](crate::library::MotionLibrary) derives them
-//! one documented way (central differences, see [`crate::library`]).
+//! Velocities are not stored: they are derived from the frames one documented way (central
+//! differences, [`crate::velocity::frame_velocities`]).
 //!
 //! A **looping** clip's last frame is the same pose as its first, displaced by one cycle (the
 //! root's horizontal position and, if the clip turns, its heading): time `(T − 1)/fps` of cycle

@@ -52,12 +52,14 @@
 //! one stride).
 
 use crate::clip::{Clip, MotionError};
+use crate::library::MotionLibrary;
 use crate::quat::{twist_angle, TripleAxes};
 use glam::{DMat3, DQuat, DVec3};
 use sim::data::quat_to_q;
 use sim::model::{GeomKind, JointKind};
 use sim::Model;
 use std::f64::consts::{PI, TAU};
+use std::sync::Arc;
 
 const DEG: f64 = PI / 180.0;
 
@@ -826,6 +828,13 @@ pub fn generate(model: &Model) -> Result<Clip, MotionError> {
     generate_with(model, &GaitParams::default())
 }
 
+/// The default walking clip ([`generate`]) as a one-clip library on `model`, which must be the
+/// default humanoid (same joint names and structure).
+pub fn library(model: Arc<Model>) -> Result<MotionLibrary, MotionError> {
+    let clip = generate(&model)?;
+    MotionLibrary::new(model, vec![(clip, 1.0)])
+}
+
 /// The walking clip with parameters `p` (module docs). Errors if the model lacks the default
 /// humanoid's bodies or joints, or the legs cannot reach the footprints.
 pub fn generate_with(model: &Model, p: &GaitParams) -> Result<Clip, MotionError> {
@@ -963,93 +972,4 @@ pub fn generate_with(model: &Model, p: &GaitParams) -> Result<Clip, MotionError>
         frames,
         looping: true,
     })
-}
-
-/// Foot contact quality of a clip, measured with the model's forward kinematics over the corners
-/// of the foot boxes (bodies `right_foot` and `left_foot`).
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-pub struct FootStats {
-    /// Mean horizontal root speed over the measured span, m/s.
-    pub speed: f64,
-    /// Deepest corner below the ground (z = 0), m (0 if none).
-    pub max_penetration: f64,
-    /// Largest / mean horizontal speed of corners in contact (height ≤ `contact_height` at both
-    /// ends of a sample interval), m/s.
-    pub max_skating: f64,
-    pub mean_skating: f64,
-    /// Lowest corner of a foot none of whose corners is in contact, m (foot clearance in swing).
-    pub min_swing_clearance: f64,
-}
-
-/// Measures [`FootStats`] of clip `clip` of `lib` over `[0, span]` s, sampled with
-/// [`crate::library::MotionLibrary::state_at`] at `rate` Hz (speeds by finite differences between samples).
-pub fn foot_stats(
-    lib: &crate::library::MotionLibrary,
-    clip: usize,
-    span: f64,
-    rate: f64,
-    contact_height: f64,
-) -> Result<FootStats, MotionError> {
-    let model = lib.model();
-    let mut corners_local = Vec::new();
-    for name in ["right_foot", "left_foot"] {
-        let b = body(model, name)?;
-        let g = model
-            .geoms
-            .iter()
-            .find(|g| g.body == b && g.kind == GeomKind::Box)
-            .ok_or_else(|| MotionError::model(model, format!("{name} has no box geom")))?;
-        for i in 0..8 {
-            let sgn = |bit: usize| if i & bit == 0 { -1.0 } else { 1.0 };
-            let c = g.pos + g.quat * (g.size * DVec3::new(sgn(1), sgn(2), sgn(4)));
-            corners_local.push((b, c));
-        }
-    }
-    let mut data = sim::Data::new(model);
-    let mut qd = vec![0.0; model.nv];
-    let steps = (span * rate).round() as usize;
-    let dt = span / steps as f64;
-    let mut prev: Vec<DVec3> = Vec::new();
-    let mut stats = FootStats {
-        min_swing_clearance: f64::INFINITY,
-        ..Default::default()
-    };
-    let (mut sum, mut count) = (0.0, 0usize);
-    let mut root0 = DVec3::ZERO;
-    for k in 0..=steps {
-        let t = k as f64 * dt;
-        let mut q = std::mem::take(&mut data.q);
-        lib.state_at(clip, t, &mut q, &mut qd);
-        data.q = q;
-        sim::kinematics::forward_kinematics(model, &mut data);
-        let cur: Vec<DVec3> = corners_local
-            .iter()
-            .map(|&(b, c)| data.xpos[b] + data.xmat[b] * c)
-            .collect();
-        let root = data.xpos[1];
-        if k == 0 {
-            root0 = root;
-        } else if k == steps {
-            stats.speed = (root - root0).truncate().length() / span;
-        }
-        for foot in 0..2 {
-            let cs = &cur[foot * 8..foot * 8 + 8];
-            if cs.iter().all(|c| c.z > contact_height) {
-                let low = cs.iter().map(|c| c.z).fold(f64::INFINITY, f64::min);
-                stats.min_swing_clearance = stats.min_swing_clearance.min(low);
-            }
-        }
-        for (i, c) in cur.iter().enumerate() {
-            stats.max_penetration = stats.max_penetration.max(-c.z);
-            if k > 0 && c.z <= contact_height && prev[i].z <= contact_height {
-                let v = (c.truncate() - prev[i].truncate()).length() / dt;
-                stats.max_skating = stats.max_skating.max(v);
-                sum += v;
-                count += 1;
-            }
-        }
-        prev = cur;
-    }
-    stats.mean_skating = if count > 0 { sum / count as f64 } else { 0.0 };
-    Ok(stats)
 }

@@ -6,6 +6,7 @@
 
 pub mod axes;
 pub mod clip;
+pub mod cycle;
 pub mod deepmimic_convert;
 pub mod default_clip;
 pub mod export;
@@ -18,6 +19,7 @@ pub mod readers;
 pub mod retarget;
 pub mod sampling;
 pub mod skeleton;
+pub mod velocity;
 
 pub use clip::{Clip, MotionError};
 pub use features::{

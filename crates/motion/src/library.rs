@@ -17,88 +17,35 @@
 //!
 //! At a frame time (`α = 0` or `1`) the frame is returned exactly.
 //!
-//! # Velocities (one scheme)
-//! `qd` at frame `i` is a **central difference at the clip rate**, `h = 1/fps`, in MuJoCo's
-//! `qvel` layout:
-//! - free joint, linear (world frame): `v = (p_{i+1} − p_{i−1}) / 2h`;
-//! - free joint angular (**body** frame) and ball joints (child frame):
-//!   `ω = (log(q_i⁻¹ q_{i+1}) − log(q_i⁻¹ q_{i−1})) / 2h`, with the SO(3) log, both terms in the
-//!   frame of `q_i` (second-order accurate);
-//! - hinge and slide coordinates: `(θ_{i+1} − θ_{i−1}) / 2h` (hinge differences wrapped to
-//!   (−π, π]).
-//!
-//! At the ends of a non-looping clip the difference is one-sided (forward at frame 0, backward at
-//! the last frame). A looping clip wraps: frame 0's previous frame is frame `T − 2` of the
-//! previous cycle, and the last frame's velocity is frame 0's (its root velocity turned by the
-//! cycle's heading change), so velocities are continuous across the loop. Between frames, `qd`
+//! # Velocities
+//! `qd` at the frames is computed once per clip by [`crate::velocity::frame_velocities`]
+//! (central differences at the clip rate, continuous across a loop). Between frames, `qd`
 //! is the linear blend of the two frames' velocities with the same `α` (so integrating `qd` over
 //! a frame interval is the trapezoid rule on the frame velocities).
 //!
 //! # Loops
-//! A looping clip's **cycle transform** is the planar rigid motion (turn about z, horizontal
-//! shift) that takes the root of frame 0 to the root of the last frame: the heading change `Δψ`
-//! (only if `|Δψ| > TURN_THRESHOLD`, smaller changes being mocap noise that would bend a straight
-//! walk into a circle) and the horizontal displacement. At time `t = n·D + τ` (`D` = duration,
+//! A looping clip's **cycle transform** ([`Cycle`]) is the planar rigid motion (turn about z,
+//! horizontal shift) that takes the root of frame 0 to the root of the last frame: the heading
+//! change `Δψ` (only if `|Δψ| > TURN_THRESHOLD`, smaller changes being mocap noise that would
+//! bend a straight walk into a circle) and the horizontal displacement. At time `t = n·D + τ` (`D` = duration,
 //! `0 ≤ τ < D`) the state is the clip's state at `τ` with the `n`-th power of the cycle transform
 //! applied to the root position (x, y), its orientation (turned by `n·Δψ`) and its world linear
 //! velocity; the root height and all joints are the clip's. Non-looping clips clamp `t` to
 //! `[0, D]`.
 
 use crate::clip::{Clip, JointGroup, JointLayout, MotionError};
-use crate::quat::{heading, log, rotate_z, slerp, wrap_angle, yaw_quat};
+use crate::cycle::Cycle;
+use crate::quat::{rotate_z, slerp, yaw_quat};
+use crate::velocity::frame_velocities_in_cycle;
 use glam::DVec3;
 use sim::data::{quat_from_q, quat_to_q};
 use sim::Model;
-use std::path::Path;
 use std::sync::Arc;
-
-/// Heading changes per cycle below this (rad, ≈ 29°) are not applied when looping: mocap loops
-/// are rarely closed exactly (DeepMimic's straight walk ends 7° off its first heading), and applying
-/// such noise would bend a straight walk into a circle.
-pub const TURN_THRESHOLD: f64 = 0.5;
 
 /// Most frame intervals a resampled or cut clip may have ([`MotionLibrary::cut_clip`]): 2^20,
 /// 9.7 h at 30 Hz, 290 MB of `q` for a 35-value humanoid. A longer request (an absurd rate or
 /// duration from a corrupt file) is an error, never an allocation of that size.
 pub const MAX_RESAMPLED_FRAMES: usize = 1 << 20;
-
-/// The planar cycle transform of a looping clip: `z ↦ r·z + d` on the horizontal plane written
-/// as complex numbers (`r = e^{iΔψ}`).
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-pub struct Cycle {
-    /// Heading change per cycle `Δψ` (rad; 0 when below [`TURN_THRESHOLD`]).
-    pub yaw: f64,
-    /// `d` (m): the horizontal shift after the turn.
-    pub shift: [f64; 2],
-    /// Root displacement per cycle, last frame minus first (m, world, horizontal).
-    pub displacement: [f64; 2],
-}
-
-impl Cycle {
-    /// `Tⁿ` applied to the horizontal point `(x, y)`:
-    ///   Tⁿ(z) = rⁿ z + d (1 − rⁿ)/(1 − r)   (= z + n d when r = 1).
-    pub fn apply(&self, n: f64, x: f64, y: f64) -> (f64, f64) {
-        if n == 0.0 {
-            return (x, y);
-        }
-        let (d0, d1) = (self.shift[0], self.shift[1]);
-        if self.yaw == 0.0 {
-            return (x + n * d0, y + n * d1);
-        }
-        let (sn, cn) = (n * self.yaw).sin_cos();
-        let (s1, c1) = self.yaw.sin_cos();
-        // rⁿ z
-        let rx = cn * x - sn * y;
-        let ry = sn * x + cn * y;
-        // (1 − rⁿ)/(1 − r) as a complex quotient.
-        let (ax, ay) = (1.0 - cn, -sn);
-        let (bx, by) = (1.0 - c1, -s1);
-        let den = bx * bx + by * by;
-        let qx = (ax * bx + ay * by) / den;
-        let qy = (ay * bx - ax * by) / den;
-        (rx + qx * d0 - qy * d1, ry + qx * d1 + qy * d0)
-    }
-}
 
 /// Derived data of one clip.
 #[derive(Clone, Debug)]
@@ -228,26 +175,15 @@ impl MotionLibrary {
             weights,
         };
         for (clip, _) in clips {
-            let cycle = lib.cycle_of(&clip);
-            let qd = lib.frame_velocities(&clip, &cycle);
+            let cycle = Cycle::of(&lib.layout, &clip);
+            let qd = frame_velocities_in_cycle(&lib.layout, &clip, &cycle);
             lib.clips.push(clip);
             lib.data.push(ClipData { qd, cycle });
         }
         Ok(lib)
     }
 
-    /// Loads a dataset manifest (see [`crate::manifest`]) onto `model`.
-    pub fn from_manifest(path: &Path, model: Arc<Model>) -> Result<Self, MotionError> {
-        crate::manifest::load_library(path, model)
-    }
-
-    /// The project's generated walking clip ([`crate::default_clip`]) as a one-clip library.
-    /// `model` must be the default humanoid (same joint names and structure).
-    pub fn default_walk(model: Arc<Model>) -> Result<Self, MotionError> {
-        let clip = crate::default_clip::generate(&model)?;
-        Self::new(model, vec![(clip, 1.0)])
-    }
-
+    /// The model every clip is on.
     pub fn model(&self) -> &Arc<Model> {
         &self.model
     }
@@ -362,92 +298,6 @@ impl MotionLibrary {
             qd[da] = v.x;
             qd[da + 1] = v.y;
             qd[da + 2] = v.z;
-        }
-    }
-
-    /// The cycle transform of a clip (see the module docs).
-    fn cycle_of(&self, clip: &Clip) -> Cycle {
-        let Some((qa, _)) = self.layout.free_joint() else {
-            return Cycle::default();
-        };
-        if !clip.looping || clip.num_frames() < 2 {
-            return Cycle::default();
-        }
-        let (f0, f1) = (clip.frame(0), clip.frame(clip.num_frames() - 1));
-        let dpsi = wrap_angle(heading(quat_from_q(f1, qa + 3)) - heading(quat_from_q(f0, qa + 3)));
-        let yaw = if dpsi.abs() > TURN_THRESHOLD {
-            dpsi
-        } else {
-            0.0
-        };
-        // d = p₁ − r·p₀ so that T(p₀) = p₁.
-        let (s, c) = yaw.sin_cos();
-        let (x0, y0) = (f0[qa], f0[qa + 1]);
-        Cycle {
-            yaw,
-            shift: [f1[qa] - (c * x0 - s * y0), f1[qa + 1] - (s * x0 + c * y0)],
-            displacement: [f1[qa] - x0, f1[qa + 1] - y0],
-        }
-    }
-
-    /// Frame velocities by central differences (module docs).
-    fn frame_velocities(&self, clip: &Clip, cycle: &Cycle) -> Vec<f64> {
-        let (nq, nv, frames) = (clip.nq, clip.nv, clip.num_frames());
-        let mut qd = vec![0.0; frames * nv];
-        if frames < 2 {
-            return qd;
-        }
-        let h = 1.0 / clip.fps;
-        let mut prev_buf = vec![0.0; nq];
-        let last = frames - 1;
-        for i in 0..frames {
-            if clip.looping && i == last {
-                break; // copied from frame 0 below
-            }
-            // Neighbours and the time between them.
-            let (prev, next, span): (&[f64], &[f64], f64) = if clip.looping {
-                let next = clip.frame(i + 1);
-                if i == 0 {
-                    prev_buf.copy_from_slice(clip.frame(last - 1));
-                    self.transform_root(cycle, -1.0, &mut prev_buf);
-                    (&prev_buf, next, 2.0 * h)
-                } else {
-                    (clip.frame(i - 1), next, 2.0 * h)
-                }
-            } else if i == 0 {
-                (clip.frame(0), clip.frame(1), h)
-            } else if i == last {
-                (clip.frame(last - 1), clip.frame(last), h)
-            } else {
-                (clip.frame(i - 1), clip.frame(i + 1), 2.0 * h)
-            };
-            let cur = clip.frame(i);
-            let out = &mut qd[i * nv..(i + 1) * nv];
-            difference(&self.layout, prev, cur, next, span, out);
-        }
-        if clip.looping {
-            let (head, tail) = qd.split_at_mut(last * nv);
-            tail.copy_from_slice(&head[..nv]);
-            if let Some((_, da)) = self.layout.free_joint() {
-                let v = rotate_z(cycle.yaw, DVec3::new(tail[da], tail[da + 1], tail[da + 2]));
-                tail[da] = v.x;
-                tail[da + 1] = v.y;
-                tail[da + 2] = v.z;
-            }
-        }
-        qd
-    }
-
-    /// Applies `n` cycle transforms to the root position and orientation of `q`.
-    fn transform_root(&self, cycle: &Cycle, n: f64, q: &mut [f64]) {
-        if let Some((qa, _)) = self.layout.free_joint() {
-            let (x, y) = cycle.apply(n, q[qa], q[qa + 1]);
-            q[qa] = x;
-            q[qa + 1] = y;
-            if cycle.yaw != 0.0 {
-                let rot = yaw_quat(n * cycle.yaw) * quat_from_q(q, qa + 3);
-                quat_to_q(rot, q, qa + 3);
-            }
         }
     }
 
@@ -575,52 +425,6 @@ pub fn interpolate_q(layout: &JointLayout, qa: &[f64], qb: &[f64], alpha: f64, q
             }
             JointGroup::Scalar { qadr, .. } => {
                 q[qadr] = (1.0 - alpha) * qa[qadr] + alpha * qb[qadr];
-            }
-        }
-    }
-}
-
-/// Central difference `(next ⊖ prev) / span` in `qvel` layout, rotations in the frame of `cur`
-/// (module docs).
-fn difference(
-    layout: &JointLayout,
-    prev: &[f64],
-    cur: &[f64],
-    next: &[f64],
-    span: f64,
-    out: &mut [f64],
-) {
-    // ω = (log(q⁻¹ q_next) − log(q⁻¹ q_prev)) / span, in the frame of q (= cur).
-    let ang = |adr: usize| -> DVec3 {
-        let qc = quat_from_q(cur, adr);
-        let qn = quat_from_q(next, adr);
-        let qp = quat_from_q(prev, adr);
-        (log(qc.conjugate() * qn) - log(qc.conjugate() * qp)) / span
-    };
-    for g in &layout.groups {
-        match *g {
-            JointGroup::Free { qadr, dadr } => {
-                for k in 0..3 {
-                    out[dadr + k] = (next[qadr + k] - prev[qadr + k]) / span;
-                }
-                let w = ang(qadr + 3);
-                out[dadr + 3] = w.x;
-                out[dadr + 4] = w.y;
-                out[dadr + 5] = w.z;
-            }
-            JointGroup::Ball { qadr, dadr } => {
-                let w = ang(qadr);
-                out[dadr] = w.x;
-                out[dadr + 1] = w.y;
-                out[dadr + 2] = w.z;
-            }
-            JointGroup::Triple { qadr, dadr, .. } => {
-                for k in 0..3 {
-                    out[dadr[k]] = wrap_angle(next[qadr[k]] - prev[qadr[k]]) / span;
-                }
-            }
-            JointGroup::Scalar { qadr, dadr, .. } => {
-                out[dadr] = (next[qadr] - prev[qadr]) / span;
             }
         }
     }

@@ -49,7 +49,8 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-/// Largest manifest (and retargeting mapping file) read, bytes; the real ones are a few kB.
+/// Largest manifest read, bytes; the real ones are a few kB (mapping files have the same limit,
+/// [`crate::retarget::mapping::MAX_MAPPING_BYTES`]).
 pub const MAX_MANIFEST_BYTES: u64 = 1 << 20;
 
 /// Deepest nesting of YAML flow collections (`[` and `{`) accepted in a manifest. The YAML

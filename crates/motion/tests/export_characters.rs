@@ -29,7 +29,7 @@ fn tmp(name: &str) -> PathBuf {
 /// The default walk as "policy", and as "reference" one metre to the side (root y + 1) with
 /// every hinge bent 0.1 rad more, so that the two characters differ in place and in pose.
 fn two_clips(model: &sim::Model) -> (Clip, Clip) {
-    let lib = motion::MotionLibrary::default_walk(Arc::new(model.clone())).expect("default walk");
+    let lib = motion::default_clip::library(Arc::new(model.clone())).expect("default walk");
     let mut policy = lib.clip(0).clone();
     policy.name = "policy".into();
     let mut reference = policy.clone();

@@ -25,7 +25,7 @@ fn model() -> sim::Model {
 }
 
 fn default_walk(model: &sim::Model) -> Clip {
-    let lib = motion::MotionLibrary::default_walk(Arc::new(model.clone())).expect("default walk");
+    let lib = motion::default_clip::library(Arc::new(model.clone())).expect("default walk");
     lib.clip(0).clone()
 }
 

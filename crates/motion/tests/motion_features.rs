@@ -167,7 +167,7 @@ fn values_at_the_zero_pose() {
 #[test]
 fn local_features_are_heading_and_translation_invariant() {
     let m = model();
-    let lib = MotionLibrary::default_walk(m.clone()).unwrap();
+    let lib = motion::default_clip::library(m.clone()).unwrap();
     let cfg = FeatureConfig::for_model(&m, 10).unwrap();
     let mut rng = ChaCha8Rng::seed_from_u64(7);
     for _ in 0..50 {
@@ -197,7 +197,7 @@ fn local_features_are_heading_and_translation_invariant() {
 #[test]
 fn global_features_are_heading_and_translation_invariant() {
     let m = model();
-    let lib = MotionLibrary::default_walk(m.clone()).unwrap();
+    let lib = motion::default_clip::library(m.clone()).unwrap();
     let cfg = FeatureConfig::for_model(&m, 10).unwrap();
     let dt = 1.0 / 30.0;
     let mut rng = ChaCha8Rng::seed_from_u64(3);
@@ -237,7 +237,7 @@ fn global_features_are_heading_and_translation_invariant() {
 #[test]
 fn sampler_pairs_windows_and_body_positions() {
     let m = model();
-    let lib = MotionLibrary::default_walk(m.clone()).unwrap();
+    let lib = motion::default_clip::library(m.clone()).unwrap();
     let cfg = FeatureConfig::for_model(&m, 10).unwrap();
     let mut s = ReferenceSampler::new(&lib, &cfg);
     let l = cfg.local_dim(&m);

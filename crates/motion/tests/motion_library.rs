@@ -48,7 +48,7 @@ fn interpolation_at_frame_times_equals_frames() {
     let m = model();
     for lib in [
         walk_lib(&m),
-        MotionLibrary::default_walk(m.clone()).unwrap(),
+        motion::default_clip::library(m.clone()).unwrap(),
     ] {
         let c = lib.clip(0);
         for i in 0..c.num_frames() {
@@ -180,7 +180,7 @@ fn velocities_integrate_back() {
     // knee swing), the O(h²) accuracy shown on the smooth loop.
     for (lib, tol, interior) in [
         (
-            MotionLibrary::default_walk(m.clone()).unwrap(),
+            motion::default_clip::library(m.clone()).unwrap(),
             (5e-2, 2e-3, 2e-3),
             false,
         ),
@@ -207,7 +207,7 @@ fn velocities_integrate_back() {
 #[test]
 fn looping_continuity_and_cycle_shift() {
     let m = model();
-    let lib = MotionLibrary::default_walk(m.clone()).unwrap();
+    let lib = motion::default_clip::library(m.clone()).unwrap();
     let d = lib.clip(0).duration();
     for n in [1.0, 2.0, 5.0] {
         let e = 1e-7;
@@ -283,7 +283,7 @@ fn turning_loop_applies_heading() {
 #[test]
 fn weights_and_sampling() {
     let m = model();
-    let a = MotionLibrary::default_walk(m.clone())
+    let a = motion::default_clip::library(m.clone())
         .unwrap()
         .clip(0)
         .clone();
@@ -363,7 +363,7 @@ fn bad_clip_weights_say_which_and_why() {
 #[test]
 fn bad_clips_and_weights_are_rejected_with_names() {
     let m = model();
-    let good = MotionLibrary::default_walk(m.clone())
+    let good = motion::default_clip::library(m.clone())
         .unwrap()
         .clip(0)
         .clone();
@@ -429,7 +429,8 @@ fn tmp_dir(tag: &str) -> PathBuf {
 fn shipped_datasets_load() {
     let m = model();
     let _ = data_dir();
-    let walk = MotionLibrary::from_manifest(&repo().join("datasets/walk.yaml"), m.clone()).unwrap();
+    let walk =
+        motion::manifest::load_library(&repo().join("datasets/walk.yaml"), m.clone()).unwrap();
     let names: Vec<&str> = (0..walk.num_clips())
         .map(|i| walk.clip(i).name.as_str())
         .collect();
@@ -441,12 +442,12 @@ fn shipped_datasets_load() {
             "humanoid3d_zombie_walk"
         ]
     );
-    let all = MotionLibrary::from_manifest(&repo().join("datasets/all.yaml"), m.clone()).unwrap();
+    let all = motion::manifest::load_library(&repo().join("datasets/all.yaml"), m.clone()).unwrap();
     assert_eq!(all.num_clips(), 10);
     let total: f64 = (0..all.num_clips()).map(|i| all.weight(i)).sum();
     assert!((total - 1.0).abs() < 1e-12);
     let def =
-        MotionLibrary::from_manifest(&repo().join("datasets/default.yaml"), m.clone()).unwrap();
+        motion::manifest::load_library(&repo().join("datasets/default.yaml"), m.clone()).unwrap();
     assert_eq!(def.clip(0).name, "default_walk");
 }
 
@@ -460,7 +461,7 @@ fn manifest_ranges_rates_and_variables() {
         shared.display()
     );
     let p = write(&dir, "m.yaml", &text);
-    let lib = MotionLibrary::from_manifest(&p, m.clone()).unwrap();
+    let lib = motion::manifest::load_library(&p, m.clone()).unwrap();
     let part = lib.clip(0);
     assert_eq!(part.name, "part");
     assert!(!part.looping, "a time range is not a loop unless asked");
@@ -514,12 +515,12 @@ fn manifest_errors_name_file_and_line() {
     ];
     for (name, text, want) in cases {
         let p = write(&dir, name, text);
-        let e = MotionLibrary::from_manifest(&p, m.clone()).unwrap_err();
+        let e = motion::manifest::load_library(&p, m.clone()).unwrap_err();
         let s = e.to_string();
         assert!(s.contains(want), "{name}: {s}");
         assert!(!s.contains('\n'), "{name}: one line: {s}");
     }
-    let e = MotionLibrary::from_manifest(&dir.join("nope.yaml"), m.clone()).unwrap_err();
+    let e = motion::manifest::load_library(&dir.join("nope.yaml"), m.clone()).unwrap_err();
     assert!(matches!(e, MotionError::Io { .. }));
     assert!(manifest::parse("clips:\n  - file: a\n", Path::new("x")).is_ok());
 }
@@ -529,7 +530,7 @@ fn default_walk_rejects_other_models() {
     let text = r#"<mujoco><worldbody><body name="pelvis"><freejoint/>
         <geom type="sphere" size="0.1"/></body></worldbody></mujoco>"#;
     let m = Arc::new(sim::mjcf::load_str(text, "tiny.xml", None).unwrap());
-    let e = MotionLibrary::default_walk(m).unwrap_err().to_string();
+    let e = motion::default_clip::library(m).unwrap_err().to_string();
     assert!(e.contains("has no"), "{e}");
 }
 
@@ -571,9 +572,10 @@ fn pathdiff(path: &Path, base: &Path) -> PathBuf {
 fn manifest_retargets_mocap_clips_and_grounds_deepmimic_clips() {
     let m = model();
     let cmu =
-        MotionLibrary::from_manifest(&repo().join("datasets/cmu_walk.yaml"), m.clone()).unwrap();
+        motion::manifest::load_library(&repo().join("datasets/cmu_walk.yaml"), m.clone()).unwrap();
     assert_eq!(cmu.num_clips(), 2);
-    let walk = MotionLibrary::from_manifest(&repo().join("datasets/walk.yaml"), m.clone()).unwrap();
+    let walk =
+        motion::manifest::load_library(&repo().join("datasets/walk.yaml"), m.clone()).unwrap();
     // Every DeepMimic walk frame keeps its feet out of the floor (to 1 mm) and touches it
     // (lowest foot point within 3 cm of z = 0), as fitted by load_on_ground.
     let mut data = sim::Data::new(&m);

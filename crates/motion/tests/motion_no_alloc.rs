@@ -50,7 +50,7 @@ fn allocations(f: impl FnOnce()) -> usize {
 fn hot_paths_do_not_allocate() {
     let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/amp_humanoid.xml");
     let m = Arc::new(sim::mjcf::load_file(p).unwrap());
-    let lib = MotionLibrary::default_walk(m.clone()).unwrap();
+    let lib = motion::default_clip::library(m.clone()).unwrap();
     let cfg = FeatureConfig::for_model(&m, 10).unwrap();
     let mut s = ReferenceSampler::new(&lib, &cfg);
     let (mut q, mut qd) = (vec![0.0; m.nq], vec![0.0; m.nv]);

@@ -248,9 +248,9 @@ fn clip_cmd(dataset: &str, model_path: &str, fps: Option<&String>) -> Result<Str
         return Err(format!("FPS {fps} is not a positive number"));
     }
     let lib = if dataset == "default" {
-        MotionLibrary::default_walk(model.clone())
+        motion::default_clip::library(model.clone())
     } else {
-        MotionLibrary::from_manifest(Path::new(dataset), model.clone())
+        motion::manifest::load_library(Path::new(dataset), model.clone())
     }
     .map_err(|e| e.to_string())?;
     let mut out = ClipsOutput { clips: Vec::new() };

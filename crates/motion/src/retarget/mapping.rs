@@ -29,6 +29,10 @@ use sim::Model;
 use std::collections::BTreeMap;
 use std::path::Path;
 
+/// Largest mapping file read, bytes (the real ones are under 1 kB); the same limit as
+/// manifests (`crate::manifest::MAX_MANIFEST_BYTES`).
+pub const MAX_MAPPING_BYTES: u64 = 1 << 20;
+
 /// Which source pose is the rest pose for the rest-pose alignment.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Default)]
 #[serde(rename_all = "snake_case")]
@@ -80,7 +84,7 @@ impl MappingFile {
             file: path.display().to_string(),
             message,
         };
-        let bytes = crate::readers::read_bounded(path, crate::manifest::MAX_MANIFEST_BYTES)
+        let bytes = crate::readers::read_bounded(path, MAX_MAPPING_BYTES)
             .map_err(|e| fail(format!("cannot read: {e}")))?;
         let text = String::from_utf8(bytes).map_err(|e| fail(format!("not UTF-8 text: {e}")))?;
         Self::parse(&text, &path.display().to_string())

@@ -22,8 +22,8 @@
 //! 5. **Ground alignment and foot pinning** ([`ground`]): a smoothly varying vertical offset,
 //!    then feet in contact held in place by [`PIN_PASSES`] leg-only IK passes, then a smooth
 //!    per-frame lift ([`ground::lift_offsets`]) wherever a foot point would still be below z = 0.
-//! 6. **Velocities** by the motion library's one scheme (central differences, SO(3) log for
-//!    the root, angular velocity in the body frame; [`crate::library`]).
+//! 6. **Velocities** by the one scheme of the motion crate (central differences, SO(3) log for
+//!    the root, angular velocity in the body frame; [`crate::velocity`]).
 //! 7. **Report** ([`report`]), measured with our forward kinematics on the target.
 
 // Index loops over parallel per-body / per-dof arrays read like the equations.
@@ -40,7 +40,7 @@ pub mod rig;
 pub mod source;
 pub mod transfer;
 
-use crate::clip::Clip;
+use crate::clip::{Clip, JointLayout};
 use crate::readers::ReadError;
 use crate::skeleton::{JointTransform, SourceClip, SourcePose};
 use glam::{DQuat, DVec3};
@@ -49,7 +49,6 @@ use names::{Canonical, Side};
 use report::Report;
 use rig::TargetRig;
 use sim::{Data, Model};
-use std::sync::Arc;
 
 /// Everything that can go wrong retargeting; messages name the file, joint or body.
 #[derive(Debug, thiserror::Error)]
@@ -466,10 +465,13 @@ fn raise(frames: &mut [Vec<f64>], reference: &mut [Vec<DVec3>], offsets: &[f64])
     }
 }
 
-/// `T × nv` velocities of `clip` by the motion library's scheme ([`crate::library`]).
+/// `T × nv` velocities of `clip` by the motion crate's one scheme
+/// ([`crate::velocity::frame_velocities`]), after checking the clip against `model`.
 pub fn velocities(model: &Model, clip: &Clip) -> Result<Vec<f64>, RetargetError> {
-    let lib =
-        crate::library::MotionLibrary::new(Arc::new(model.clone()), vec![(clip.clone(), 1.0)])
-            .map_err(|e| RetargetError::Input(e.to_string()))?;
-    Ok(lib.frame_velocities_of(0).to_vec())
+    clip.validate(model)
+        .map_err(|e| RetargetError::Input(e.to_string()))?;
+    Ok(crate::velocity::frame_velocities(
+        &JointLayout::new(model),
+        clip,
+    ))
 }
