@@ -388,7 +388,13 @@ impl EnvState {
         let mut bad = false;
         s.work.load_state(&self.physics);
         for _ in 0..cfg.substeps {
-            sim::step::step(model, &mut s.work, &self.ctrl, ControlMode::Native, true);
+            sim::step::step(
+                model,
+                &mut s.work,
+                &self.ctrl,
+                ControlMode::Native,
+                sim::Constraints::Solved,
+            );
             if s.work.bad_state {
                 bad = true;
                 break;

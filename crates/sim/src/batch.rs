@@ -5,6 +5,7 @@
 //! stepping each env in a `Data` of its own.
 
 use crate::actuation::ControlMode;
+use crate::constraint::Constraints;
 use crate::data::Data;
 use crate::model::Model;
 use crate::state::State;
@@ -93,7 +94,7 @@ impl Batch {
             workspaces.with(|data| {
                 data.load_state(state);
                 for _ in 0..substeps {
-                    step(model, data, c, mode, true);
+                    step(model, data, c, mode, Constraints::Solved);
                 }
                 data.save_state(state);
             })

@@ -47,9 +47,14 @@ struct Shape {
 
 /// Fills `data.contacts` for all candidate pairs closer than the contact margin, keeping the
 /// deepest `max_contacts`. Needs kinematics and the unconstrained next velocity `v*` in
-/// `data.efc.velocity` (for the look-ahead). Allocation-free: `data.contacts` has its capacity.
+/// `data.efc.unconstrained_velocity` (for the look-ahead). Allocation-free: `data.contacts` has its capacity.
 pub fn detect_contacts(model: &Model, data: &mut Data) {
-    velocity::link_velocities(model, &data.cdof, &data.efc.velocity, &mut data.cvel_next);
+    velocity::link_velocities(
+        model,
+        &data.cdof,
+        &data.efc.unconstrained_velocity,
+        &mut data.cvel_next,
+    );
     for (g, geom) in model.geoms.iter().enumerate() {
         let b = geom.body;
         data.geom_xpos[g] = data.xpos[b] + data.xmat[b] * geom.pos;

@@ -68,6 +68,26 @@ use crate::spatial::SpatialVec;
 use glam::DVec3;
 use wide::f64x4;
 
+/// Whether a step detects and solves constraints (contacts, joint limits and friction loss).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Constraints {
+    /// Contacts are detected, and contacts, joint limits and friction loss are solved.
+    Solved,
+    /// No constraint rows at all: the step is the unconstrained dynamics (`q̇⁺ = v*`).
+    Ignored,
+}
+
+/// Which of the two projected Gauss–Seidel solves a run of [`pgs`] is.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Pass {
+    /// The velocity solve: every row, from the warm start, with momentum and over-relaxation as
+    /// the solver settings say.
+    Velocity,
+    /// Penetration recovery: only the normal and limit rows, from rest, with the penetration
+    /// targets, plain sweeps.
+    Recovery,
+}
+
 /// What a block of rows constrains.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum BlockKind {
@@ -132,8 +152,11 @@ pub struct ConstraintRows {
     /// Warm-start memory: keys and impulses of the previous step's blocks.
     pub prev_keys: Vec<u64>,
     pub prev_lambda: Vec<[f64; 3]>,
-    /// Velocity being solved for (nv): holds `v*` on entry, `q̇⁺` on exit.
-    pub velocity: Vec<f64>,
+    /// The unconstrained next velocity `v*` (nv): set by the step before the solve (and read
+    /// by collision detection for its look-ahead), never changed by the solve.
+    pub unconstrained_velocity: Vec<f64>,
+    /// The solve's result `q̇⁺ = v* + M̃⁻¹ Jᵀ λ` (nv; `v*` when there are no rows).
+    pub constrained_velocity: Vec<f64>,
     /// Momentum scratch: impulses and `w` before a sweep, and the search direction in both.
     pub lambda_before: Vec<f64>,
     pub dual_before: Vec<f64>,
@@ -181,7 +204,8 @@ impl ConstraintRows {
             inv_diag: vec![0.0; nv],
             prev_keys: Vec::with_capacity(max_blocks),
             prev_lambda: Vec::with_capacity(max_blocks),
-            velocity: vec![0.0; nv],
+            unconstrained_velocity: vec![0.0; nv],
+            constrained_velocity: vec![0.0; nv],
             lambda_before: vec![0.0; max_rows],
             dual_before: vec![0.0; nv],
             lambda_dir: vec![0.0; max_rows],
@@ -297,17 +321,20 @@ pub fn tangent_frame(n: DVec3) -> (DVec3, DVec3) {
     (t1, n.cross(t1))
 }
 
-/// Builds the rows (contacts, limits and friction loss; none when `contacts_and_limits` is
-/// false), solves for the impulses and leaves `q̇⁺` in `data.efc.velocity`, which must
-/// hold `v*` on entry, and the recovery pseudo-velocity in `data.efc.pseudo_velocity`.
+/// Builds the rows (contacts, limits and friction loss; none with [`Constraints::Ignored`]),
+/// solves for the impulses and leaves `q̇⁺` in `data.efc.constrained_velocity` (from `v*` in
+/// `data.efc.unconstrained_velocity`) and the recovery pseudo-velocity in
+/// `data.efc.pseudo_velocity`.
 /// `M̃` must be factored in `data.qld`/`data.qld_diag`, and `data.cvel_next` must hold the
 /// link velocities at `v*` ([`crate::collision::detect_contacts`] leaves them there; the
 /// contact rows take their velocities at `v*` from them).
-pub fn solve_constraints(model: &Model, data: &mut Data, h: f64, contacts_and_limits: bool) {
-    build_rows(model, data, h, contacts_and_limits);
+pub fn solve_constraints(model: &Model, data: &mut Data, h: f64, constraints: Constraints) {
+    build_rows(model, data, h, constraints);
     let efc = &mut data.efc;
     efc.has_pseudo_velocity = false;
     if efc.nrows == 0 {
+        efc.constrained_velocity
+            .copy_from_slice(&efc.unconstrained_velocity);
         efc.prev_keys.clear();
         efc.prev_lambda.clear();
         efc.iterations_used = 0;
@@ -326,12 +353,17 @@ pub fn solve_constraints(model: &Model, data: &mut Data, h: f64, contacts_and_li
     }
     prepare_blocks(efc);
     warm_start(efc, &data.qld_diag);
-    efc.iterations_used = pgs(model, efc, &data.qld_diag, false);
+    efc.iterations_used = pgs(model, efc, &data.qld_diag, Pass::Velocity);
     // q̇⁺ = v* + L⁻¹ w (pseudo_velocity as scratch; recovery overwrites it).
     efc.pseudo_velocity.copy_from_slice(&efc.dual);
     crba::solve_l_in_place(model, &data.qld, &mut efc.pseudo_velocity);
-    for (v, dv) in efc.velocity.iter_mut().zip(&efc.pseudo_velocity) {
-        *v += dv;
+    for ((v, v_star), dv) in efc
+        .constrained_velocity
+        .iter_mut()
+        .zip(&efc.unconstrained_velocity)
+        .zip(&efc.pseudo_velocity)
+    {
+        *v = v_star + dv;
     }
     efc.prev_keys.clear();
     efc.prev_lambda.clear();
@@ -344,14 +376,14 @@ pub fn solve_constraints(model: &Model, data: &mut Data, h: f64, contacts_and_li
     recover_penetration(model, efc, &data.qld, &data.qld_diag, h);
 }
 
-fn build_rows(model: &Model, data: &mut Data, h: f64, contacts_and_limits: bool) {
+fn build_rows(model: &Model, data: &mut Data, h: f64, constraints: Constraints) {
     let nv = model.nv;
     let efc = &mut data.efc;
     efc.nrows = 0;
     efc.blocks.clear();
     efc.dofs.clear();
     efc.runs.clear();
-    if contacts_and_limits {
+    if constraints == Constraints::Solved {
         for c in &data.contacts {
             let frictional = c.condim > 1 && c.friction > 0.0;
             let dim = if frictional { 3 } else { 1 };
@@ -401,7 +433,8 @@ fn build_rows(model: &Model, data: &mut Data, h: f64, contacts_and_limits: bool)
         for (jid, joint) in model.joints.iter().enumerate() {
             if joint.limited && matches!(joint.kind, JointKind::Hinge | JointKind::Slide) {
                 let q = data.q[joint.qpos_adr];
-                let reach = model.opt.solver.limit_margin + efc.velocity[joint.dof_adr].abs() * h;
+                let reach = model.opt.solver.limit_margin
+                    + efc.unconstrained_velocity[joint.dof_adr].abs() * h;
                 for (side, dist, sign) in [
                     (0u64, q - joint.range[0], 1.0),
                     (1u64, joint.range[1] - q, -1.0),
@@ -420,7 +453,7 @@ fn build_rows(model: &Model, data: &mut Data, h: f64, contacts_and_limits: bool)
                             true,
                         );
                         efc.rows[bi * nv + joint.dof_adr] = f64x4::from([sign, 0.0, 0.0, 0.0]);
-                        efc.free_row_velocity[r] = sign * efc.velocity[joint.dof_adr];
+                        efc.free_row_velocity[r] = sign * efc.unconstrained_velocity[joint.dof_adr];
                         efc.target[r] = (-dist / h).min(0.0);
                     }
                 }
@@ -445,7 +478,7 @@ fn build_rows(model: &Model, data: &mut Data, h: f64, contacts_and_limits: bool)
                         true,
                     );
                     efc.rows[bi * nv + joint.dof_adr + k] = f64x4::from([1.0, 0.0, 0.0, 0.0]);
-                    efc.free_row_velocity[r] = efc.velocity[joint.dof_adr + k];
+                    efc.free_row_velocity[r] = efc.unconstrained_velocity[joint.dof_adr + k];
                 }
             }
         }
@@ -583,9 +616,9 @@ fn block_dual_products(efc: &ConstraintRows, runs: (usize, usize), bi: usize) ->
 /// (without the `J_r v*` term in recovery, which starts from rest); lanes past the block's
 /// `dim` are meaningless.
 #[inline]
-fn block_velocities(efc: &ConstraintRows, b: &Block, bi: usize, recovery: bool) -> [f64; 3] {
+fn block_velocities(efc: &ConstraintRows, b: &Block, bi: usize, pass: Pass) -> [f64; 3] {
     let [p0, p1, p2, _] = block_dual_products(efc, b.runs, bi);
-    if recovery {
+    if pass == Pass::Recovery {
         return [p0, p1, p2];
     }
     let f = &efc.free_row_velocity[b.start..];
@@ -715,11 +748,12 @@ fn friction_block(a: [f64; 4], inv_a: [f64; 4], v: [f64; 2], old: [f64; 2], r: f
 }
 
 /// PGS sweeps on `efc.lambda`/`efc.dual`, with a momentum step between them when
-/// `SolverSettings::momentum` is on ([`accelerate`]); returns the sweeps used. With
-/// `recovery`, only the normal and limit rows take part, from rest, with the penetration
-/// targets in `target`, and without momentum. `d`: `D` of the factored `M̃`.
-fn pgs(model: &Model, efc: &mut ConstraintRows, d: &[f64], recovery: bool) -> usize {
+/// `SolverSettings::momentum` is on ([`accelerate`]); returns the sweeps used. In the
+/// [`Pass::Recovery`] pass only the normal and limit rows take part, from rest, with the
+/// penetration targets in `target`, and without momentum. `d`: `D` of the factored `M̃`.
+fn pgs(model: &Model, efc: &mut ConstraintRows, d: &[f64], pass: Pass) -> usize {
     let settings = &model.opt.solver;
+    let recovery = pass == Pass::Recovery;
     let max_sweeps = if recovery {
         settings.recovery_iterations
     } else {
@@ -759,11 +793,12 @@ fn pgs(model: &Model, efc: &mut ConstraintRows, d: &[f64], recovery: bool) -> us
                 continue;
             }
             let r0 = b.start;
-            if let (false, BlockKind::Contact { friction, .. }, 3) = (recovery, b.kind, b.dim) {
+            if let (Pass::Velocity, BlockKind::Contact { friction, .. }, 3) = (pass, b.kind, b.dim)
+            {
                 // Normal, then the friction disk, with the tangent velocities updated through
                 // A_t0 instead of a second pass; one fused pass to apply all three.
                 let old = [efc.lambda[r0], efc.lambda[r0 + 1], efc.lambda[r0 + 2]];
-                let [v0, v1, v2] = block_velocities(efc, b, bi, false);
+                let [v0, v1, v2] = block_velocities(efc, b, bi, Pass::Velocity);
                 if old == [0.0; 3] && (efc.target[r0] - v0) * b.inv_a00 <= 0.0 {
                     // An open contact stays open unless its normal row asks for an impulse
                     // (about half the contacts of a lying humanoid).
@@ -797,7 +832,7 @@ fn pgs(model: &Model, efc: &mut ConstraintRows, d: &[f64], recovery: bool) -> us
                 continue;
             }
             let old0 = efc.lambda[r0];
-            let [v0, ..] = block_velocities(efc, b, bi, recovery);
+            let [v0, ..] = block_velocities(efc, b, bi, pass);
             let new0 = match b.kind {
                 BlockKind::Contact { .. } | BlockKind::Limit { .. } => {
                     (old0 + omega * (efc.target[r0] - v0) * b.inv_a00).max(0.0)
@@ -925,7 +960,7 @@ fn recover_penetration(model: &Model, efc: &mut ConstraintRows, l: &[f64], d: &[
     for b in &efc.blocks {
         efc.lambda[b.start] = 0.0;
     }
-    pgs(model, efc, d, true);
+    pgs(model, efc, d, Pass::Recovery);
     efc.pseudo_velocity.copy_from_slice(&efc.dual);
     crba::solve_l_in_place(model, l, &mut efc.pseudo_velocity);
     efc.has_pseudo_velocity = true;
@@ -967,8 +1002,8 @@ mod tests {
         for seed in 1..4 {
             let (model, mut data) = humanoid_in_contact(seed);
             let (nv, h) = (model.nv, model.opt.timestep);
-            let v_star = data.efc.velocity.clone();
-            build_rows(&model, &mut data, h, true);
+            let v_star = data.efc.unconstrained_velocity.clone();
+            build_rows(&model, &mut data, h, Constraints::Solved);
             let efc = &data.efc;
             assert!(efc.nrows >= 6, "seed {seed}: only {} rows", efc.nrows);
             // Dense J: each row's entries on its block's dofs (the rest is never read), checked
@@ -1021,7 +1056,7 @@ mod tests {
                     }
                 }
             }
-            solve_constraints(&model, &mut data, h, true);
+            solve_constraints(&model, &mut data, h, Constraints::Solved);
             let efc = &data.efc;
             // The velocity solve's impulses (penetration recovery reuses `lambda` afterwards).
             let mut lambda = vec![0.0; efc.nrows];
@@ -1050,9 +1085,9 @@ mod tests {
             let scale = expected.iter().fold(1.0f64, |m, v| m.max(v.abs()));
             for k in 0..nv {
                 assert!(
-                    (efc.velocity[k] - expected[k]).abs() <= 1e-10 * scale,
+                    (efc.constrained_velocity[k] - expected[k]).abs() <= 1e-10 * scale,
                     "seed {seed}: q̇⁺[{k}] = {} but v* + M̃⁻¹Jᵀλ = {}",
-                    efc.velocity[k],
+                    efc.constrained_velocity[k],
                     expected[k]
                 );
             }
@@ -1136,7 +1171,7 @@ mod tests {
         s.iterations = 2000;
         s.stall_sweeps = 0;
         let h = model.opt.timestep;
-        solve_constraints(&model, &mut data, h, true);
+        solve_constraints(&model, &mut data, h, Constraints::Solved);
         let efc = &data.efc;
         let impulses = efc
             .blocks
@@ -1144,7 +1179,7 @@ mod tests {
             .map(|b| b.kind)
             .zip(efc.prev_lambda.clone());
         (
-            efc.velocity.clone(),
+            efc.constrained_velocity.clone(),
             efc.iterations_used,
             impulses.collect(),
         )

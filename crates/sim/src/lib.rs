@@ -58,6 +58,7 @@ pub mod velocity;
 
 pub use actuation::ControlMode;
 pub use batch::Batch;
+pub use constraint::Constraints;
 pub use data::Data;
 pub use model::Model;
 pub use state::State;

@@ -30,7 +30,7 @@ const NEWTON_TOLERANCE: f64 = 1e-10;
 /// Largest number of Newton iterations.
 const MAX_NEWTON_ITERATIONS: usize = 12;
 
-/// `v*` into `data.efc.velocity` and the Hessian at `v*` factored in `data.qld`, given
+/// `v*` into `data.efc.unconstrained_velocity` and the Hessian at `v*` factored in `data.qld`, given
 /// `data.implicit_diag`, the right-hand side `r` in `data.servo_rhs` and `M̂ q̇` in
 /// `data.servo_residual` (all from `crate::step::velocity_system`). Starts from the old
 /// velocity `data.qd`. Returns false if a matrix is not positive definite.
@@ -99,7 +99,7 @@ pub fn solve_bounded_servos(model: &Model, data: &mut Data, h: f64) -> bool {
     // M̃ for the constraint solve: the Hessian at the final velocity (nothing to do when the
     // last step kept every servo on its side).
     ok = ok && refresh_hessian(model, data, h, &v, false);
-    data.efc.velocity.copy_from_slice(&v);
+    data.efc.unconstrained_velocity.copy_from_slice(&v);
     data.servo_v = v;
     data.servo_residual = y;
     data.servo_grad = g;
@@ -311,7 +311,7 @@ mod tests {
             crate::step::dynamics_and_actuation(&model, &mut data, ControlMode::Native, h);
             crate::step::velocity_system(&model, &mut data, h);
             assert!(solve_bounded_servos(&model, &mut data, h));
-            let v = data.efc.velocity.clone();
+            let v = data.efc.unconstrained_velocity.clone();
             let phi = |data: &Data, x: &[f64]| {
                 let mut y = vec![0.0; 3];
                 mat_vec(&model, data, x, &mut y);

@@ -16,6 +16,7 @@
 //!    pre-step positions with zero velocity, sets `bad_state` and counts it; it never panics.
 
 use crate::actuation::{compute_actuation, ControlMode};
+use crate::constraint::Constraints;
 use crate::data::Data;
 use crate::model::{ImplicitTerms, JointKind, Model};
 use crate::{collision, constraint, crba, forward, integrate, rnea, servo_solve};
@@ -27,8 +28,14 @@ pub const RUNAWAY_POSITION: f64 = 1e4;
 
 /// Advances one env by `model.opt.timestep` with controls `ctrl` (length nu; extra values are
 /// ignored, missing ones read as 0). Constraints (contacts, limits, friction loss) are solved
-/// when `constraints` is true.
-pub fn step(model: &Model, data: &mut Data, ctrl: &[f64], mode: ControlMode, constraints: bool) {
+/// with [`Constraints::Solved`] and left out with [`Constraints::Ignored`].
+pub fn step(
+    model: &Model,
+    data: &mut Data,
+    ctrl: &[f64],
+    mode: ControlMode,
+    constraints: Constraints,
+) {
     let h = model.opt.timestep;
     let nv = model.nv;
     if !state_is_healthy(data) {
@@ -50,15 +57,14 @@ pub fn step(model: &Model, data: &mut Data, ctrl: &[f64], mode: ControlMode, con
         return;
     }
 
-    if constraints {
-        collision::detect_contacts(model, data);
-    } else {
-        data.contacts.clear();
+    match constraints {
+        Constraints::Solved => collision::detect_contacts(model, data),
+        Constraints::Ignored => data.contacts.clear(),
     }
     constraint::solve_constraints(model, data, h, constraints);
 
     for i in 0..nv {
-        let v = data.efc.velocity[i];
+        let v = data.efc.constrained_velocity[i];
         data.qacc[i] = (v - data.qd[i]) / h;
         data.qd[i] = v;
     }
@@ -101,7 +107,7 @@ fn state_is_healthy(data: &Data) -> bool {
             .all(|v| v.is_finite() && v.abs() < RUNAWAY_VELOCITY)
 }
 
-/// The unconstrained new velocity `v*` into `data.efc.velocity`, and `M̃` (the Hessian at `v*`)
+/// The unconstrained new velocity `v*` into `data.efc.unconstrained_velocity`, and `M̃` (the Hessian at `v*`)
 /// factored in `data.qld`.
 ///
 /// Without bounded servos this is one linear solve:
@@ -124,8 +130,15 @@ pub(crate) fn unconstrained_velocity(model: &Model, data: &mut Data, h: f64) -> 
     if !ok {
         return false;
     }
-    data.efc.velocity.copy_from_slice(&data.servo_rhs);
-    crba::solve_with_factor(model, &data.qld, &data.qld_diag, &mut data.efc.velocity);
+    data.efc
+        .unconstrained_velocity
+        .copy_from_slice(&data.servo_rhs);
+    crba::solve_with_factor(
+        model,
+        &data.qld,
+        &data.qld_diag,
+        &mut data.efc.unconstrained_velocity,
+    );
     true
 }
 

@@ -7,7 +7,7 @@ mod common_models;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use sim::model::Model;
-use sim::{Batch, ControlMode, Data, State};
+use sim::{Batch, Constraints, ControlMode, Data, State};
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -181,7 +181,7 @@ fn batch_matches_each_env_stepped_in_its_own_data() {
                     d,
                     &ctrl[i * model.nu()..(i + 1) * model.nu()],
                     mode,
-                    true,
+                    Constraints::Solved,
                 );
             }
             let mut saved = State::new(&model);
@@ -240,12 +240,24 @@ fn a_step_allocates_nothing() {
     // Warm up (lying on the ground gives many contacts and limits).
     data.q[2] = 0.3;
     for _ in 0..200 {
-        sim::step::step(&model, &mut data, &ctrl, ControlMode::Native, true);
+        sim::step::step(
+            &model,
+            &mut data,
+            &ctrl,
+            ControlMode::Native,
+            Constraints::Solved,
+        );
     }
     STEP_ALLOCATIONS.store(0, Ordering::SeqCst);
     count_here(Some(&STEP_ALLOCATIONS));
     for _ in 0..200 {
-        sim::step::step(&model, &mut data, &ctrl, ControlMode::Native, true);
+        sim::step::step(
+            &model,
+            &mut data,
+            &ctrl,
+            ControlMode::Native,
+            Constraints::Solved,
+        );
     }
     count_here(None);
     assert!(
@@ -313,7 +325,13 @@ fn a_non_finite_control_never_poisons_the_state() {
     ctrl[3] = f64::NAN;
     ctrl[4] = f64::INFINITY;
     for _ in 0..50 {
-        sim::step::step(&model, &mut data, &ctrl, ControlMode::Native, true);
+        sim::step::step(
+            &model,
+            &mut data,
+            &ctrl,
+            ControlMode::Native,
+            Constraints::Solved,
+        );
     }
     assert!(data.q.iter().chain(&data.qd).all(|v| v.is_finite()));
 }
@@ -325,14 +343,26 @@ fn a_runaway_state_is_flagged_restored_and_counted() {
     let ctrl = vec![0.0; model.nu()];
     data.qd[10] = 1e9;
     let before = data.q.clone();
-    sim::step::step(&model, &mut data, &ctrl, ControlMode::Native, true);
+    sim::step::step(
+        &model,
+        &mut data,
+        &ctrl,
+        ControlMode::Native,
+        Constraints::Solved,
+    );
     assert!(data.bad_state);
     assert_eq!(data.bad_state_count, 1);
     assert_eq!(data.q, before);
     assert!(data.qd.iter().all(|v| *v == 0.0));
     data.q[5] = f64::NAN;
     data.bad_state = false;
-    sim::step::step(&model, &mut data, &ctrl, ControlMode::Native, true);
+    sim::step::step(
+        &model,
+        &mut data,
+        &ctrl,
+        ControlMode::Native,
+        Constraints::Solved,
+    );
     assert!(data.bad_state);
     assert_eq!(data.bad_state_count, 2);
 }

@@ -21,7 +21,7 @@
 //! the last physics step of each batch call). Errors → exit 2 with a one-line message.
 
 use rayon::prelude::*;
-use sim::{Batch, ControlMode, Data};
+use sim::{Batch, Constraints, ControlMode, Data};
 use std::process::ExitCode;
 use std::sync::Arc;
 use std::time::Instant;
@@ -211,7 +211,7 @@ fn run(args: Args) -> Result<String, String> {
                     .with_max_len(1)
                     .for_each(|(d, c)| {
                         for _ in 0..args.substeps {
-                            sim::step::step(&model, d, c, args.mode, true);
+                            sim::step::step(&model, d, c, args.mode, Constraints::Solved);
                         }
                     });
                 own_seconds += start.elapsed().as_secs_f64();

@@ -27,7 +27,7 @@
 use serde::{Deserialize, Serialize};
 use sim::cli::{check_rows, finish, help_requested, load_model, print_help, read_stdin};
 use sim::model::{ActuatorKind, GeomKind, ImplicitTerms, JointKind, Model};
-use sim::{crba, forward, rnea, ControlMode, Data};
+use sim::{crba, forward, rnea, Constraints, ControlMode, Data};
 use std::process::ExitCode;
 
 #[derive(Deserialize)]
@@ -240,7 +240,12 @@ fn rollout(model_path: &str) -> Result<String, String> {
         } else {
             &input.ctrl[s]
         };
-        sim::step::step(&model, &mut data, ctrl, mode, input.contacts);
+        let constraints = if input.contacts {
+            Constraints::Solved
+        } else {
+            Constraints::Ignored
+        };
+        sim::step::step(&model, &mut data, ctrl, mode, constraints);
         if (s + 1) % input.record_every == 0 {
             out.time.push(data.time);
             out.q.push(data.q.clone());
