@@ -4,7 +4,7 @@
 
 use glam::{DQuat, DVec3};
 use motion::features::FeatureConfig;
-use motion::{metrics, MotionLibrary, ReferenceSampler};
+use motion::{metrics, ReferenceSampler};
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 use std::path::Path;

@@ -29,7 +29,7 @@
 
 use glam::{DQuat, DVec3};
 use motion::features::{body_local_rotations, FeatureConfig};
-use motion::{metrics, MotionLibrary};
+use motion::metrics;
 use serde::{Deserialize, Serialize};
 use sim::cli::{check_rows, finish, help_requested, load_model, print_help, read_stdin};
 use sim::{kinematics, velocity, Data};
