@@ -24,7 +24,9 @@ pub enum MotionError {
     /// A file could not be read.
     #[error("{}: cannot read: {source}", path.display())]
     Io {
+        /// The file.
         path: PathBuf,
+        /// What the operating system said.
         #[source]
         source: std::io::Error,
     },
@@ -34,20 +36,31 @@ pub enum MotionError {
     /// A dataset manifest is malformed. `line` is 1-based; 0 when unknown.
     #[error("{}:{line}: {message}", file.display())]
     Manifest {
+        /// The manifest file.
         file: PathBuf,
+        /// The line of the offending entry (1-based; 0 when unknown).
         line: usize,
+        /// What is wrong.
         message: String,
     },
     /// A clip does not fit the model or is malformed at some frame.
     #[error("clip {clip:?}{}: {message}", frame.map(|f| format!(", frame {f}")).unwrap_or_default())]
     Clip {
+        /// The clip's name.
         clip: String,
+        /// The first bad frame (0-based), when the problem is in one.
         frame: Option<usize>,
+        /// What is wrong.
         message: String,
     },
     /// A model lacks a body or joint the operation needs, or has a structure it cannot handle.
     #[error("model {model:?}: {message}")]
-    Model { model: String, message: String },
+    Model {
+        /// The model's name.
+        model: String,
+        /// What it lacks or what is wrong with it.
+        message: String,
+    },
     /// A library or sampler was configured wrongly (no clips, bad weight, bad window).
     #[error("{0}")]
     Config(String),
@@ -156,25 +169,40 @@ impl Clip {
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum JointGroup {
     /// A free joint: position lerp, quaternion slerp; velocity = world linear + body angular.
-    Free { qadr: usize, dadr: usize },
+    Free {
+        /// `qpos` address of the 7 coordinates (position m, then quaternion w, x, y, z).
+        qadr: usize,
+        /// `qvel` address of the 6 velocities (world linear m/s, then body angular rad/s).
+        dadr: usize,
+    },
     /// A ball joint: quaternion slerp; velocity = angular velocity in the child frame.
-    Ball { qadr: usize, dadr: usize },
+    Ball {
+        /// `qpos` address of the quaternion (w, x, y, z).
+        qadr: usize,
+        /// `qvel` address of the 3 angular velocities (rad/s, child frame).
+        dadr: usize,
+    },
     /// Three hinges of one body about orthonormal axes (a spherical joint written as a hinge
     /// triple): slerp of the composed rotation, converted back to the triple's angles.
     Triple {
         /// `qpos` (= `qvel`, as hinges have one of each) addresses of the three hinges.
         qadr: [usize; 3],
+        /// `qvel` addresses of the three hinges.
         dadr: [usize; 3],
         /// `qpos0` of the three hinges (angles are measured from it).
         q0: [f64; 3],
+        /// The three hinge axes, in order (the triple's intrinsic Euler convention).
         axes: TripleAxes,
         /// Joint ranges (rad); ±∞ for unlimited hinges.
         range: [[f64; 2]; 3],
     },
     /// Any other hinge or slide: linear interpolation of the coordinate.
     Scalar {
+        /// `qpos` address of the coordinate (rad or m).
         qadr: usize,
+        /// `qvel` address of its velocity.
         dadr: usize,
+        /// Joint range (rad or m); ±∞ when unlimited.
         range: [f64; 2],
     },
 }
@@ -182,6 +210,7 @@ pub enum JointGroup {
 /// The joints of a model grouped for interpolation: see [`JointGroup`]. Built once per model.
 #[derive(Clone, Debug)]
 pub struct JointLayout {
+    /// The groups in body order (the model's joint order), covering every joint once.
     pub groups: Vec<JointGroup>,
 }
 

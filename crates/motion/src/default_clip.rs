@@ -126,26 +126,35 @@ pub struct GaitParams {
     pub fps: f64,
     /// Static anterior pelvic tilt removed from the published hip angle, rad.
     pub pelvic_tilt_static: f64,
-    /// Pelvis rotation, obliquity and tilt amplitudes, rad.
+    /// Amplitude of the pelvis's transverse rotation (yaw), rad.
     pub pelvis_rotation: f64,
+    /// Amplitude of the pelvic obliquity (roll; contralateral drop in loading response), rad.
     pub pelvis_obliquity: f64,
+    /// Amplitude of the pelvic tilt (pitch, twice a cycle) about the static tilt, rad.
     pub pelvis_tilt: f64,
     /// Smallest stance knee flexion, rad (sets the pelvis height).
     pub min_stance_knee: f64,
-    /// Shoulder swing amplitude and mean flexion, elbow mean and amplitude, arm abduction, rad.
+    /// Shoulder swing amplitude (flexion, opposite to the hip of the same side), rad.
     pub shoulder_swing: f64,
+    /// Mean shoulder flexion (negative: behind the trunk), rad.
     pub shoulder_mean: f64,
+    /// Mean elbow flexion, rad.
     pub elbow_mean: f64,
+    /// Elbow flexion amplitude (most flexed with the arm forward), rad.
     pub elbow_swing: f64,
+    /// Arm abduction from the trunk, rad.
     pub arm_abduction: f64,
     /// Trunk forward lean, rad.
     pub trunk_lean: f64,
-    /// Gait events as fractions of a leg's cycle: foot flat, heel off, toe off.
+    /// End of the heel rocker (loading response), fraction of a leg's cycle from its heel strike.
     pub foot_flat: f64,
+    /// Heel off (the foot starts to roll about the toe), fraction of a leg's cycle.
     pub heel_off: f64,
+    /// Toe off (stance ends), fraction of a leg's cycle.
     pub toe_off: f64,
-    /// Hermite blend windows after toe-off and before heel strike (fractions of the cycle).
+    /// Hermite blend window after toe-off (fraction of the cycle).
     pub early_swing: f64,
+    /// Hermite blend window before heel strike (fraction of the cycle).
     pub late_swing: f64,
     /// Sole clearance enforced in mid swing (m): where the published angles would bring the
     /// foot lower (this model's ankle sits lower above its sole than a human's), the swing foot
@@ -154,6 +163,7 @@ pub struct GaitParams {
     /// Time at the start and end of swing (fraction of the cycle) during which the toe only
     /// rises and the heel only descends, between the ground and `settle_height` (m).
     pub contact_settle: f64,
+    /// Height the toe rises to and the heel descends from in the settle phases (m).
     pub settle_height: f64,
 }
 
@@ -189,8 +199,11 @@ impl Default for GaitParams {
 /// A periodic curve `a₀ + Σ_k a_k cos(2πkφ) + b_k sin(2πkφ)` over the phase φ ∈ [0, 1).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Fourier {
+    /// The mean `a₀`.
     pub a0: f64,
+    /// Cosine coefficients `a_k`, k = 1, 2, ….
     pub a: Vec<f64>,
+    /// Sine coefficients `b_k`, k = 1, 2, ….
     pub b: Vec<f64>,
     /// Frequency of the first harmonic in cycles per phase unit (1: period 1; 2: period ½).
     pub base: f64,
@@ -280,12 +293,16 @@ fn solve(a: &mut [f64], b: &mut [f64], n: usize) -> Vec<f64> {
 /// The published curves as Fourier series.
 #[derive(Clone, Debug)]
 pub struct GaitCurves {
+    /// Hip flexion relative to the pelvis ([`HIP_FLEXION_DEG`]), rad over the leg's phase.
     pub hip: Fourier,
+    /// Knee flexion ([`KNEE_FLEXION_DEG`]), rad over the leg's phase.
     pub knee: Fourier,
+    /// Ankle dorsiflexion ([`ANKLE_DORSIFLEXION_DEG`]), rad over the leg's phase.
     pub ankle: Fourier,
 }
 
 impl GaitCurves {
+    /// Least-squares fits with 5 harmonics through the published key points (module docs).
     pub fn published() -> Self {
         Self {
             hip: Fourier::fit(&HIP_FLEXION_DEG, 5),

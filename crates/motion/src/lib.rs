@@ -4,6 +4,8 @@
 //! Frame conventions of the sources differ (BVH and glTF and DeepMimic are Y up, MuJoCo is
 //! Z up); every conversion is a named function with a round-trip test.
 
+#![warn(missing_docs)]
+
 pub mod axes;
 pub mod clip;
 pub mod cycle;

@@ -27,11 +27,11 @@
 //! A looping clip's **cycle transform** ([`Cycle`]) is the planar rigid motion (turn about z,
 //! horizontal shift) that takes the root of frame 0 to the root of the last frame: the heading
 //! change `Δψ` (only if `|Δψ| > TURN_THRESHOLD`, smaller changes being mocap noise that would
-//! bend a straight walk into a circle) and the horizontal displacement. At time `t = n·D + τ` (`D` = duration,
-//! `0 ≤ τ < D`) the state is the clip's state at `τ` with the `n`-th power of the cycle transform
-//! applied to the root position (x, y), its orientation (turned by `n·Δψ`) and its world linear
-//! velocity; the root height and all joints are the clip's. Non-looping clips clamp `t` to
-//! `[0, D]`.
+//! bend a straight walk into a circle) and the horizontal displacement. At time
+//! `t = n·D + τ` (`D` = duration, `0 ≤ τ < D`) the state is the clip's state at `τ` with the
+//! `n`-th power of the cycle transform applied to the root position (x, y), its orientation
+//! (turned by `n·Δψ`) and its world linear velocity; the root height and all joints are the
+//! clip's. Non-looping clips clamp `t` to `[0, D]`.
 
 use crate::clip::{Clip, JointGroup, JointLayout, MotionError};
 use crate::cycle::Cycle;
@@ -118,10 +118,12 @@ impl ClipWeights {
         Ok(out)
     }
 
+    /// Number of clips the distribution is over.
     pub fn len(&self) -> usize {
         self.weights.len()
     }
 
+    /// Whether it has no clips (never, for one built by [`ClipWeights::new`]).
     pub fn is_empty(&self) -> bool {
         self.weights.is_empty()
     }
@@ -193,10 +195,12 @@ impl MotionLibrary {
         &self.layout
     }
 
+    /// Number of clips (at least 1).
     pub fn num_clips(&self) -> usize {
         self.clips.len()
     }
 
+    /// Clip `i` as given to [`MotionLibrary::new`].
     pub fn clip(&self, i: usize) -> &Clip {
         &self.clips[i]
     }

@@ -71,6 +71,7 @@ pub struct Manifest {
     /// Resampling rate for every clip (Hz).
     #[serde(default)]
     pub fps: Option<f64>,
+    /// The clips of the dataset, in order (clip indices of the library follow it).
     pub clips: Vec<ClipEntry>,
     /// Files left out of the dataset, each with its reason (never loaded).
     #[serde(default)]
@@ -85,17 +86,25 @@ pub struct Manifest {
 #[derive(Debug, Clone, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct ClipEntry {
+    /// The motion file (relative to the manifest; `${VAR}`s allowed), or
+    /// [`BUILTIN_DEFAULT_WALK`].
     pub file: String,
+    /// Sampling weight (> 0; normalised over the clips); default 1.
     #[serde(default = "one")]
     pub weight: f64,
+    /// Start of the time range within the clip (s); default 0.
     #[serde(default)]
     pub start: Option<f64>,
+    /// End of the time range within the clip (s); default the clip's end.
     #[serde(default)]
     pub end: Option<f64>,
+    /// `loop:` whether the clip loops; default the file's loop flag, or false with a range.
     #[serde(default, rename = "loop")]
     pub looping: Option<bool>,
+    /// The clip's name; default the file stem.
     #[serde(default)]
     pub name: Option<String>,
+    /// The file format (`deepmimic`, `bvh`, `amc`, `gltf`, `glb`); default from the extension.
     #[serde(default)]
     pub format: Option<String>,
     /// ASF/AMC: the skeleton (`.asf`) of an `.amc` motion (relative to the manifest; `${VAR}`s
@@ -118,6 +127,7 @@ pub struct ClipEntry {
 #[derive(Debug, Clone, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct ExcludedEntry {
+    /// The file left out, as a `clips` entry would name it.
     pub file: String,
     /// Why the file is left out; required and not empty (after trimming).
     #[serde(default)]
@@ -125,6 +135,7 @@ pub struct ExcludedEntry {
     /// ASF/AMC: the skeleton of an `.amc` motion, as in `clips`.
     #[serde(default)]
     pub skeleton: Option<String>,
+    /// A name for the excluded clip, as in `clips` (informational).
     #[serde(default)]
     pub name: Option<String>,
     /// Motion category, as in `clips`.

@@ -29,6 +29,8 @@ pub struct ReferenceSampler {
 }
 
 impl ReferenceSampler {
+    /// Scratch for `lib`'s model and the feature configuration `cfg` (window length, key
+    /// bodies); allocates everything the sampling needs.
     pub fn new(lib: &MotionLibrary, cfg: &FeatureConfig) -> Self {
         let model = lib.model();
         Self {

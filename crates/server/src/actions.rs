@@ -12,10 +12,15 @@
 
 use sim::Model;
 
+/// The affine map from actions in [−1, 1] to the actuators' PD targets:
+/// `ctrl_i = mid_i + clamp(a_i, −1, 1) · half_i`.
 #[derive(Clone, Debug)]
 pub struct ActionMap {
+    /// Per actuator, the target at action 0: the middle of its range (rad or m).
     pub mid: Vec<f64>,
+    /// Per actuator, half its range: the target moves this far at action ±1.
     pub half: Vec<f64>,
+    /// Per actuator, its name (the action's name in the spec).
     pub names: Vec<String>,
 }
 
@@ -39,6 +44,7 @@ impl ActionMap {
         ActionMap { mid, half, names }
     }
 
+    /// Length of one env's action (the number of actuators).
     pub fn dim(&self) -> usize {
         self.mid.len()
     }

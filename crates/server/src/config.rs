@@ -10,40 +10,58 @@ use crate::reward::RewardParams;
 use motion::ClipWeights;
 use sim::Model;
 
-/// Defaults (AMP_REFERENCE §3: 30 Hz control over 120 Hz physics, 300-step episodes).
+// Defaults (AMP_REFERENCE §3: 30 Hz control over 120 Hz physics, 300-step episodes).
+/// Control rate when the config gives 0 (Hz).
 pub const DEFAULT_CONTROL_HZ: f64 = 30.0;
+/// Physics steps per control step when the config gives 0.
 pub const DEFAULT_SUBSTEPS: u32 = 4;
+/// Control steps before truncation when the config gives 0.
 pub const DEFAULT_EPISODE_LENGTH: u32 = 300;
+/// Frames `k` of the global (window) features when the config gives 0.
 pub const DEFAULT_GLOBAL_WINDOW: u32 = 10;
 
-/// Ranges accepted.
+// Ranges accepted.
+/// Highest control rate accepted (Hz).
 pub const MAX_CONTROL_HZ: f64 = 1000.0;
+/// Most physics steps per control step.
 pub const MAX_SUBSTEPS: u32 = 64;
 /// Physics rates accepted (Hz): control_hz × substeps.
 pub const PHYSICS_HZ_RANGE: [f64; 2] = [30.0, 4000.0];
+/// Longest episode (control steps).
 pub const MAX_EPISODE_LENGTH: u32 = 1_000_000;
+/// Most reference frames appended to the observation.
 pub const MAX_REFERENCE_FRAMES: u32 = 16;
+/// Global feature window lengths accepted (frames, inclusive).
 pub const GLOBAL_WINDOW_RANGE: [u32; 2] = [2, 64];
 /// Largest reward weight and scale: with four weights of at most 1e6 the reward (at most their
 /// sum) stays finite also as float32, where 1e39 was infinite.
 pub const MAX_REWARD_WEIGHT: f64 = 1e6;
+/// Largest reward scale (`scale_i` of a component `exp(−scale_i · err_i)`); see
+/// [`MAX_REWARD_WEIGHT`].
 pub const MAX_REWARD_SCALE: f64 = 1e6;
 
 /// The validated configuration of one session.
 #[derive(Clone, Debug)]
 pub struct EnvConfig {
+    /// Envs in the session.
     pub num_envs: usize,
-    /// Control period (s) and physics steps per control step.
+    /// Control period (s).
     pub control_dt: f64,
+    /// Physics steps per control step.
     pub substeps: usize,
     /// Physics time step (s) = control_dt / substeps.
     pub physics_dt: f64,
+    /// Control steps before an episode is truncated.
     pub episode_length: u32,
+    /// Seed of the session's RNG streams (one per env).
     pub seed: u64,
+    /// Weights and scales of the tracking reward's terms.
     pub reward: RewardParams,
     /// Per body: ground contact of this body does not end the episode.
     pub contact_allowed: Vec<bool>,
+    /// Whether episodes terminate (fall, tracking error); false: they only truncate.
     pub enable_termination: bool,
+    /// Probability that reference state initialisation starts a clip at t = 0.
     pub rsi_start_at_zero_prob: f64,
     /// With `enable_termination`: terminate when max_b ‖x_b − x̂_b‖ exceeds this (m); 0 = off.
     pub tracking_termination_m: f64,
@@ -52,7 +70,9 @@ pub struct EnvConfig {
     /// Fixed episode starts, one per env: (clip index, clip time in s) where every episode of
     /// that env starts. Empty = reference state initialisation (`episode_clips`, uniform time).
     pub fixed_starts: Vec<(usize, f64)>,
+    /// Reference (target) frames appended to the observation (0 = pure AMP).
     pub reference_frames_in_obs: usize,
+    /// Frames `k` of the global (window) features.
     pub global_window: usize,
     /// What a step does when an episode ends (`SessionConfig.autoreset`).
     pub autoreset: Autoreset,
@@ -344,6 +364,7 @@ impl RewardParams {
         })
     }
 
+    /// The weights and scales as the wire message (scales explicit, never 0).
     pub fn to_proto(&self) -> RewardWeights {
         RewardWeights {
             pose: self.weights[0],

@@ -12,9 +12,13 @@ use sim::{crba, forward, rnea, Data, Model};
 
 /// A validated request: n states of q (n × nq), q̇ and τ (n × nv).
 pub struct States {
+    /// Number of states.
     pub n: usize,
+    /// `n × nq` positions (MuJoCo `qpos` layout).
     pub q: Vec<f64>,
+    /// `n × nv` velocities (MuJoCo `qvel` layout).
     pub qd: Vec<f64>,
+    /// `n × nv` generalized forces (N·m or N per dof).
     pub tau: Vec<f64>,
 }
 

@@ -48,9 +48,13 @@ pub fn check_name(field: &str, value: &str) -> Result<(), ApiError> {
     )))
 }
 
+/// An error as the client will see it: a gRPC status code and a message that says what was
+/// wrong.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct ApiError {
+    /// The gRPC status code.
     pub code: Code,
+    /// What was wrong (at most [`MAX_MESSAGE_BYTES`]).
     pub message: String,
 }
 
@@ -65,30 +69,39 @@ impl ApiError {
         ApiError { code, message }
     }
 
+    /// `INVALID_ARGUMENT`: a malformed request (wrong shape, bad value).
     pub fn invalid(message: impl Into<String>) -> Self {
         Self::new(Code::InvalidArgument, message)
     }
 
+    /// `NOT_FOUND`: an unknown session, dataset or name.
     pub fn not_found(message: impl Into<String>) -> Self {
         Self::new(Code::NotFound, message)
     }
 
+    /// `FAILED_PRECONDITION`: a request the session's state does not allow yet (step before
+    /// reset).
     pub fn precondition(message: impl Into<String>) -> Self {
         Self::new(Code::FailedPrecondition, message)
     }
 
+    /// `RESOURCE_EXHAUSTED`: over a limit (sessions, envs, message size).
     pub fn exhausted(message: impl Into<String>) -> Self {
         Self::new(Code::ResourceExhausted, message)
     }
 
+    /// `INTERNAL`: the server failed, not the request (a physics task that did not finish, a
+    /// session it could not build).
     pub fn internal(message: impl Into<String>) -> Self {
         Self::new(Code::Internal, message)
     }
 
+    /// `UNAVAILABLE`: the server cannot serve it now (shutting down).
     pub fn unavailable(message: impl Into<String>) -> Self {
         Self::new(Code::Unavailable, message)
     }
 
+    /// The `tonic::Status` sent on the wire.
     pub fn into_status(self) -> Status {
         Status::new(self.code, self.message)
     }

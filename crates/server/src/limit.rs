@@ -84,6 +84,8 @@ pub struct LimitedBody {
 }
 
 impl LimitedBody {
+    /// Wraps the body of a call to rollout method `method`, with messages of at most `limit`
+    /// bytes.
     pub fn new(inner: Body, method: String, limit: usize) -> Self {
         LimitedBody {
             inner,

@@ -72,14 +72,18 @@ pub fn joint_coordinate_names(model: &Model) -> (Vec<String>, Vec<String>) {
 /// The observation layout of a session.
 #[derive(Clone, Debug)]
 pub struct ObsLayout {
+    /// The key bodies `K` (model body indices), in column order.
     pub key_bodies: Vec<usize>,
+    /// Target frames `F` appended after the character's own part.
     pub reference_frames: usize,
+    /// One name per column (module docs), the spec's observation names.
     pub names: Vec<String>,
 }
 
 const XYZ: [&str; 3] = ["x", "y", "z"];
 
 impl ObsLayout {
+    /// The layout for `model` with these key bodies and `reference_frames` target frames.
     pub fn new(model: &Model, key_bodies: &[usize], reference_frames: usize) -> Self {
         let (qn, vn) = joint_coordinate_names(model);
         let mut names = vec!["root_height".to_string()];
@@ -108,6 +112,7 @@ impl ObsLayout {
         }
     }
 
+    /// Columns per env (the observation size).
     pub fn dim(&self) -> usize {
         self.names.len()
     }

@@ -18,6 +18,7 @@ pub type Summary = motion::FrameSummary;
 pub struct Dataset {
     /// Name clients give in `SessionConfig.dataset`.
     pub name: String,
+    /// The clips on the server's model, with their weights.
     pub lib: MotionLibrary,
 }
 
@@ -55,10 +56,12 @@ impl Dataset {
             .unwrap_or_else(|| "dataset".into())
     }
 
+    /// Number of clips (at least 1).
     pub fn num_clips(&self) -> usize {
         self.lib.num_clips()
     }
 
+    /// Name of clip `clip` (as in the manifest).
     pub fn clip_name(&self, clip: usize) -> &str {
         &self.lib.clip(clip).name
     }
@@ -68,6 +71,7 @@ impl Dataset {
         self.lib.clip(clip).duration()
     }
 
+    /// Whether clip `clip` loops (repeats past its end, root advanced per cycle).
     pub fn clip_looping(&self, clip: usize) -> bool {
         self.lib.clip(clip).looping
     }
@@ -82,8 +86,11 @@ impl Dataset {
 /// The discriminator features of a session: Φ_L per frame and Φ_H per window of k frames
 /// (layouts: `motion::features`).
 pub struct Features {
+    /// Key bodies and window length of the features.
     pub cfg: FeatureConfig,
+    /// One name per column of Φ_L.
     pub local_names: Vec<String>,
+    /// One name per column of Φ_H.
     pub global_names: Vec<String>,
 }
 
@@ -107,10 +114,12 @@ impl Features {
         self.cfg.key_bodies.clone()
     }
 
+    /// Size of Φ_L (one frame).
     pub fn local_dim(&self) -> usize {
         self.local_names.len()
     }
 
+    /// Size of Φ_H (one window).
     pub fn global_dim(&self) -> usize {
         self.global_names.len()
     }
@@ -121,6 +130,8 @@ impl Features {
         motion::local_features(model, data, &self.cfg, out);
     }
 
+    /// The per-frame quantities of the state in `data` that Φ_H is computed from over a window
+    /// (kinematics and velocities computed).
     #[inline]
     pub fn summary(&self, model: &Model, data: &Data) -> Summary {
         motion::frame_summary(model, data, &self.cfg)

@@ -29,8 +29,11 @@ pub fn check_session_id(id: &str) -> Result<(), ApiError> {
 /// Server-wide limits.
 #[derive(Clone, Debug)]
 pub struct Limits {
+    /// Most envs one session may have.
     pub max_envs_per_session: u32,
+    /// Most sessions open at once.
     pub max_sessions: u32,
+    /// Most envs over all open sessions.
     pub max_total_envs: u32,
     /// Sessions unused for this long are closed.
     pub idle_timeout: Duration,
@@ -59,7 +62,9 @@ impl Default for Limits {
 
 /// One registered session.
 pub struct Slot {
+    /// The session's id (what clients name it by).
     pub id: String,
+    /// Its number of envs (counted against [`Limits::max_total_envs`]).
     pub num_envs: usize,
     /// The session's read-only part (model, dataset, layouts, config), readable without
     /// waiting for the session: for checks done before a request's work.
@@ -137,10 +142,13 @@ impl Inner {
     }
 }
 
+/// The open sessions by id, with the limits on them and the reservations of sessions being
+/// created; shared by the service's handlers.
 pub struct Registry {
     inner: Mutex<Inner>,
     start: Instant,
     counter: AtomicU64,
+    /// The limits it enforces.
     pub limits: Limits,
 }
 
@@ -162,6 +170,7 @@ impl Drop for Reservation<'_> {
 }
 
 impl Registry {
+    /// An empty registry enforcing `limits`.
     pub fn new(limits: Limits) -> Self {
         Registry {
             inner: Mutex::new(Inner {
@@ -257,6 +266,7 @@ impl Registry {
         Ok(slot)
     }
 
+    /// Marks `slot` as used now (restarts its idle time, [`Limits::idle_timeout`]).
     pub fn touch(&self, slot: &Slot) {
         slot.last_used_ms.store(self.now_ms(), Ordering::Relaxed);
     }
@@ -266,10 +276,12 @@ impl Registry {
         self.inner().sessions.remove(id).is_some()
     }
 
+    /// Number of open sessions.
     pub fn len(&self) -> usize {
         self.inner().sessions.len()
     }
 
+    /// Whether no session is open.
     pub fn is_empty(&self) -> bool {
         self.len() == 0
     }

@@ -20,6 +20,7 @@ use sim::{Data, Model};
 /// Component names, in the order of `reward_components` columns.
 pub const COMPONENTS: [&str; 4] = ["pose", "velocity", "end_effector", "root"];
 
+/// The tracking reward's parameters: `r^G = Σ_i w_i exp(−scale_i · err_i)` (module docs).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct RewardParams {
     /// w_i, in the order of [`COMPONENTS`].
@@ -40,6 +41,7 @@ impl Default for RewardParams {
 /// Tracking errors of one state against its reference (see the module docs).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct TrackingErrors {
+    /// `err_i` in the order of [`COMPONENTS`] (rad², (rad/s)², m², and the root's mixed sum).
     pub errors: [f64; 4],
 }
 

@@ -44,11 +44,15 @@ pub const VERSION: &str = concat!(
 
 /// What every request can see.
 pub struct ServerState {
+    /// The model's name as clients see it in `ServerInfo` and name it in `SessionConfig`.
     pub model_name: String,
+    /// The one model every session's envs share.
     pub model: Arc<Model>,
     /// The served datasets, at least one, with distinct names; the first is the default.
     pub datasets: Vec<Arc<Dataset>>,
+    /// The open sessions and the limits on them.
     pub registry: Registry,
+    /// The physics thread pool (never the async runtime's workers).
     pub pool: Arc<rayon::ThreadPool>,
     /// The large queries in flight (SampleReference, QueryDynamics, QueryReference).
     pub queries: QueryGate,
@@ -75,6 +79,7 @@ impl Drop for Waiting<'_> {
 }
 
 impl QueryGate {
+    /// A gate letting `max` queries through at once.
     pub fn new(max: usize) -> Self {
         QueryGate {
             permits: Arc::new(Semaphore::new(max)),
@@ -185,12 +190,16 @@ impl ServerState {
     }
 }
 
+/// The `rollout.v1.Rollout` gRPC service: validates requests and hands their work to the
+/// physics pool.
 #[derive(Clone)]
 pub struct RolloutService {
+    /// What the handlers share.
     pub state: Arc<ServerState>,
 }
 
 impl RolloutService {
+    /// The service over `state`.
     pub fn new(state: Arc<ServerState>) -> Self {
         RolloutService { state }
     }

@@ -21,6 +21,7 @@ pub struct ClosableIncoming(Arc<Mutex<Option<TcpIncoming>>>);
 pub struct Closer(Arc<Mutex<Option<TcpIncoming>>>);
 
 impl ClosableIncoming {
+    /// The incoming connections of `incoming`, and the [`Closer`] that ends them.
     pub fn new(incoming: TcpIncoming) -> (Self, Closer) {
         let shared = Arc::new(Mutex::new(Some(incoming)));
         (ClosableIncoming(shared.clone()), Closer(shared))

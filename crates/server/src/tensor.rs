@@ -106,11 +106,14 @@ pub fn leading_dim(tensor: Option<&Tensor>, what: &str, tail: &[usize]) -> Resul
 
 /// A float32 tensor being filled row by row; `bytes` has its final size.
 pub struct F32Tensor {
+    /// Dimensions (the first is the row axis).
     pub shape: Vec<usize>,
+    /// The values, little-endian float32, row-major.
     pub bytes: Vec<u8>,
 }
 
 impl F32Tensor {
+    /// A tensor of `shape` filled with zeros.
     pub fn zeros(shape: &[usize]) -> Self {
         let n: usize = shape.iter().product();
         F32Tensor {
@@ -124,6 +127,7 @@ impl F32Tensor {
         self.shape[1..].iter().product::<usize>() * 4
     }
 
+    /// The wire message (dtype float32, the shape, the bytes as they are).
     pub fn into_proto(self) -> Tensor {
         Tensor {
             dtype: DType::DtypeFloat32 as i32,

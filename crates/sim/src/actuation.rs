@@ -39,14 +39,17 @@ pub struct ServoState {
     pub explicit: Vec<f64>,
     /// Coefficient of the new velocity: the joint force is `explicit − damping q̇⁺`.
     pub damping: Vec<f64>,
-    /// Joint-force bounds `[g lo, g hi]` (sorted), infinite when unlimited.
+    /// Lower joint-force bound: of the bounds `[g lo, g hi]` (sorted), the lower (N·m or N),
+    /// infinite when unlimited.
     pub lo: Vec<f64>,
+    /// Upper joint-force bound (`g hi` of the pair above; N·m or N).
     pub hi: Vec<f64>,
     /// Whether the actuator is a servo with finite force bounds (solved by Newton's method).
     pub clamped_servo: Vec<bool>,
 }
 
 impl ServoState {
+    /// Per-actuator terms for `nu` actuators (motors, unbounded).
     pub fn new(nu: usize) -> Self {
         Self {
             explicit: vec![0.0; nu],

@@ -19,13 +19,21 @@ use glam::{DMat3, DVec3};
 /// One contact point.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct Contact {
+    /// Contact point, midway between the two surfaces (world frame, m).
     pub pos: DVec3,
+    /// Unit normal from `geom1` to `geom2` (world frame).
     pub normal: DVec3,
+    /// Signed distance between the surfaces along `normal` (m; negative = penetration).
     pub dist: f64,
+    /// The pair's first geom (lower shape order, [`crate::model::CollisionPair`]).
     pub geom1: usize,
+    /// The pair's second geom.
     pub geom2: usize,
+    /// Sliding friction coefficient of the pair (the larger of the two geoms').
     pub friction: f64,
+    /// Contact dimensionality of the pair (the larger of the two geoms').
     pub condim: u32,
+    /// Which contact of the pair this is (e.g. the box corner), for warm starts across steps.
     pub feature: u32,
 }
 

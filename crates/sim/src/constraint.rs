@@ -92,18 +92,32 @@ enum Pass {
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum BlockKind {
     /// A contact: one normal row, then two tangent rows if it has friction.
-    Contact { friction: f64, dist: f64 },
+    Contact {
+        /// Sliding friction coefficient μ (0: frictionless, normal row only).
+        friction: f64,
+        /// Signed gap between the surfaces (m; negative = penetration).
+        dist: f64,
+    },
     /// A joint limit (unilateral, one row) at distance `dist` from the limit.
-    Limit { dist: f64 },
+    Limit {
+        /// Distance of the coordinate from the limit (rad or m; negative = beyond it).
+        dist: f64,
+    },
     /// Joint friction loss: |λ| ≤ bound (one row).
-    FrictionLoss { bound: f64 },
+    FrictionLoss {
+        /// The largest impulse, `frictionloss · h` (N·m·s or N·s).
+        bound: f64,
+    },
 }
 
 /// A group of consecutive rows solved together.
 #[derive(Clone, Copy, Debug)]
 pub struct Block {
+    /// What the rows constrain.
     pub kind: BlockKind,
+    /// Index of the block's first row.
     pub start: usize,
+    /// Number of rows: 3 for a frictional contact, else 1.
     pub dim: usize,
     /// Identifies the same constraint in the next step (for warm starts).
     pub key: u64,
@@ -115,19 +129,24 @@ pub struct Block {
     pub runs: (usize, usize),
     /// A_00, the Delassus diagonal of the first row, and its inverse (0 if degenerate).
     pub a00: f64,
+    /// `1 / A_00` (0 if degenerate).
     pub inv_a00: f64,
     /// The 2×2 tangent block of a frictional contact (regularised), row-major, and its inverse.
     pub att: [f64; 4],
     /// `A_10`, `A_20`: how the normal impulse moves the two tangent velocities.
     pub atn: [f64; 2],
+    /// The inverse of `att`, row-major (zeros if singular).
     pub inv_att: [f64; 4],
 }
 
 /// The constraint rows of one step and the solver's scratch; sized once from the model.
 #[derive(Clone, Debug)]
 pub struct ConstraintRows {
+    /// The model's `nv`.
     pub nv: usize,
+    /// Capacity in rows (contacts kept, limits and friction-loss dofs of the model).
     pub max_rows: usize,
+    /// Rows in use this step.
     pub nrows: usize,
     /// The rows of each block side by side (nv entries per block, block after block): entry i
     /// of block b is `[row_0[i], row_1[i], row_2[i], 0]`, the lanes past the block's `dim`
@@ -140,10 +159,13 @@ pub struct ConstraintRows {
     pub free_row_velocity: Vec<f64>,
     /// Lower bound `b` on the row velocity (unilateral rows) or 0.
     pub target: Vec<f64>,
+    /// Per row, its impulse λ (N·s, or N·m·s for joint rows).
     pub lambda: Vec<f64>,
+    /// This step's blocks, in row order.
     pub blocks: Vec<Block>,
     /// The blocks' dof lists and dof runs `[lo, hi)`, back to back (see [`Block::dofs`]).
     pub dofs: Vec<usize>,
+    /// See `dofs` (and [`Block::runs`]).
     pub runs: Vec<(usize, usize)>,
     /// `w = D⁻¹ Σ_r Y_r λ_r` (nv), so that `q̇⁺ = v* + L⁻¹ w`.
     pub dual: Vec<f64>,
@@ -151,6 +173,7 @@ pub struct ConstraintRows {
     pub inv_diag: Vec<f64>,
     /// Warm-start memory: keys and impulses of the previous step's blocks.
     pub prev_keys: Vec<u64>,
+    /// The impulses of the block with the same index in `prev_keys` (zero past its `dim`).
     pub prev_lambda: Vec<[f64; 3]>,
     /// The unconstrained next velocity `v*` (nv): set by the step before the solve (and read
     /// by collision detection for its look-ahead), never changed by the solve.
@@ -159,11 +182,16 @@ pub struct ConstraintRows {
     pub constrained_velocity: Vec<f64>,
     /// Momentum scratch: impulses and `w` before a sweep, and the search direction in both.
     pub lambda_before: Vec<f64>,
+    /// `w` before the sweep (nv).
     pub dual_before: Vec<f64>,
+    /// The search direction in the impulses (one per row).
     pub lambda_dir: Vec<f64>,
+    /// The search direction in `w` (nv).
     pub dual_dir: Vec<f64>,
     /// Pseudo-velocity of penetration recovery (nv), valid when `has_pseudo_velocity`.
     pub pseudo_velocity: Vec<f64>,
+    /// Whether the last solve found a penetration to recover (then positions move by
+    /// `h · pseudo_velocity`).
     pub has_pseudo_velocity: bool,
     /// Sweeps used by the last velocity solve.
     pub iterations_used: usize,
@@ -172,6 +200,8 @@ pub struct ConstraintRows {
 }
 
 impl ConstraintRows {
+    /// Rows and scratch sized for `model`: its `max_contacts` contacts (3 rows each), two rows
+    /// per limited hinge or slide, one per friction-loss dof.
     pub fn new(model: &Model) -> Self {
         let nv = model.nv;
         let max_contacts = model.opt.solver.max_contacts;

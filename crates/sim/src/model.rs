@@ -20,6 +20,7 @@ pub enum JointKind {
 }
 
 impl JointKind {
+    /// Number of `qpos` coordinates of the joint (free 7, ball 4, hinge and slide 1).
     pub fn nq(self) -> usize {
         match self {
             JointKind::Free => 7,
@@ -28,6 +29,7 @@ impl JointKind {
         }
     }
 
+    /// Number of `qvel` degrees of freedom of the joint (free 6, ball 3, hinge and slide 1).
     pub fn nv(self) -> usize {
         match self {
             JointKind::Free => 6,
@@ -40,10 +42,15 @@ impl JointKind {
 /// One joint. Positions and axes are in the frame of the body that owns it.
 #[derive(Clone, Debug)]
 pub struct Joint {
+    /// Name from the MJCF (empty if it has none).
     pub name: String,
+    /// Free, ball, slide or hinge.
     pub kind: JointKind,
+    /// Index of the body that owns the joint.
     pub body: usize,
+    /// Index of its first coordinate in `q` (MuJoCo's `jnt_qposadr`).
     pub qpos_adr: usize,
+    /// Index of its first degree of freedom in `qd` (MuJoCo's `jnt_dofadr`).
     pub dof_adr: usize,
     /// Anchor in the body frame (m).
     pub pos: DVec3,
@@ -66,10 +73,13 @@ pub struct Joint {
 /// One body. `pos`/`quat` place it in its parent's frame; inertia is about its COM.
 #[derive(Clone, Debug)]
 pub struct Body {
+    /// Name from the MJCF (`world` for body 0).
     pub name: String,
     /// Parent body index (the world body is its own parent).
     pub parent: usize,
+    /// Origin in the parent's frame (m), at `qpos0`.
     pub pos: DVec3,
+    /// Orientation relative to the parent's frame (unit quaternion).
     pub quat: DQuat,
     /// Mass (kg).
     pub mass: f64,
@@ -77,8 +87,9 @@ pub struct Body {
     pub com: DVec3,
     /// Rotational inertia about the COM, in body-frame axes (kg·m²).
     pub inertia: DMat3,
-    /// First joint index and number of joints.
+    /// Index of the body's first joint in [`Model::joints`] (its joints are consecutive).
     pub joint_adr: usize,
+    /// Number of joints of the body (0 for a body welded to its parent).
     pub joint_num: usize,
     /// The degree of freedom whose motion this body shares: its own last dof, or the nearest
     /// ancestor's. `None` for bodies welded to the world.
@@ -88,11 +99,19 @@ pub struct Body {
 /// Primitive geom shapes.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum GeomKind {
+    /// An infinite plane through the geom's origin with normal +z of its frame (collision
+    /// ignores its finite size).
     Plane,
+    /// A sphere of radius `size.x` about the geom's origin.
     Sphere,
+    /// A capsule along the geom's z axis: radius `size.x`, half length `size.y` (of the
+    /// segment between the two cap centres).
     Capsule,
+    /// A cylinder along the geom's z axis: radius `size.x`, half length `size.y`.
     Cylinder,
+    /// An ellipsoid with radii `size` along the geom's axes.
     Ellipsoid,
+    /// A box with half sizes `size` along the geom's axes.
     Box,
 }
 
@@ -113,18 +132,28 @@ impl GeomKind {
 /// A collision geom, placed in its body's frame.
 #[derive(Clone, Debug)]
 pub struct Geom {
+    /// Name from the MJCF (empty if it has none).
     pub name: String,
+    /// Its shape.
     pub kind: GeomKind,
+    /// Index of the body it is attached to.
     pub body: usize,
+    /// Position in the body frame (m).
     pub pos: DVec3,
+    /// Orientation relative to the body frame (unit quaternion).
     pub quat: DQuat,
     /// MuJoCo's size: sphere `[r]`, capsule/cylinder `[r, half length]`, box half sizes,
     /// ellipsoid radii, plane `[half x, half y, grid]` (m).
     pub size: DVec3,
     /// Sliding, torsional, rolling friction coefficients.
     pub friction: [f64; 3],
+    /// Collision bitmask (MuJoCo's `contype`): two geoms may collide when either one's
+    /// `contype` shares a bit with the other's `conaffinity`.
     pub contype: u32,
+    /// Collision bitmask matched against the other geom's `contype`.
     pub conaffinity: u32,
+    /// Contact dimensionality (MuJoCo's `condim`): 1 frictionless, 3 and more sliding friction
+    /// (torsional and rolling friction are not modelled).
     pub condim: u32,
 }
 
@@ -134,17 +163,28 @@ pub enum ActuatorKind {
     /// `force = gear · ctrl`.
     Motor,
     /// `force = kp (ctrl − q) − kv q̇`: a PD servo with a position target.
-    Position { kp: f64, kv: f64 },
+    Position {
+        /// Position gain (N·m/rad or N/m, per unit of the joint coordinate).
+        kp: f64,
+        /// Velocity gain (N·m·s/rad or N·s/m).
+        kv: f64,
+    },
 }
 
+/// One actuator (MJCF `<motor>` or `<position>`) on one joint.
 #[derive(Clone, Debug)]
 pub struct Actuator {
+    /// Name from the MJCF (empty if it has none).
     pub name: String,
+    /// How the control becomes a force.
     pub kind: ActuatorKind,
     /// Joint driven by the actuator (hinge or slide).
     pub joint: usize,
+    /// Transmission gear: the joint force is `gear` times the actuator force.
     pub gear: f64,
+    /// Clamp of the control, if `ctrllimited` (same units as `ctrl`).
     pub ctrl_range: Option<[f64; 2]>,
+    /// Clamp of the actuator force, if `forcelimited` (N·m or N, before the gear).
     pub force_range: Option<[f64; 2]>,
 }
 
@@ -155,6 +195,7 @@ pub struct Options {
     pub timestep: f64,
     /// Gravitational acceleration, world frame (m/s²).
     pub gravity: DVec3,
+    /// Settings of the constraint solver ([`crate::constraint`]).
     pub solver: SolverSettings,
     /// Which stiff terms the velocity update treats implicitly (see [`crate::step`]).
     pub implicit: ImplicitTerms,
@@ -223,6 +264,7 @@ pub struct SolverSettings {
     /// is zero, is the same. Default 1 (plain projected Gauss–Seidel; why:
     /// docs/benchmarks.md#solver-settings).
     pub relaxation: f64,
+    /// Sweeps of the velocity solve run plainly (ω = 1) before `relaxation` applies.
     pub relaxation_after: usize,
     /// Momentum between the velocity solve's sweeps (nonsmooth nonlinear conjugate gradient:
     /// each sweep's change is extended along the previous direction while the changes shrink
@@ -275,7 +317,9 @@ pub(crate) fn push_runs(descending: &[usize], out: &mut Vec<(usize, usize)>) {
 /// excludes). `geom1` has the lower shape order (plane < sphere < capsule < ...).
 #[derive(Clone, Copy, Debug)]
 pub struct CollisionPair {
+    /// The geom of lower shape order.
     pub geom1: usize,
+    /// The other geom (contact normals point from `geom1` to `geom2`).
     pub geom2: usize,
     /// Combined friction (MuJoCo: element-wise max of the two geoms).
     pub friction: f64,
@@ -286,11 +330,17 @@ pub struct CollisionPair {
 /// The immutable model shared by all envs.
 #[derive(Clone, Debug)]
 pub struct Model {
+    /// The MJCF's `model` attribute (`MuJoCo Model` when it has none).
     pub name: String,
+    /// Time step, gravity, integrator and solver settings.
     pub opt: Options,
+    /// Bodies in tree order (every parent before its children); body 0 is the world.
     pub bodies: Vec<Body>,
+    /// Joints in MJCF order, each body's consecutive (see [`Body::joint_adr`]).
     pub joints: Vec<Joint>,
+    /// Collision geoms.
     pub geoms: Vec<Geom>,
+    /// Actuators, in the order of the control vector.
     pub actuators: Vec<Actuator>,
     /// Pairs of bodies excluded from collision (MJCF `<contact><exclude>`).
     pub contact_excludes: Vec<(usize, usize)>,
@@ -301,7 +351,9 @@ pub struct Model {
     /// Each geom's orientation in its body's frame as a matrix (`Geom::quat`), so that
     /// collision detection does not convert the quaternion every step.
     pub geom_local_mat: Vec<DMat3>,
+    /// Number of position coordinates (length of `q`, MuJoCo's `nq`).
     pub nq: usize,
+    /// Number of degrees of freedom (length of `qd`, MuJoCo's `nv`).
     pub nv: usize,
     /// Reference configuration (MuJoCo's `qpos0`): hinge/slide angles are measured from it.
     pub qpos0: Vec<f64>,
@@ -313,14 +365,18 @@ pub struct Model {
     /// `dof_ancestors[dof_ancestor_start[k]..dof_ancestor_start[k + 1]]`. The ancestors of the
     /// i-th ancestor of k are the rest of k's list, which the tree-sparse factorisation uses.
     pub dof_ancestors: Vec<usize>,
+    /// Start of each dof's list in `dof_ancestors` (nv + 1 entries).
     pub dof_ancestor_start: Vec<usize>,
     /// Dof k with its ancestors (the dofs that move k's body) as maximal runs `[lo, hi)` of
     /// consecutive dofs, highest run first: those of dof k are
     /// `dof_chain_runs[dof_chain_run_start[k]..dof_chain_run_start[k + 1]]` (see
     /// [`Model::chain_runs`]); a constraint on one body copies them.
     pub dof_chain_runs: Vec<(usize, usize)>,
+    /// Start of each dof's runs in `dof_chain_runs` (nv + 1 entries).
     pub dof_chain_run_start: Vec<usize>,
+    /// Per dof: the body it moves (the body of its joint).
     pub dof_body: Vec<usize>,
+    /// Per dof: its joint.
     pub dof_joint: Vec<usize>,
     /// Rotor inertia added to the mass-matrix diagonal.
     pub dof_armature: Vec<f64>,
@@ -441,18 +497,22 @@ impl Model {
         &self.dof_ancestors[self.dof_ancestor_start[k]..self.dof_ancestor_start[k + 1]]
     }
 
+    /// Number of bodies, the world included.
     pub fn nbody(&self) -> usize {
         self.bodies.len()
     }
 
+    /// Number of actuators (length of the control vector, MuJoCo's `nu`).
     pub fn nu(&self) -> usize {
         self.actuators.len()
     }
 
+    /// Index of the first body named `name`.
     pub fn body_id(&self, name: &str) -> Option<usize> {
         self.bodies.iter().position(|b| b.name == name)
     }
 
+    /// Index of the first joint named `name`.
     pub fn joint_id(&self, name: &str) -> Option<usize> {
         self.joints.iter().position(|j| j.name == name)
     }

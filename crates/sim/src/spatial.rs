@@ -20,11 +20,13 @@ pub struct SpatialVec {
 }
 
 impl SpatialVec {
+    /// The zero motion or force.
     pub const ZERO: Self = Self {
         ang: DVec3::ZERO,
         lin: DVec3::ZERO,
     };
 
+    /// `[ang; lin]`.
     pub const fn new(ang: DVec3, lin: DVec3) -> Self {
         Self { ang, lin }
     }
@@ -75,6 +77,7 @@ impl SpatialVec {
         self.lin + self.ang.cross(p)
     }
 
+    /// Whether all six components are finite.
     pub fn is_finite(&self) -> bool {
         self.ang.is_finite() && self.lin.is_finite()
     }
@@ -164,8 +167,11 @@ pub fn outer(a: DVec3, b: DVec3) -> DMat3 {
 /// general form.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct SpatialInertia {
+    /// `A`, the angular–angular block (kg·m², symmetric).
     pub a: DMat3,
+    /// `B`, the angular–linear block (kg·m).
     pub b: DMat3,
+    /// `C`, the linear–linear block (kg, symmetric).
     pub c: DMat3,
 }
 
@@ -176,6 +182,7 @@ impl Default for SpatialInertia {
 }
 
 impl SpatialInertia {
+    /// The inertia of nothing.
     pub const ZERO: Self = Self {
         a: DMat3::ZERO,
         b: DMat3::ZERO,
@@ -210,8 +217,11 @@ impl SpatialInertia {
 /// `C = m 1`; so `I m = [A ω + h × v; m v − h × ω]`.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct RigidInertia {
+    /// Mass `m` (kg).
     pub mass: f64,
+    /// First moment `h = m c` about the world origin (kg·m, world frame).
     pub h: DVec3,
+    /// `A = I_c − m [c]×²`: rotational inertia about the world origin, world axes (kg·m²).
     pub a: DMat3,
 }
 
@@ -222,6 +232,7 @@ impl Default for RigidInertia {
 }
 
 impl RigidInertia {
+    /// The inertia of nothing.
     pub const ZERO: Self = Self {
         mass: 0.0,
         h: DVec3::ZERO,

@@ -17,8 +17,16 @@ use sim::{Data, Model};
 /// Errors of the writers and the `.npz` reader; messages name the file.
 #[derive(Debug, thiserror::Error)]
 pub enum ExportError {
+    /// A file could not be written or read, or is malformed.
     #[error("{path}: {message}")]
-    File { path: String, message: String },
+    File {
+        /// The file.
+        path: String,
+        /// What went wrong.
+        message: String,
+    },
+    /// The clips or their model cannot be exported (no clip, a model without bodies or with a
+    /// body before its parent, a file too large for the format, an encoding error).
     #[error("{0}")]
     Clip(String),
 }

@@ -10,7 +10,12 @@ use std::path::Path;
 /// One array to store.
 pub enum NpyArray<'a> {
     /// Little-endian f64 values with a shape (`&[]` = a scalar).
-    F64 { shape: Vec<usize>, data: &'a [f64] },
+    F64 {
+        /// The array's dimensions.
+        shape: Vec<usize>,
+        /// Its values in C (row-major) order; as many as the product of `shape`.
+        data: &'a [f64],
+    },
     /// Fixed-width unicode strings (`<U{n}`), one dimension.
     Str(&'a [String]),
 }
@@ -87,7 +92,9 @@ pub fn write(path: &Path, arrays: &[(&str, NpyArray)]) -> Result<(), ExportError
 /// An array read from an `.npz` as f64 (`<f8`, `<f4`, `<i8`, `<i4`, `<u8`, `<u4`; C order).
 #[derive(Debug, Clone, PartialEq)]
 pub struct F64Array {
+    /// The array's dimensions.
     pub shape: Vec<usize>,
+    /// Its values in C (row-major) order.
     pub data: Vec<f64>,
 }
 

@@ -57,6 +57,7 @@ pub struct DerivedJoint {
     pub name: String,
     /// The joint that carries it.
     pub parent: usize,
+    /// Where it is in the parent's frame.
     pub point: DerivedPoint,
 }
 

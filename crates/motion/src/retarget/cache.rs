@@ -76,6 +76,7 @@ pub struct RetargetCache {
 pub struct CacheKey(String);
 
 impl CacheKey {
+    /// The 64 hex digits (the entry's file name in the cache folder).
     pub fn as_str(&self) -> &str {
         &self.0
     }
@@ -94,7 +95,9 @@ pub struct KeyInputs<'a> {
     pub animation: Option<&'a str>,
     /// The clip's name.
     pub name: &'a str,
+    /// The target model (its structure and parameters enter the key).
     pub model: &'a Model,
+    /// The retarget options in effect.
     pub options: &'a RetargetOptions,
 }
 

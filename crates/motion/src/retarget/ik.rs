@@ -23,8 +23,12 @@ use sim::Data;
 /// orientation ([`OrientTarget`]).
 #[derive(Debug, Clone, Copy)]
 pub struct Target<T> {
+    /// The body (model index) whose origin or orientation is driven.
     pub body: usize,
+    /// Where it should be: a world point (m) or a world orientation.
     pub target: T,
+    /// Weight `w` of the residual `e` in the cost `w² ‖e‖²` (1 for points; metres per radian
+    /// for orientations, so both residuals are lengths).
     pub weight: f64,
 }
 
@@ -79,6 +83,7 @@ pub struct Ik {
 }
 
 impl Ik {
+    /// Scratch for a model with `nv` dofs.
     pub fn new(nv: usize) -> Self {
         Ik {
             jl: vec![DVec3::ZERO; nv],

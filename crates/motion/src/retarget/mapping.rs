@@ -48,10 +48,15 @@ pub enum RestPose {
 #[derive(Debug, Clone, Default, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct MapOptions {
+    /// [`RetargetOptions::scale`](super::RetargetOptions::scale).
     pub scale: Option<f64>,
+    /// [`RetargetOptions::rest_pose`](super::RetargetOptions::rest_pose).
     pub rest_pose: Option<RestPose>,
+    /// [`RetargetOptions::pin_feet`](super::RetargetOptions::pin_feet).
     pub pin_feet: Option<bool>,
+    /// [`RetargetOptions::ik_iterations`](super::RetargetOptions::ik_iterations).
     pub ik_iterations: Option<usize>,
+    /// [`RetargetOptions::temporal`](super::RetargetOptions::temporal).
     pub temporal: Option<bool>,
 }
 
@@ -62,6 +67,7 @@ pub struct MappingFile {
     /// Target body name → source joint name.
     #[serde(default)]
     pub joints: BTreeMap<String, String>,
+    /// `[options]`: retarget options that override the defaults for this mapping.
     #[serde(default)]
     pub options: MapOptions,
 }
@@ -144,6 +150,7 @@ pub struct Correspondence {
 pub struct Reason {
     /// `name`, `chain`, `root`, `structure`, `derived` or `mapping file`.
     pub rule: String,
+    /// What the rule matched, in words (shown in the report).
     pub why: String,
 }
 

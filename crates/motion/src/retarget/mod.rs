@@ -61,7 +61,12 @@ pub enum RetargetError {
     Read(#[from] ReadError),
     /// A mapping file is malformed.
     #[error("{file}: bad mapping file: {message}")]
-    Mapping { file: String, message: String },
+    Mapping {
+        /// The mapping file.
+        file: String,
+        /// What is wrong with it.
+        message: String,
+    },
     /// Required joints have no correspondence.
     #[error("{0}")]
     Unmatched(String),
@@ -121,9 +126,11 @@ impl RetargetOptions {
 /// A retargeted clip with its velocities and report.
 #[derive(Debug, Clone)]
 pub struct Retargeted {
+    /// The frames on the target model (not looping).
     pub clip: Clip,
     /// `T × nv` velocities (MuJoCo `qvel` layout).
     pub qd: Vec<f64>,
+    /// How well the clip follows the source, measured on the target ([`report`]).
     pub report: Report,
 }
 

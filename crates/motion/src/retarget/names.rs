@@ -39,7 +39,9 @@ use std::collections::BTreeMap;
 /// Body side.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
 pub enum Side {
+    /// The subject's left (a token `l`/`left`, or a `left` prefix or suffix, in names).
     Left,
+    /// The subject's right.
     Right,
 }
 
@@ -204,7 +206,9 @@ fn chain(part: &str, side: Option<Side>) -> Option<Vec<Canonical>> {
 /// A name split into its side and the joined remaining tokens (see the module docs).
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct ParsedName {
+    /// The side named by a side token, if any.
     pub side: Option<Side>,
+    /// The remaining tokens, lower-cased and joined (step 4 looks it up in the alias table).
     pub core: String,
 }
 
@@ -320,7 +324,12 @@ pub enum How {
     /// A spine or neck segment numbered past the alias table (`spine_03`).
     Numbered,
     /// Joint `k` (0-based, by depth) of the numbered `{part}_joint` chain.
-    Chain { part: String, k: usize },
+    Chain {
+        /// The chain's part token (`leg`, `arm`, `torso`, `neck`).
+        part: String,
+        /// The joint's position in the chain (0 = nearest the root).
+        k: usize,
+    },
     /// The root joint stands in: no joint is named like the hips.
     Root,
     /// Found from the skeleton's tree ([`super::anatomy`]); the text says how.

@@ -13,8 +13,11 @@ use sim::Data;
 /// The report written as REPORT.json. Lengths in metres, speeds in m/s, angles in radians.
 #[derive(Debug, Clone, Serialize, PartialEq)]
 pub struct Report {
+    /// Number of frames of the retargeted clip.
     pub frames: usize,
+    /// Its frame rate (Hz), the source's.
     pub fps: f64,
+    /// Its duration (s).
     pub duration_s: f64,
     /// Source → target length factor.
     pub scale: f64,
@@ -42,6 +45,7 @@ pub struct Report {
     pub flips: usize,
     /// Largest hinge speed `|q(t+1) − q(t)|·fps` over the clip (rad/s), and where.
     pub max_joint_speed_rad_s: f64,
+    /// The step with that speed (`None` for a one-frame clip).
     pub max_joint_speed_at: Option<FastStep>,
     /// The flips whose source segment turns no faster than [`FLIP_SPEED_RAD_S`] itself: the
     /// jumps the retarget made, not the mocap.
@@ -83,21 +87,26 @@ pub const MAX_LISTED_STEPS: usize = 100;
 /// One hinge step between frames `frame` and `frame + 1`.
 #[derive(Debug, Clone, Serialize, PartialEq)]
 pub struct FastStep {
+    /// The first frame of the step (0-based).
     pub frame: usize,
     /// The target hinge.
     pub joint: String,
+    /// The hinge's speed over the step, `|Δq|·fps` (rad/s).
     pub speed_rad_s: f64,
     /// The source joint that drives the hinge's body, and how fast it turns relative to the
     /// source joint of the parent body (rad/s; `None` when the body is not driven).
     pub source_joint: Option<String>,
+    /// That source joint's speed over the same step (rad/s).
     pub source_speed_rad_s: Option<f64>,
 }
 
 /// Inputs of [`measure`] besides the clip.
 pub struct Measure<'a> {
+    /// The `K` target bodies whose origins are compared with the reference keypoints.
     pub keypoint_bodies: &'a [usize],
     /// `T × K` reference keypoints (scaled, grounded source).
     pub reference: &'a [Vec<DVec3>],
+    /// The foot bodies whose sole points are checked for skating, contact and penetration.
     pub feet: &'a [usize],
     /// Per body, the driving source joint's name and its speed per frame step (`T − 1`
     /// values, rad/s): see [`source_speeds`].

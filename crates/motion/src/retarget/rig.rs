@@ -15,20 +15,30 @@ pub enum BodyJoints {
     /// No joints (welded to its parent).
     None,
     /// The root free joint at `qadr`.
-    Free { qadr: usize },
+    Free {
+        /// `qpos` address of its 7 coordinates.
+        qadr: usize,
+    },
     /// Three hinges about orthonormal axes (an intrinsic Euler triple in the listed order).
     Triple {
+        /// The three hinges (model joint indices), in the body's joint order.
         joints: [usize; 3],
+        /// Their axes, in the same order.
         axes: TripleAxes,
     },
     /// Any other list of hinges, solved one after the other by swing–twist.
-    Hinges { joints: Vec<usize> },
+    Hinges {
+        /// The hinges (model joint indices), in the body's joint order.
+        joints: Vec<usize>,
+    },
 }
 
 /// The target model with its rest pose (every joint at `qpos0`, root at the origin, identity
 /// orientation) evaluated once.
 pub struct TargetRig<'m> {
+    /// The target model.
     pub model: &'m Model,
+    /// Per body, how its joints are decomposed.
     pub joints: Vec<BodyJoints>,
     /// World position of each body origin at rest (m).
     pub rest_pos: Vec<DVec3>,
@@ -39,6 +49,7 @@ pub struct TargetRig<'m> {
 }
 
 impl<'m> TargetRig<'m> {
+    /// Groups the joints of every body of `model` and evaluates its rest pose.
     pub fn new(model: &'m Model) -> Self {
         let mut data = Data::new(model);
         let q = rest_q(model);

@@ -5,10 +5,15 @@ use std::fmt;
 /// An MJCF loading error. Displayed as `file:line: <element> attribute 'a': message`.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct MjcfError {
+    /// The MJCF file (as given to the loader).
     pub file: String,
+    /// 1-based line of the element (0 when the error is not at one element).
     pub line: u32,
+    /// The element's tag name.
     pub element: String,
+    /// The offending attribute, if the error is about one.
     pub attribute: Option<String>,
+    /// What is wrong.
     pub message: String,
 }
 
