@@ -4,8 +4,11 @@
 //! Frame conventions of the sources differ (BVH and glTF and DeepMimic are Y up, MuJoCo is
 //! Z up); every conversion is a named function with a round-trip test.
 
+#![warn(missing_docs)]
+
 pub mod axes;
 pub mod clip;
+pub mod cycle;
 pub mod deepmimic_convert;
 pub mod default_clip;
 pub mod export;
@@ -18,6 +21,7 @@ pub mod readers;
 pub mod retarget;
 pub mod sampling;
 pub mod skeleton;
+pub mod velocity;
 
 pub use clip::{Clip, MotionError};
 pub use features::{

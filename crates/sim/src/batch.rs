@@ -10,6 +10,7 @@
 //! stepping each env in a `Data` of its own.
 
 use crate::actuation::ControlMode;
+use crate::constraint::Constraints;
 use crate::data::Data;
 use crate::model::Model;
 use crate::state::State;
@@ -113,7 +114,7 @@ pub fn step_substeps(
 ) {
     data.load_state(state);
     for _ in 0..substeps {
-        step(model, data, ctrl, mode, true);
+        step(model, data, ctrl, mode, Constraints::Solved);
         if after_step(data).is_break() {
             break;
         }

@@ -32,16 +32,21 @@
 //! [`actuation`], [`collision`], [`constraint`] and [`integrate`]. [`batch`] steps many envs that
 //! share one model on a rayon pool.
 
+#![warn(missing_docs)]
 // Index loops over several parallel arrays read like the equations they implement.
 #![allow(clippy::needless_range_loop)]
 
 pub mod aba;
 pub mod actuation;
+// `batch`, `data` and `state` are being restructured on another branch (one env loop, issue
+// #20); their public items are documented after that merge, until then they are exempt.
+#[allow(missing_docs)]
 pub mod batch;
 pub mod cli;
 pub mod collision;
 pub mod constraint;
 pub mod crba;
+#[allow(missing_docs)] // see `batch`
 pub mod data;
 pub mod forward;
 pub mod integrate;
@@ -53,12 +58,14 @@ pub mod passive;
 pub mod rnea;
 pub mod servo_solve;
 pub mod spatial;
+#[allow(missing_docs)] // see `batch`
 pub mod state;
 pub mod step;
 pub mod velocity;
 
 pub use actuation::ControlMode;
 pub use batch::Batch;
+pub use constraint::Constraints;
 pub use data::Data;
 pub use model::Model;
 pub use state::State;

@@ -29,7 +29,7 @@
 
 use glam::{DQuat, DVec3};
 use motion::features::{body_local_rotations, FeatureConfig};
-use motion::{metrics, MotionLibrary};
+use motion::metrics;
 use serde::{Deserialize, Serialize};
 use sim::cli::{check_rows, finish, help_requested, load_model, print_help, read_stdin};
 use sim::{kinematics, velocity, Data};
@@ -248,9 +248,9 @@ fn clip_cmd(dataset: &str, model_path: &str, fps: Option<&String>) -> Result<Str
         return Err(format!("FPS {fps} is not a positive number"));
     }
     let lib = if dataset == "default" {
-        MotionLibrary::default_walk(model.clone())
+        motion::default_clip::library(model.clone())
     } else {
-        MotionLibrary::from_manifest(Path::new(dataset), model.clone())
+        motion::manifest::load_library(Path::new(dataset), model.clone())
     }
     .map_err(|e| e.to_string())?;
     let mut out = ClipsOutput { clips: Vec::new() };

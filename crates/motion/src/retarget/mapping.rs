@@ -29,6 +29,10 @@ use sim::Model;
 use std::collections::BTreeMap;
 use std::path::Path;
 
+/// Largest mapping file read, bytes (the real ones are under 1 kB); the same limit as
+/// manifests (`crate::manifest::MAX_MANIFEST_BYTES`).
+pub const MAX_MAPPING_BYTES: u64 = 1 << 20;
+
 /// Which source pose is the rest pose for the rest-pose alignment.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Default)]
 #[serde(rename_all = "snake_case")]
@@ -44,10 +48,15 @@ pub enum RestPose {
 #[derive(Debug, Clone, Default, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct MapOptions {
+    /// [`RetargetOptions::scale`](super::RetargetOptions::scale).
     pub scale: Option<f64>,
+    /// [`RetargetOptions::rest_pose`](super::RetargetOptions::rest_pose).
     pub rest_pose: Option<RestPose>,
+    /// [`RetargetOptions::pin_feet`](super::RetargetOptions::pin_feet).
     pub pin_feet: Option<bool>,
+    /// [`RetargetOptions::ik_iterations`](super::RetargetOptions::ik_iterations).
     pub ik_iterations: Option<usize>,
+    /// [`RetargetOptions::temporal`](super::RetargetOptions::temporal).
     pub temporal: Option<bool>,
 }
 
@@ -58,6 +67,7 @@ pub struct MappingFile {
     /// Target body name → source joint name.
     #[serde(default)]
     pub joints: BTreeMap<String, String>,
+    /// `[options]`: retarget options that override the defaults for this mapping.
     #[serde(default)]
     pub options: MapOptions,
 }
@@ -80,7 +90,7 @@ impl MappingFile {
             file: path.display().to_string(),
             message,
         };
-        let bytes = crate::readers::read_bounded(path, crate::manifest::MAX_MANIFEST_BYTES)
+        let bytes = crate::readers::read_bounded(path, MAX_MAPPING_BYTES)
             .map_err(|e| fail(format!("cannot read: {e}")))?;
         let text = String::from_utf8(bytes).map_err(|e| fail(format!("not UTF-8 text: {e}")))?;
         Self::parse(&text, &path.display().to_string())
@@ -140,6 +150,7 @@ pub struct Correspondence {
 pub struct Reason {
     /// `name`, `chain`, `root`, `structure`, `derived` or `mapping file`.
     pub rule: String,
+    /// What the rule matched, in words (shown in the report).
     pub why: String,
 }
 
