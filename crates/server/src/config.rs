@@ -336,8 +336,7 @@ impl RewardParams {
             ))),
         };
         let scale = |name: &str, v: Option<f64>, default: f64| match v {
-            None => Ok(default),
-            Some(v) if v == 0.0 => Ok(default),
+            None | Some(0.0) => Ok(default),
             Some(v) if v > 0.0 && v <= MAX_REWARD_SCALE => Ok(v),
             Some(v) => Err(ApiError::invalid(format!(
                 "reward.{name} must be a scale in (0, {MAX_REWARD_SCALE:e}] (0 = default \
