@@ -33,10 +33,11 @@
 use crate::actions::ActionMap;
 use crate::config::{Autoreset, EnvConfig};
 use crate::observation::ObsLayout;
+use crate::pb::{DType, OutputPresence, StepResponse, Tensor};
 use crate::reference::{self, Dataset, Features, Summary};
 use crate::reward::tracking_errors;
 use crate::rng::stream;
-use crate::tensor::write_f32;
+use crate::tensor::{dtype_size, write_f32};
 use glam::DVec3;
 use rand::Rng;
 use sim::{kinematics, velocity, ControlMode, Data, Model, State};
@@ -132,35 +133,189 @@ pub fn kinematics_and_velocities(model: &Model, data: &mut Data) {
     velocity::compute_velocities(model, data);
 }
 
-/// One env's output rows, little-endian float32 unless said otherwise; `None` where the
-/// request did not ask for it.
-pub struct RowOut<'a> {
-    pub obs: &'a mut [u8],
-    pub reward: &'a mut [u8],
-    pub components: &'a mut [u8],
-    pub pose_error: &'a mut [u8],
-    pub global_error: &'a mut [u8],
-    pub local: &'a mut [u8],
-    pub global: &'a mut [u8],
-    pub final_obs: &'a mut [u8],
-    pub final_local: &'a mut [u8],
-    pub final_global: &'a mut [u8],
-    pub terminated: &'a mut u8,
-    pub truncated: &'a mut u8,
-    pub physics_reset: &'a mut u8,
-    /// int32 clip index and float64 clip time (s) of the current state's reference.
-    pub ref_clip: &'a mut [u8],
-    pub ref_time: &'a mut [u8],
-    pub state: Option<StateOut<'a>>,
+/// One dimension of an output's per-env shape, sized by the session ([`Dim::size`]).
+#[derive(Clone, Copy, Debug)]
+pub enum Dim {
+    /// Observation columns ([`ObsLayout::dim`]).
+    Obs,
+    /// Reward components ([`crate::reward::COMPONENTS`]).
+    RewardComponents,
+    /// Φ_L columns ([`EnvShared::local_dim`]).
+    Local,
+    /// Φ_H columns ([`EnvShared::global_dim`]).
+    Global,
+    /// Entries of MuJoCo's qpos (nq).
+    Nq,
+    /// Entries of MuJoCo's qvel (nv).
+    Nv,
+    /// Bodies 1.. of the model (the world body excluded).
+    Bodies,
+    /// A fixed size.
+    Fixed(usize),
 }
 
-/// The current state as float64 (for tests and tools).
-pub struct StateOut<'a> {
-    pub q: &'a mut [u8],
-    pub qd: &'a mut [u8],
-    /// World positions of bodies 1.. of the simulated character and of its reference (m).
-    pub body_pos: &'a mut [u8],
-    pub ref_body_pos: &'a mut [u8],
+impl Dim {
+    /// This dimension in the session of `sh`.
+    pub fn size(self, sh: &EnvShared) -> usize {
+        match self {
+            Dim::Obs => sh.obs.dim(),
+            Dim::RewardComponents => crate::reward::COMPONENTS.len(),
+            Dim::Local => sh.local_dim(),
+            Dim::Global => sh.global_dim(),
+            Dim::Nq => sh.model.nq,
+            Dim::Nv => sh.model.nv,
+            Dim::Bodies => sh.model.nbody() - 1,
+            Dim::Fixed(d) => d,
+        }
+    }
+}
+
+/// The per-env outputs of a Reset or Step response; `Out::X as usize` is X's row of
+/// [`OUTPUTS`] (checked when the crate compiles).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Out {
+    Observation,
+    Reward,
+    RewardComponents,
+    Terminated,
+    Truncated,
+    PoseError,
+    GlobalError,
+    LocalFeatures,
+    GlobalFeatures,
+    FinalObservation,
+    FinalLocalFeatures,
+    FinalGlobalFeatures,
+    PhysicsReset,
+    RefClip,
+    RefTime,
+    EpisodeStep,
+    Q,
+    Qd,
+    BodyPos,
+    RefBodyPos,
+}
+
+/// One per-env output: a row of [`OUTPUTS`].
+pub struct Output {
+    pub out: Out,
+    /// The StepResponse field that carries it, and its name in `SessionSpec.outputs`.
+    pub name: &'static str,
+    pub dtype: DType,
+    /// The shape of one env's row; the tensor is [num_envs, shape..], row-major.
+    pub shape: &'static [Dim],
+    /// When a response carries it.
+    pub presence: OutputPresence,
+    /// The StepResponse field itself (the one named `name`).
+    pub field: fn(&mut StepResponse) -> &mut Option<Tensor>,
+}
+
+impl Output {
+    /// The per-env shape in the session of `sh`.
+    pub fn row_shape(&self, sh: &EnvShared) -> Vec<usize> {
+        self.shape.iter().map(|d| d.size(sh)).collect()
+    }
+
+    /// Bytes of one env's row.
+    pub fn row_bytes(&self, sh: &EnvShared) -> usize {
+        self.shape.iter().map(|d| d.size(sh)).product::<usize>() * dtype_size(self.dtype)
+    }
+
+    /// Whether a response carries it (`with_state`: the request set return_state).
+    pub fn present(&self, with_state: bool) -> bool {
+        self.presence != OutputPresence::WithState || with_state
+    }
+}
+
+/// A row of [`OUTPUTS`]: `output!(Variant, field, DType, [dims], Presence)`; the name is the
+/// StepResponse field's.
+macro_rules! output {
+    ($out:ident, $field:ident, $dtype:ident, [$($dim:expr),*], $presence:ident) => {
+        Output {
+            out: Out::$out,
+            name: stringify!($field),
+            dtype: DType::$dtype,
+            shape: &[$($dim),*],
+            presence: OutputPresence::$presence,
+            field: |r| &mut r.$field,
+        }
+    };
+}
+
+/// Every per-env output of a Reset or Step response, in StepResponse order (the proto
+/// comments give each one's meaning and units). The session sizes its buffers, hands each env
+/// its rows ([`RowOut`]), builds the response, estimates its size and announces
+/// `SessionSpec.outputs` from this table; the Python client parses responses by that spec. A
+/// new output is a row here (and an [`Out`] variant and StepResponse field), and its
+/// computation in [`EnvState`].
+#[rustfmt::skip]
+pub const OUTPUTS: &[Output] = {
+    use Dim::*;
+    &[
+        output!(Observation,         observation,           DtypeFloat32, [Obs],              Always),
+        output!(Reward,              reward,                DtypeFloat32, [],                 Always),
+        output!(RewardComponents,    reward_components,     DtypeFloat32, [RewardComponents], Always),
+        output!(Terminated,          terminated,            DtypeUint8,   [],                 Always),
+        output!(Truncated,           truncated,             DtypeUint8,   [],                 Always),
+        output!(PoseError,           pose_error,            DtypeFloat32, [],                 Always),
+        output!(GlobalError,         global_error,          DtypeFloat32, [],                 Always),
+        output!(LocalFeatures,       local_features,        DtypeFloat32, [Fixed(2), Local],  Always),
+        output!(GlobalFeatures,      global_features,       DtypeFloat32, [Global],           Always),
+        output!(FinalObservation,    final_observation,     DtypeFloat32, [Obs],              DoneRows),
+        output!(FinalLocalFeatures,  final_local_features,  DtypeFloat32, [Fixed(2), Local],  DoneRows),
+        output!(FinalGlobalFeatures, final_global_features, DtypeFloat32, [Global],           DoneRows),
+        output!(PhysicsReset,        physics_reset,         DtypeUint8,   [],                 Always),
+        output!(RefClip,             ref_clip,              DtypeInt32,   [],                 Always),
+        output!(RefTime,             ref_time,              DtypeFloat64, [],                 Always),
+        output!(EpisodeStep,         episode_step,          DtypeInt32,   [],                 Always),
+        output!(Q,                   q,                     DtypeFloat64, [Nq],               WithState),
+        output!(Qd,                  qd,                    DtypeFloat64, [Nv],               WithState),
+        output!(BodyPos,             body_pos,              DtypeFloat64, [Bodies, Fixed(3)], WithState),
+        output!(RefBodyPos,          ref_body_pos,          DtypeFloat64, [Bodies, Fixed(3)], WithState),
+    ]
+};
+
+/// The number of per-env outputs.
+pub const NUM_OUTPUTS: usize = OUTPUTS.len();
+
+// Row `Out::X as usize` of OUTPUTS is X's.
+const _: () = {
+    let mut i = 0;
+    while i < NUM_OUTPUTS {
+        assert!(OUTPUTS[i].out as usize == i, "OUTPUTS is not in Out order");
+        i += 1;
+    }
+};
+
+/// One env's rows of the response's outputs (little-endian, of each output's dtype), where
+/// the response carries them.
+pub struct RowOut<'a> {
+    rows: [Option<&'a mut [u8]>; NUM_OUTPUTS],
+}
+
+impl<'a> RowOut<'a> {
+    /// `rows[k]`: the env's row of output `OUTPUTS[k]`, None where the response leaves it out.
+    pub fn new(rows: [Option<&'a mut [u8]>; NUM_OUTPUTS]) -> Self {
+        RowOut { rows }
+    }
+
+    /// Whether the response carries `out`.
+    pub fn has(&self, out: Out) -> bool {
+        self.rows[out as usize].is_some()
+    }
+
+    /// The row of `out`; panics where the response does not carry it (see [`Self::has`]).
+    pub fn get(&mut self, out: Out) -> &mut [u8] {
+        match self.rows[out as usize].as_deref_mut() {
+            Some(row) => row,
+            None => panic!("the response does not carry {}", OUTPUTS[out as usize].name),
+        }
+    }
+
+    /// Sets the uint8 flag `out` (0 or 1).
+    pub fn set_flag(&mut self, out: Out, value: bool) {
+        self.get(out)[0] = value as u8;
+    }
 }
 
 fn write_f64(row: &mut [u8], values: impl IntoIterator<Item = f64>) {
@@ -320,29 +475,39 @@ impl EnvState {
     }
 
     /// Writes the current state's (in `s.work`) observation and features into the ordinary
-    /// rows, and the reference index and time.
+    /// rows, the reference index and time, the episode step and, where the response carries
+    /// them, the state and body positions.
     fn write_current(&self, sh: &EnvShared, s: &mut Scratch, row: &mut RowOut) {
         self.observation(sh, s);
-        write_f32(row.obs, &s.obs);
+        write_f32(row.get(Out::Observation), &s.obs);
         let l = sh.local_dim();
-        write_f32(&mut row.local[..4 * l], &self.phi_prev);
-        write_f32(&mut row.local[4 * l..], &self.phi_cur);
+        let local = row.get(Out::LocalFeatures);
+        write_f32(&mut local[..4 * l], &self.phi_prev);
+        write_f32(&mut local[4 * l..], &self.phi_cur);
         self.global_features(sh, s);
-        write_f32(row.global, &s.glob);
-        row.ref_clip
+        write_f32(row.get(Out::GlobalFeatures), &s.glob);
+        row.get(Out::RefClip)
             .copy_from_slice(&(self.clip as i32).to_le_bytes());
-        row.ref_time
+        row.get(Out::RefTime)
             .copy_from_slice(&self.clip_time(sh).to_le_bytes());
-        if let Some(st) = row.state.as_mut() {
-            write_f64(st.q, s.work.q.iter().copied());
-            write_f64(st.qd, s.work.qd.iter().copied());
+        row.get(Out::EpisodeStep)
+            .copy_from_slice(&(self.episode_step as i32).to_le_bytes());
+        if row.has(Out::Q) {
+            write_f64(row.get(Out::Q), s.work.q.iter().copied());
+        }
+        if row.has(Out::Qd) {
+            write_f64(row.get(Out::Qd), s.work.qd.iter().copied());
+        }
+        if row.has(Out::BodyPos) {
             write_f64(
-                st.body_pos,
+                row.get(Out::BodyPos),
                 s.work.xpos[1..].iter().flat_map(|p| p.to_array()),
             );
+        }
+        if row.has(Out::RefBodyPos) {
             s.reference(sh, self.clip, self.clip_time(sh));
             write_f64(
-                st.ref_body_pos,
+                row.get(Out::RefBodyPos),
                 s.refd.xpos[1..].iter().flat_map(|p| p.to_array()),
             );
         }
@@ -365,8 +530,8 @@ impl EnvState {
         s.ref_pos.copy_from_slice(&s.refd.xpos[1..model.nbody()]);
         let pose = reference::pose_error(&s.sim_pos, &s.ref_pos);
         let global = reference::global_mean_error(&s.sim_pos, &s.ref_pos);
-        write_f32(row.pose_error, &[pose]);
-        write_f32(row.global_error, &[global]);
+        write_f32(row.get(Out::PoseError), &[pose]);
+        write_f32(row.get(Out::GlobalError), &[global]);
     }
 
     /// One control step with the action row `action` (normalised, finite).
@@ -374,11 +539,11 @@ impl EnvState {
         if self.awaiting_reset {
             // NEXT_STEP autoreset: this step starts the next episode; the action is ignored.
             self.begin_episode(sh, s);
-            write_f32(row.reward, &[0.0]);
-            row.components.fill(0); // 0.0f32 is four zero bytes
-            *row.terminated = 0;
-            *row.truncated = 0;
-            *row.physics_reset = 0;
+            write_f32(row.get(Out::Reward), &[0.0]);
+            row.get(Out::RewardComponents).fill(0); // 0.0f32 is four zero bytes
+            row.set_flag(Out::Terminated, false);
+            row.set_flag(Out::Truncated, false);
+            row.set_flag(Out::PhysicsReset, false);
             self.report(sh, s, row);
             return;
         }
@@ -413,8 +578,8 @@ impl EnvState {
         s.reference(sh, self.clip, self.clip_time(sh));
         let e = tracking_errors(model, &s.work, &s.refd, &sh.obs.key_bodies);
         let (r, comps) = cfg.reward.reward(&e);
-        write_f32(row.reward, &[r]);
-        write_f32(row.components, &comps);
+        write_f32(row.get(Out::Reward), &[r]);
+        write_f32(row.get(Out::RewardComponents), &comps);
         Self::errors(model, s, row);
         let off_track = cfg.enable_termination
             && cfg.tracking_termination_m > 0.0
@@ -429,22 +594,97 @@ impl EnvState {
 
         let terminated = fallen || off_track || bad;
         let truncated = !terminated && self.episode_step >= cfg.episode_length;
-        *row.terminated = terminated as u8;
-        *row.truncated = truncated as u8;
-        *row.physics_reset = bad as u8;
+        row.set_flag(Out::Terminated, terminated);
+        row.set_flag(Out::Truncated, truncated);
+        row.set_flag(Out::PhysicsReset, bad);
         if terminated || truncated {
             self.observation(sh, s);
-            write_f32(row.final_obs, &s.obs);
+            write_f32(row.get(Out::FinalObservation), &s.obs);
             let l = sh.local_dim();
-            write_f32(&mut row.final_local[..4 * l], &self.phi_prev);
-            write_f32(&mut row.final_local[4 * l..], &self.phi_cur);
+            let final_local = row.get(Out::FinalLocalFeatures);
+            write_f32(&mut final_local[..4 * l], &self.phi_prev);
+            write_f32(&mut final_local[4 * l..], &self.phi_cur);
             self.global_features(sh, s);
-            write_f32(row.final_global, &s.glob);
+            write_f32(row.get(Out::FinalGlobalFeatures), &s.glob);
             match cfg.autoreset {
                 Autoreset::SameStep => self.begin_episode(sh, s),
                 Autoreset::NextStep => self.awaiting_reset = true, // s.work keeps the final state
             }
         }
         self.write_current(sh, s, row);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use prost::Message;
+
+    // The parts of descriptor.proto that name a message's fields.
+    #[derive(Clone, PartialEq, Message)]
+    struct FileSet {
+        #[prost(message, repeated, tag = "1")]
+        file: Vec<File>,
+    }
+    #[derive(Clone, PartialEq, Message)]
+    struct File {
+        #[prost(message, repeated, tag = "4")]
+        message_type: Vec<Descriptor>,
+    }
+    #[derive(Clone, PartialEq, Message)]
+    struct Descriptor {
+        #[prost(string, tag = "1")]
+        name: String,
+        #[prost(message, repeated, tag = "2")]
+        field: Vec<Field>,
+    }
+    #[derive(Clone, PartialEq, Message)]
+    struct Field {
+        #[prost(string, tag = "1")]
+        name: String,
+        #[prost(int32, tag = "3")]
+        number: i32,
+        #[prost(string, tag = "6")]
+        type_name: String,
+    }
+
+    /// The StepResponse fields of type Tensor, (name, number) in declaration order.
+    fn tensor_fields() -> Vec<(String, u32)> {
+        let set = FileSet::decode(crate::pb::FILE_DESCRIPTOR_SET).expect("descriptor set");
+        let msg = set
+            .file
+            .iter()
+            .flat_map(|f| &f.message_type)
+            .find(|m| m.name == "StepResponse")
+            .expect("StepResponse in the descriptor set");
+        msg.field
+            .iter()
+            .filter(|f| f.type_name == ".rollout.v1.Tensor")
+            .map(|f| (f.name.clone(), f.number as u32))
+            .collect()
+    }
+
+    #[test]
+    fn outputs_are_exactly_the_tensor_fields_of_step_response() {
+        let fields = tensor_fields();
+        let names: Vec<&str> = fields.iter().map(|(n, _)| n.as_str()).collect();
+        let table: Vec<&str> = OUTPUTS.iter().map(|o| o.name).collect();
+        assert_eq!(
+            table, names,
+            "OUTPUTS and StepResponse's Tensor fields differ"
+        );
+        for (o, (name, number)) in OUTPUTS.iter().zip(&fields) {
+            // The row's accessor sets the field of its name: the only tag encoded is its number.
+            let mut resp = StepResponse::default();
+            *(o.field)(&mut resp) = Some(Tensor::default());
+            let bytes = resp.encode_to_vec();
+            let key = prost::encoding::decode_varint(&mut &bytes[..]).expect("a field key");
+            assert_eq!(
+                key >> 3,
+                *number as u64,
+                "row {} sets another field than {name}",
+                o.name
+            );
+        }
     }
 }

@@ -3,17 +3,16 @@
 //! Every operation here is synchronous CPU work that the service runs on the physics pool
 //! (`rayon::ThreadPool::install`), never on the async runtime's workers.
 
-use crate::env::{EnvShared, EnvState, RowOut, Scratch, StateOut};
+use crate::env::{EnvShared, EnvState, RowOut, Scratch, NUM_OUTPUTS, OUTPUTS};
 use crate::error::ApiError;
 use crate::pb::Tensor;
 use crate::pb::{
-    QueryReferenceResponse, SampleReferenceResponse, SessionConfig, SessionSpec, StepResponse,
-    TensorSpec,
+    OutputSpec, QueryReferenceResponse, SampleReferenceResponse, SessionConfig, SessionSpec,
+    StepResponse, TensorSpec,
 };
 use crate::reward::COMPONENTS;
 use crate::rng::stream;
-use crate::tensor::i32_tensor;
-use crate::tensor::{f64_tensor, u8_tensor, write_f32, F32Tensor};
+use crate::tensor::{f64_tensor, write_f32, F32Tensor};
 use bytes::Bytes;
 use motion::ReferenceSampler;
 use rand::Rng;
@@ -35,164 +34,59 @@ pub struct Session {
     env_loop: EnvLoop<Scratch>,
 }
 
-/// The response tensors of a Reset or Step, filled row by row.
+/// The response tensors of a Reset or Step, filled row by row: one buffer per row of
+/// [`OUTPUTS`] that the response carries ([num_envs, row shape] of its dtype, zeroed).
 struct Outputs {
     n: usize,
-    obs: F32Tensor,
-    reward: F32Tensor,
-    components: F32Tensor,
-    pose_error: F32Tensor,
-    global_error: F32Tensor,
-    local: F32Tensor,
-    global: F32Tensor,
-    final_obs: F32Tensor,
-    final_local: F32Tensor,
-    final_global: F32Tensor,
-    terminated: Vec<u8>,
-    truncated: Vec<u8>,
-    physics_reset: Vec<u8>,
-    ref_clip: Vec<u8>,
-    ref_time: Vec<u8>,
-    /// q, qd, body_pos, ref_body_pos as float64 bytes.
-    state: Option<[Vec<u8>; 4]>,
+    /// Per output: its bytes, None where the response leaves it out.
+    data: Vec<Option<Vec<u8>>>,
+    /// Per output: the bytes of one env's row.
+    row_bytes: Vec<usize>,
 }
 
 impl Outputs {
     fn new(sh: &EnvShared, n: usize, with_state: bool) -> Self {
-        let (od, l, g) = (sh.obs.dim(), sh.local_dim(), sh.global_dim());
-        let m = &sh.model;
-        let nb = m.nbody() - 1;
-        Outputs {
-            n,
-            obs: F32Tensor::zeros(&[n, od]),
-            reward: F32Tensor::zeros(&[n]),
-            components: F32Tensor::zeros(&[n, COMPONENTS.len()]),
-            pose_error: F32Tensor::zeros(&[n]),
-            global_error: F32Tensor::zeros(&[n]),
-            local: F32Tensor::zeros(&[n, 2, l]),
-            global: F32Tensor::zeros(&[n, g]),
-            final_obs: F32Tensor::zeros(&[n, od]),
-            final_local: F32Tensor::zeros(&[n, 2, l]),
-            final_global: F32Tensor::zeros(&[n, g]),
-            terminated: vec![0; n],
-            truncated: vec![0; n],
-            physics_reset: vec![0; n],
-            ref_clip: vec![0; 4 * n],
-            ref_time: vec![0; 8 * n],
-            state: with_state.then(|| {
-                [
-                    vec![0; 8 * n * m.nq],
-                    vec![0; 8 * n * m.nv],
-                    vec![0; 8 * n * nb * 3],
-                    vec![0; 8 * n * nb * 3],
-                ]
-            }),
-        }
+        let row_bytes: Vec<usize> = OUTPUTS.iter().map(|o| o.row_bytes(sh)).collect();
+        let data = OUTPUTS
+            .iter()
+            .zip(&row_bytes)
+            .map(|(o, &rb)| o.present(with_state).then(|| vec![0; n * rb]))
+            .collect();
+        Outputs { n, data, row_bytes }
     }
 
     /// One `RowOut` per env, borrowing the tensors' rows.
     fn rows(&mut self) -> Vec<RowOut<'_>> {
-        let n = self.n;
-        fn chunks(t: &mut F32Tensor) -> std::slice::ChunksExactMut<'_, u8> {
-            let r = t.row_bytes().max(4);
-            t.bytes.chunks_exact_mut(r)
+        let mut rows: Vec<[Option<&mut [u8]>; NUM_OUTPUTS]> =
+            (0..self.n).map(|_| std::array::from_fn(|_| None)).collect();
+        for (k, (data, &rb)) in self.data.iter_mut().zip(&self.row_bytes).enumerate() {
+            if let Some(data) = data {
+                let mut rest = data.as_mut_slice();
+                for row in rows.iter_mut() {
+                    let (head, tail) = std::mem::take(&mut rest).split_at_mut(rb);
+                    row[k] = Some(head);
+                    rest = tail;
+                }
+            }
         }
-        let mut obs = chunks(&mut self.obs);
-        let mut reward = self.reward.bytes.chunks_exact_mut(4);
-        let mut components = chunks(&mut self.components);
-        let mut pose_error = self.pose_error.bytes.chunks_exact_mut(4);
-        let mut global_error = self.global_error.bytes.chunks_exact_mut(4);
-        let mut local = chunks(&mut self.local);
-        let mut global = chunks(&mut self.global);
-        let mut final_obs = chunks(&mut self.final_obs);
-        let mut final_local = chunks(&mut self.final_local);
-        let mut final_global = chunks(&mut self.final_global);
-        let mut terminated = self.terminated.iter_mut();
-        let mut truncated = self.truncated.iter_mut();
-        let mut physics_reset = self.physics_reset.iter_mut();
-        let mut ref_clip = self.ref_clip.chunks_exact_mut(4);
-        let mut ref_time = self.ref_time.chunks_exact_mut(8);
-        let mut state = self.state.as_mut().map(|[q, qd, bp, rbp]| {
-            let (q_len, qd_len, bp_len) = (q.len() / n, qd.len() / n, bp.len() / n);
-            (
-                q.chunks_exact_mut(q_len),
-                qd.chunks_exact_mut(qd_len),
-                bp.chunks_exact_mut(bp_len),
-                rbp.chunks_exact_mut(bp_len),
-            )
-        });
-        let mut rows = Vec::with_capacity(n);
-        for _ in 0..n {
-            rows.push(RowOut {
-                obs: obs.next().expect("row"),
-                reward: reward.next().expect("row"),
-                components: components.next().expect("row"),
-                pose_error: pose_error.next().expect("row"),
-                global_error: global_error.next().expect("row"),
-                local: local.next().expect("row"),
-                global: global.next().expect("row"),
-                final_obs: final_obs.next().expect("row"),
-                final_local: final_local.next().expect("row"),
-                final_global: final_global.next().expect("row"),
-                terminated: terminated.next().expect("row"),
-                truncated: truncated.next().expect("row"),
-                physics_reset: physics_reset.next().expect("row"),
-                ref_clip: ref_clip.next().expect("row"),
-                ref_time: ref_time.next().expect("row"),
-                state: state.as_mut().map(|(q, qd, bp, rbp)| StateOut {
-                    q: q.next().expect("row"),
-                    qd: qd.next().expect("row"),
-                    body_pos: bp.next().expect("row"),
-                    ref_body_pos: rbp.next().expect("row"),
-                }),
-            });
-        }
-        rows
+        rows.into_iter().map(RowOut::new).collect()
     }
 
-    fn into_response(self, sh: &EnvShared, step_count: u64, episode_step: &[i32]) -> StepResponse {
-        let n = self.n;
-        let m = &sh.model;
-        let nb = (m.nbody() - 1) as i64;
-        let raw = |dtype: crate::pb::DType, shape: Vec<i64>, data: Vec<u8>| Tensor {
-            dtype: dtype as i32,
-            shape,
-            data: Bytes::from(data),
-        };
+    fn into_response(self, sh: &EnvShared, step_count: u64) -> StepResponse {
         let mut resp = StepResponse {
-            observation: Some(self.obs.into_proto()),
-            reward: Some(self.reward.into_proto()),
-            reward_components: Some(self.components.into_proto()),
-            terminated: Some(u8_tensor(&[n], self.terminated)),
-            truncated: Some(u8_tensor(&[n], self.truncated)),
-            pose_error: Some(self.pose_error.into_proto()),
-            global_error: Some(self.global_error.into_proto()),
-            local_features: Some(self.local.into_proto()),
-            global_features: Some(self.global.into_proto()),
-            final_observation: Some(self.final_obs.into_proto()),
-            final_local_features: Some(self.final_local.into_proto()),
-            final_global_features: Some(self.final_global.into_proto()),
-            physics_reset: Some(u8_tensor(&[n], self.physics_reset)),
             step_count,
-            ref_clip: Some(raw(
-                crate::pb::DType::DtypeInt32,
-                vec![n as i64],
-                self.ref_clip,
-            )),
-            ref_time: Some(raw(
-                crate::pb::DType::DtypeFloat64,
-                vec![n as i64],
-                self.ref_time,
-            )),
-            episode_step: Some(i32_tensor(&[n], episode_step)),
             ..Default::default()
         };
-        if let Some([q, qd, bp, rbp]) = self.state {
-            let f64t = crate::pb::DType::DtypeFloat64;
-            resp.q = Some(raw(f64t, vec![n as i64, m.nq as i64], q));
-            resp.qd = Some(raw(f64t, vec![n as i64, m.nv as i64], qd));
-            resp.body_pos = Some(raw(f64t, vec![n as i64, nb, 3], bp));
-            resp.ref_body_pos = Some(raw(f64t, vec![n as i64, nb, 3], rbp));
+        for (o, data) in OUTPUTS.iter().zip(self.data) {
+            if let Some(data) = data {
+                let mut shape = vec![self.n as i64];
+                shape.extend(o.row_shape(sh).iter().map(|&d| d as i64));
+                *(o.field)(&mut resp) = Some(Tensor {
+                    dtype: o.dtype as i32,
+                    shape,
+                    data: Bytes::from(data),
+                });
+            }
         }
         resp
     }
@@ -256,16 +150,22 @@ pub fn build_spec(id: &str, sh: &EnvShared, filled: SessionConfig, max_bytes: u6
             .map(|&b| m.bodies[b].name.clone())
             .collect(),
         max_message_bytes: max_bytes,
+        outputs: OUTPUTS
+            .iter()
+            .map(|o| OutputSpec {
+                name: o.name.into(),
+                dtype: o.dtype as i32,
+                shape: o.row_shape(sh).iter().map(|&d| d as i64).collect(),
+                presence: o.presence as i32,
+            })
+            .collect(),
     }
 }
 
-/// Upper bound of the encoded size of a StepResponse with states (bytes).
+/// Upper bound of the encoded size of a StepResponse with states (bytes): every output's data
+/// for `n` envs, plus 4096 for tags, dtypes, shapes and the step count.
 pub fn response_bytes(sh: &EnvShared, n: usize) -> u64 {
-    let m = &sh.model;
-    let per_env_f32 =
-        2 * sh.obs.dim() + 4 * sh.local_dim() + 2 * sh.global_dim() + 3 + COMPONENTS.len();
-    let per_env_f64 = 1 + m.nq + m.nv + 6 * (m.nbody() - 1);
-    let per_env = 4 * per_env_f32 + 8 * per_env_f64 + 3 + 4 + 4;
+    let per_env: usize = OUTPUTS.iter().map(|o| o.row_bytes(sh)).sum();
     (per_env * n) as u64 + 4096
 }
 
@@ -311,10 +211,6 @@ impl Session {
         }
     }
 
-    fn episode_steps(&self) -> Vec<i32> {
-        self.envs.iter().map(|e| e.episode_step as i32).collect()
-    }
-
     /// Resets the listed envs (all when empty) and reports every env's current state.
     pub fn reset(&mut self, env_ids: &[u32], with_state: bool) -> Result<StepResponse, ApiError> {
         let n = self.envs.len();
@@ -349,8 +245,7 @@ impl Session {
                 env.report(sh, s, &mut row);
             },
         );
-        let steps = self.episode_steps();
-        Ok(out.into_response(sh, self.step_count, &steps))
+        Ok(out.into_response(sh, self.step_count))
     }
 
     /// One control step of every env with `actions` ([num_envs × nu], finite).
@@ -374,8 +269,7 @@ impl Session {
             |env, (mut row, a), s| env.step(sh, a, s, &mut row),
         );
         self.step_count += 1;
-        let steps = self.episode_steps();
-        Ok(out.into_response(sh, self.step_count, &steps))
+        Ok(out.into_response(sh, self.step_count))
     }
 
     /// `n` reference samples: (Φ_L(s_t), Φ_L(s_{t+1})) pairs at the control dt and, unless
