@@ -16,7 +16,6 @@ from __future__ import annotations
 import importlib
 import sys
 from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
 from types import ModuleType
 
@@ -111,72 +110,45 @@ def from_numpy(a: np.ndarray):
     return pb.Tensor(dtype=code, shape=list(a.shape), data=data)
 
 
-@dataclass
 class StepResult:
-    """NumPy views (read-only, zero-copy) of one StepResponse; shapes for N envs."""
+    """NumPy views (read-only, zero-copy) of one StepResponse, one attribute per output that
+    the session's spec lists (``SessionSpec.outputs``), named after its StepResponse field:
+    ``r.observation`` [N, obs_dim], ``r.reward`` [N], ``r.terminated`` [N], ``r.q`` [N, nq],
+    ... (the proto gives each one's shape, dtype, units and when it is sent), and
+    ``step_count`` (the session's control steps). uint8 outputs are flags, viewed as bool. An
+    output the response leaves out (those sent only with return_state, without it) is an empty
+    array of its dtype. ``arrays`` holds them all by name, in the spec's order."""
 
-    observation: np.ndarray  # [N, obs_dim] float32 (first obs of the new episode where done)
-    reward: np.ndarray  # [N] float32, pose-tracking reward r^G
-    reward_components: np.ndarray  # [N, n_components]
-    terminated: np.ndarray  # [N] bool
-    truncated: np.ndarray  # [N] bool
-    pose_error: np.ndarray  # [N] metres
-    global_error: np.ndarray  # [N] metres
-    local_features: np.ndarray  # [N, 2, local_dim]
-    global_features: np.ndarray  # [N, global_dim]
-    final_observation: np.ndarray  # [N, obs_dim], rows valid where done
-    final_local_features: np.ndarray  # [N, 2, local_dim], rows valid where done
-    final_global_features: np.ndarray  # [N, global_dim], rows valid where done
-    physics_reset: np.ndarray  # [N] bool
-    step_count: int
-    ref_clip: np.ndarray  # [N] int32 clip index of the current reference ([] if not sent)
-    ref_time: np.ndarray  # [N] float64 clip time of the current state, s
-    episode_step: np.ndarray  # [N] int32 control steps into the current episode
-    # Only when the request set return_state (else empty arrays); current state, i.e. after
-    # the reset for envs that were done:
-    q: np.ndarray  # [N, nq] float64, MuJoCo qpos
-    qd: np.ndarray  # [N, nv] float64, MuJoCo qvel
-    body_pos: np.ndarray  # [N, nbody, 3] float64 world positions, m
-    ref_body_pos: np.ndarray  # [N, nbody, 3] float64, the reference at ref_time
+    def __init__(self, arrays: dict[str, np.ndarray], step_count: int):
+        self.arrays = arrays
+        self.step_count = step_count
 
+    def __getattr__(self, name: str) -> np.ndarray:
+        arrays = self.__dict__.get("arrays", {})
+        if name in arrays:
+            return arrays[name]
+        raise AttributeError(f"StepResult has no output {name!r} (it has {list(arrays)})")
 
-def _opt(msg, name: str, like: np.ndarray | None = None) -> np.ndarray:
-    """The field's array, or an empty/zero one if the server left the tensor unset."""
-    if msg.HasField(name) and len(getattr(msg, name).shape):
-        return to_numpy(getattr(msg, name))
-    return np.zeros_like(like) if like is not None else np.zeros((0,), np.float32)
+    def replace(self, **arrays: np.ndarray) -> StepResult:
+        """A copy with the outputs named in `arrays` replaced (the views themselves shared)."""
+        unknown = set(arrays) - set(self.arrays)
+        if unknown:
+            raise ValueError(f"StepResult.replace: no output {sorted(unknown)}")
+        return StepResult({**self.arrays, **arrays}, self.step_count)
 
 
-def parse_step(msg) -> StepResult:
-    """StepResult views of a StepResponse message."""
-    obs = to_numpy(msg.observation)
-    n = obs.shape[0]
-    lf = _opt(msg, "local_features")
-    gf = _opt(msg, "global_features")
-    zeros_n = np.zeros(n, np.uint8)
-    return StepResult(
-        observation=obs,
-        reward=to_numpy(msg.reward),
-        reward_components=_opt(msg, "reward_components"),
-        terminated=_opt(msg, "terminated", zeros_n).view(np.bool_),
-        truncated=_opt(msg, "truncated", zeros_n).view(np.bool_),
-        pose_error=_opt(msg, "pose_error", np.zeros(n, np.float32)),
-        global_error=_opt(msg, "global_error", np.zeros(n, np.float32)),
-        local_features=lf,
-        global_features=gf,
-        final_observation=_opt(msg, "final_observation", obs),
-        final_local_features=_opt(msg, "final_local_features", lf),
-        final_global_features=_opt(msg, "final_global_features", gf),
-        physics_reset=_opt(msg, "physics_reset", zeros_n).view(np.bool_),
-        step_count=int(msg.step_count),
-        ref_clip=_opt(msg, "ref_clip"),
-        ref_time=_opt(msg, "ref_time"),
-        episode_step=_opt(msg, "episode_step"),
-        q=_opt(msg, "q"),
-        qd=_opt(msg, "qd"),
-        body_pos=_opt(msg, "body_pos"),
-        ref_body_pos=_opt(msg, "ref_body_pos"),
-    )
+def parse_step(msg, outputs) -> StepResult:
+    """StepResult views of StepResponse `msg`, one per entry of `outputs` (the session spec's
+    ``outputs``: each names the response field it reads, and gives its dtype)."""
+    arrays = {}
+    for out in outputs:
+        name = out.name
+        if msg.HasField(name) and len(getattr(msg, name).shape):
+            a = to_numpy(getattr(msg, name))
+        else:  # not sent (e.g. the state without return_state)
+            a = np.zeros((0,), _DTYPES[out.dtype])
+        arrays[name] = a.view(np.bool_) if out.dtype == pb.DTYPE_UINT8 else a
+    return StepResult(arrays, int(msg.step_count))
 
 
 def connect(address: str, max_message_bytes: int = MAX_MESSAGE_BYTES) -> grpc.Channel:
@@ -246,6 +218,13 @@ class Session:
         self.global_dim = (
             int(np.prod(spec.global_features.shape)) if spec.global_features.shape else 0
         )
+        #: What the responses hold (SessionSpec.outputs), the list parse_step reads them by.
+        self.outputs = list(spec.outputs)
+        if not self.outputs:
+            raise ValueError(
+                f"the server at {client.address} announced no outputs in its session spec "
+                "(SessionSpec.outputs): it is older than this client"
+            )
         self.closed = False
 
     def reset(self, env_ids: list[int] | None = None, return_state: bool = False) -> StepResult:
@@ -254,7 +233,7 @@ class Session:
         req = pb.ResetRequest(
             session_id=self.id, env_ids=list(env_ids or []), return_state=return_state
         )
-        return parse_step(self.client.stub.Reset(req, timeout=self.client.timeout_s))
+        return parse_step(self.client.stub.Reset(req, timeout=self.client.timeout_s), self.outputs)
 
     def step(self, actions: np.ndarray, return_state: bool = False) -> StepResult:
         """One control step; `actions` [num_envs, act_dim] in [-1, 1] (sent as float32).
@@ -264,7 +243,7 @@ class Session:
             want = (self.num_envs, self.act_dim)
             raise ValueError(f"actions of shape {a.shape}, expected {want}")
         req = pb.StepRequest(session_id=self.id, actions=from_numpy(a), return_state=return_state)
-        return parse_step(self.client.stub.Step(req, timeout=self.client.timeout_s))
+        return parse_step(self.client.stub.Step(req, timeout=self.client.timeout_s), self.outputs)
 
     def sample_reference(
         self, n: int, seed: int = 0, local_only: bool = False

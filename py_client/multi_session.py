@@ -31,7 +31,6 @@ first. Without ``replace`` the error propagates.
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Callable
 
 import numpy as np
@@ -60,20 +59,17 @@ def split_envs(num_envs: int, parts: int) -> list[tuple[int, int]]:
 
 def _concat(results: list[StepResult]) -> StepResult:
     """The blocks' results as one, arrays concatenated along the env axis."""
-    fields = {}
-    for f in dataclasses.fields(StepResult):
-        if f.name == "step_count":
-            continue
-        parts = [getattr(r, f.name) for r in results]
+    arrays = {}
+    for name in results[0].arrays:
+        parts = [r.arrays[name] for r in results]
         if all(
             p.ndim and p.shape[0] == r.observation.shape[0]
             for p, r in zip(parts, results, strict=True)
         ):
-            fields[f.name] = np.concatenate(parts)
-        else:  # a field the server did not send (empty): empty for the whole batch too
-            fields[f.name] = parts[0]
-    fields["step_count"] = results[0].step_count
-    return StepResult(**fields)
+            arrays[name] = np.concatenate(parts)
+        else:  # an output the server did not send (empty): empty for the whole batch too
+            arrays[name] = parts[0]
+    return StepResult(arrays, results[0].step_count)
 
 
 class MultiSession:
@@ -117,6 +113,7 @@ class MultiSession:
         self.num_envs = int(config.num_envs)
         self.obs_dim, self.act_dim = first.obs_dim, first.act_dim
         self.local_dim, self.global_dim = first.local_dim, first.global_dim
+        self.outputs = first.outputs
         self.closed = False
         #: Servers replaced so far (each replacement also picks the restarted block's seed).
         self.replacements = 0
@@ -161,8 +158,7 @@ class MultiSession:
         if prev is None or not stepping:  # a failed reset: the fresh reset is its answer
             return fresh
         n = self.blocks[b][1]
-        return dataclasses.replace(
-            fresh,
+        return fresh.replace(
             reward=np.zeros(n, np.float32),
             reward_components=np.zeros_like(prev.reward_components),
             terminated=np.zeros(n, np.bool_),
@@ -173,6 +169,10 @@ class MultiSession:
             pose_error=prev.pose_error,
             global_error=prev.global_error,
         )
+
+    def _parse(self, msg) -> StepResult:
+        """A response message parsed by the spec's outputs (a block's kept result as it is)."""
+        return msg if isinstance(msg, StepResult) else parse_step(msg, self.outputs)
 
     def reset(self, env_ids: list[int] | None = None, return_state: bool = False) -> StepResult:
         """Reset all envs (or the global indices `env_ids`) on every server."""
@@ -198,7 +198,7 @@ class MultiSession:
             s = self.sessions[b]
             return s.client.stub.Reset.future(req, timeout=s.client.timeout_s)
 
-        return self._gather(send, _parse, stepping=False)
+        return self._gather(send, self._parse, stepping=False)
 
     def step(self, actions: np.ndarray, return_state: bool = False) -> StepResult:
         """One control step of every env; `actions` [num_envs, act_dim]."""
@@ -215,7 +215,7 @@ class MultiSession:
             )
             return s.client.stub.Step.future(req, timeout=s.client.timeout_s)
 
-        return self._gather(send, _parse, stepping=True)
+        return self._gather(send, self._parse, stepping=True)
 
     def sample_reference(self, n: int, seed: int = 0, local_only: bool = False):
         """Reference samples from the first server's session (module docstring)."""
@@ -261,7 +261,3 @@ class _Done:
 
     def result(self) -> StepResult:
         return self._result
-
-
-def _parse(msg) -> StepResult:
-    return msg if isinstance(msg, StepResult) else parse_step(msg)

@@ -19,16 +19,18 @@ Its autoreset mode (``metadata["autoreset_mode"]``) is chosen at construction:
 Returned arrays are writable copies by default; ``writable=False`` returns the zero-copy,
 read-only views of the response instead (what train.py uses: no copy per step).
 
-``info`` (NumPy arrays with one entry per env, so ``DictInfoToList`` applies):
+``info`` (NumPy arrays with one entry per env, so ``DictInfoToList`` applies) holds every
+output of the session's spec (``SessionSpec.outputs``) but the four that ``step`` returns,
+under its StepResponse name, except ``final_observation``, which is ``final_obs``:
   - ``final_obs`` [N, obs_dim] and its mask ``_final_obs`` [N] (rows valid where done),
   - ``pose_error``, ``global_error`` [N] in metres, ``reward_components`` [N, C],
   - ``local_features`` [N, 2, local_dim] (Phi_L(s_t), Phi_L(s_t+1)), ``global_features``
     [N, global_dim] (window ending at s_t+1), ``final_local_features``,
     ``final_global_features`` (rows valid where done), ``physics_reset`` [N],
-  - ``step_count`` [N] (the session's step counter, the same in every row),
   - ``ref_clip``, ``ref_time``, ``episode_step`` [N] of the current state, and with
-    ``return_state=True`` (attribute) ``q`` [N, nq], ``body_pos``, ``ref_body_pos``
-    [N, nbody, 3] (without it, [N, 0] arrays).
+    ``return_state=True`` (attribute) ``q`` [N, nq], ``qd`` [N, nv], ``body_pos``,
+    ``ref_body_pos`` [N, nbody, 3] (without it, [N, 0] arrays),
+  - ``step_count`` [N] (the session's step counter, the same in every row).
 The reward is the server's pose-tracking reward r^G. The session's spec (a rollout.v1
 SessionSpec message) is ``env.session_spec``; ``env.spec`` is Gymnasium's (None).
 """
@@ -50,27 +52,24 @@ def _per_env(a: np.ndarray, n: int) -> np.ndarray:
     return a if a.ndim and a.shape[0] == n else np.zeros((n, 0), a.dtype)
 
 
+#: Outputs that ``step`` returns itself rather than in ``info``.
+_RETURNED = ("observation", "reward", "terminated", "truncated")
+#: ``info`` keys that Gymnasium names differently from the output.
+_INFO_KEYS = {"final_observation": "final_obs"}
+
+
 def _info(r: StepResult, n: int, copy: bool) -> dict:
-    done = r.terminated | r.truncated
-    info = {
-        "final_obs": r.final_observation,
-        "_final_obs": done,
-        "pose_error": r.pose_error,
-        "global_error": r.global_error,
-        "reward_components": _per_env(r.reward_components, n),
-        "local_features": _per_env(r.local_features, n),
-        "global_features": _per_env(r.global_features, n),
-        "final_local_features": _per_env(r.final_local_features, n),
-        "final_global_features": _per_env(r.final_global_features, n),
-        "physics_reset": r.physics_reset,
-        "step_count": np.full(n, r.step_count, np.int64),
-        "ref_clip": _per_env(r.ref_clip, n),
-        "ref_time": _per_env(r.ref_time, n),
-        "episode_step": _per_env(r.episode_step, n),
-        "q": _per_env(r.q, n),
-        "body_pos": _per_env(r.body_pos, n),
-        "ref_body_pos": _per_env(r.ref_body_pos, n),
-    }
+    """``info`` of result `r`: every output but those returned (one entry per env each), the
+    ``_final_obs`` mask after ``final_obs``, and ``step_count``."""
+    info = {}
+    for name, a in r.arrays.items():
+        if name in _RETURNED:
+            continue
+        key = _INFO_KEYS.get(name, name)
+        info[key] = _per_env(a, n)
+        if key == "final_obs":
+            info["_final_obs"] = r.terminated | r.truncated
+    info["step_count"] = np.full(n, r.step_count, np.int64)
     return {k: np.array(v) for k, v in info.items()} if copy else info
 
 
@@ -161,7 +160,7 @@ class RolloutVecEnv(VectorEnv):
         self.clip_names = list(spec.clip_names)
         self.clip_durations = list(spec.clip_durations)
         self.body_names = list(spec.body_names)
-        #: Ask the server for q, body_pos and ref_body_pos with every reset and step.
+        #: Ask the server for q, qd, body_pos and ref_body_pos with every reset and step.
         self.return_state = False
 
     def _create_session(self) -> Session | MultiSession:

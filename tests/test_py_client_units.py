@@ -621,6 +621,53 @@ def test_tensor_round_trip_is_zero_copy_on_read():
         to_numpy(bad)
 
 
+def test_step_results_are_parsed_by_the_spec_outputs():
+    """parse_step and the vec env's info follow SessionSpec.outputs alone: an output the spec
+    lists is parsed (uint8 as bool; one the response leaves out is empty), one it does not
+    list is not, so a new output needs a row in the server's table and nothing here."""
+    from py_client.client import from_numpy, parse_step, pb
+    from py_client.vec_env import _info
+
+    n = 2
+    obs = np.arange(6, dtype=np.float32).reshape(n, 3)
+    msg = pb.StepResponse(
+        observation=from_numpy(obs),
+        reward=from_numpy(np.array([0.5, 0.25], np.float32)),
+        terminated=from_numpy(np.array([1, 0], np.uint8)),
+        truncated=from_numpy(np.array([0, 0], np.uint8)),
+        final_observation=from_numpy(obs + 1),
+        qd=from_numpy(np.ones((n, 4))),
+        episode_step=from_numpy(np.array([0, 7], np.int32)),
+        step_count=9,
+    )
+    out = pb.OutputSpec
+    f32, u8 = pb.DTYPE_FLOAT32, pb.DTYPE_UINT8
+    outputs = [
+        out(name="observation", dtype=f32, shape=[3]),
+        out(name="reward", dtype=f32),
+        out(name="terminated", dtype=u8),
+        out(name="truncated", dtype=u8),
+        out(name="final_observation", dtype=f32, shape=[3]),
+        out(name="qd", dtype=pb.DTYPE_FLOAT64, shape=[4], presence=pb.OUTPUT_PRESENCE_WITH_STATE),
+        out(name="q", dtype=pb.DTYPE_FLOAT64, shape=[5], presence=pb.OUTPUT_PRESENCE_WITH_STATE),
+    ]
+    r = parse_step(msg, outputs)
+    assert list(r.arrays) == [o.name for o in outputs] and r.step_count == 9
+    np.testing.assert_array_equal(r.observation, obs)
+    assert r.terminated.dtype == np.bool_ and r.terminated.tolist() == [True, False]
+    assert r.qd.shape == (n, 4) and r.q.shape == (0,) and r.q.dtype == np.float64
+    with pytest.raises(AttributeError, match="episode_step"):
+        _ = r.episode_step  # sent, but not in the spec
+    # A row added to the spec is enough for the result and for info.
+    r = parse_step(msg, [*outputs, out(name="episode_step", dtype=pb.DTYPE_INT32)])
+    assert r.episode_step.tolist() == [0, 7]
+    info = _info(r, n, copy=False)
+    assert list(info) == ["final_obs", "_final_obs", "qd", "q", "episode_step", "step_count"]
+    assert info["_final_obs"].tolist() == [True, False] and info["q"].shape == (n, 0)
+    assert info["step_count"].tolist() == [9, 9]
+    assert r.replace(reward=np.zeros(n, np.float32)).reward.tolist() == [0.0, 0.0]
+
+
 def test_glb_export_round_trip(tmp_path):
     from py_client.gltf_export import read_glb, write_glb
 

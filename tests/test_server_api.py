@@ -147,6 +147,46 @@ def test_reset_and_step_shapes_and_auto_reset(server):
         stub.CloseSession(pb.CloseSessionRequest(session_id=sid), timeout=10)
 
 
+def _tensor_fields() -> list[str]:
+    """StepResponse's Tensor fields, in declaration order (from the proto descriptor)."""
+    fields = pb.StepResponse.DESCRIPTOR.fields
+    return [f.name for f in fields if f.message_type is pb.Tensor.DESCRIPTOR]
+
+
+def test_spec_outputs_are_the_step_response_tensors_and_describe_them(server):
+    """SessionSpec.outputs lists exactly StepResponse's Tensor fields, and each response tensor
+    has the listed dtype and per-env shape, sent as its presence says."""
+    stub = server.stub()
+    n = 3
+    spec = create(stub, session_config(n, seed=4))
+    sid = spec.session_id
+    try:
+        assert [o.name for o in spec.outputs] == _tensor_fields()
+        by_name = {o.name: o for o in spec.outputs}
+        assert by_name["q"].presence == pb.OUTPUT_PRESENCE_WITH_STATE
+        assert by_name["final_observation"].presence == pb.OUTPUT_PRESENCE_DONE_ROWS
+        assert by_name["observation"].presence == pb.OUTPUT_PRESENCE_ALWAYS
+        assert list(by_name["body_pos"].shape) == [len(spec.body_names), 3]
+        rng = np.random.default_rng(0)
+        for with_state in (False, True):
+            r = stub.Reset(pb.ResetRequest(session_id=sid, return_state=with_state), timeout=60)
+            req = pb.StepRequest(
+                session_id=sid,
+                actions=tensor(random_actions(rng, n, 28)),
+                return_state=with_state,
+            )
+            for msg in (r, stub.Step(req, timeout=60)):
+                for o in spec.outputs:
+                    sent = o.presence != pb.OUTPUT_PRESENCE_WITH_STATE or with_state
+                    assert msg.HasField(o.name) == sent, o.name
+                    if sent:
+                        t = getattr(msg, o.name)
+                        assert t.dtype == o.dtype, o.name
+                        assert list(t.shape) == [n, *o.shape], o.name
+    finally:
+        stub.CloseSession(pb.CloseSessionRequest(session_id=sid), timeout=10)
+
+
 def test_partial_reset(server):
     stub = server.stub()
     spec = create(stub, session_config(4, seed=2))
