@@ -48,14 +48,20 @@ use std::sync::Arc;
 pub struct EnvShared {
     /// The model, with the session's physics time step.
     pub model: Arc<Model>,
+    /// The reference clips episodes track (the session's dataset).
     pub dataset: Arc<Dataset>,
+    /// Φ_L and Φ_H of the model's bodies (AMP features; local and global dimensions).
     pub features: Features,
+    /// Column layout of the policy observation.
     pub obs: ObsLayout,
+    /// Normalised action in [-1, 1] → PD targets per actuator.
     pub actions: ActionMap,
+    /// The session's config, defaults filled in.
     pub cfg: EnvConfig,
 }
 
 impl EnvShared {
+    /// The shared part of a session's envs; an error names a model the features cannot use.
     pub fn new(model: Arc<Model>, dataset: Arc<Dataset>, cfg: EnvConfig) -> Result<Self, String> {
         let features = Features::new(&model, cfg.global_window)?;
         let key_bodies = features.key_bodies();
@@ -71,10 +77,12 @@ impl EnvShared {
         })
     }
 
+    /// Length of Φ_L(s), one frame's local features.
     pub fn local_dim(&self) -> usize {
         self.features.local_dim()
     }
 
+    /// Length of Φ_H(s_t:t+k), one window's global features.
     pub fn global_dim(&self) -> usize {
         self.features.global_dim()
     }
@@ -88,18 +96,28 @@ pub struct Scratch {
     /// The current env's physics: its [`State`] loaded, then stepped, with the kinematics and
     /// velocities of its current state once [`EnvState::load`] or a step has run.
     pub work: Data,
+    /// The reference at the env's clip time (see [`Scratch::reference`]).
     pub refd: Data,
+    /// The reference state's qpos (nq) and qvel (nv), as the dataset samples them.
     pub q: Vec<f64>,
+    /// See `q`.
     pub qd: Vec<f64>,
+    /// Φ_L of one frame (local_dim).
     pub phi: Vec<f64>,
+    /// Φ_H of the current window (global_dim).
     pub glob: Vec<f64>,
+    /// The policy observation of the current state (obs dim).
     pub obs: Vec<f64>,
+    /// The window's frame summaries in time order, oldest first (k of them).
     pub window: Vec<Summary>,
+    /// World positions (m) of bodies 1.. of the simulated state.
     pub sim_pos: Vec<DVec3>,
+    /// World positions (m) of bodies 1.. of the reference.
     pub ref_pos: Vec<DVec3>,
 }
 
 impl Scratch {
+    /// Buffers sized for the session's model, features and observation.
     pub fn new(sh: &EnvShared) -> Self {
         let m = &sh.model;
         Scratch {
@@ -173,6 +191,7 @@ impl Dim {
 /// The per-env outputs of a Reset or Step response; `Out::X as usize` is X's row of
 /// [`OUTPUTS`] (checked when the crate compiles).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[allow(missing_docs)] // one variant per StepResponse field of the same name: see the proto
 pub enum Out {
     Observation,
     Reward,
@@ -198,9 +217,11 @@ pub enum Out {
 
 /// One per-env output: a row of [`OUTPUTS`].
 pub struct Output {
+    /// Its index in [`OUTPUTS`].
     pub out: Out,
     /// The StepResponse field that carries it, and its name in `SessionSpec.outputs`.
     pub name: &'static str,
+    /// The tensor's element type.
     pub dtype: DType,
     /// The shape of one env's row; the tensor is [num_envs, shape..], row-major.
     pub shape: &'static [Dim],
@@ -326,6 +347,7 @@ fn write_f64(row: &mut [u8], values: impl IntoIterator<Item = f64>) {
 
 /// One env's state between steps.
 pub struct EnvState {
+    /// The env's index in its session (the global index is this plus `env_id_offset`).
     pub id: u32,
     /// The physics state, stepped in [`Scratch::work`].
     pub physics: State,
@@ -333,9 +355,11 @@ pub struct EnvState {
     pub episodes: u64,
     /// Control steps taken in the current episode.
     pub episode_step: u32,
+    /// The dataset clip the current episode tracks.
     pub clip: usize,
     /// Clip time of the episode's first state (s).
     pub t0: f64,
+    /// An episode has been started (by a Reset or an autoreset) since the env was made.
     pub started: bool,
     /// [`Autoreset::NextStep`]: the episode has ended; the next step starts a new one.
     pub awaiting_reset: bool,
@@ -349,6 +373,7 @@ pub struct EnvState {
 }
 
 impl EnvState {
+    /// Env `id` of a session, not yet reset (no episode started).
     pub fn new(sh: &EnvShared, id: u32) -> Self {
         EnvState {
             id,

@@ -23,9 +23,6 @@
 pub mod actions;
 pub mod config;
 pub mod dynamics;
-// `env` and `session` are being restructured on another branch (one env loop, issue #20);
-// their public items are documented after that merge, until then they are exempt.
-#[allow(missing_docs)]
 pub mod env;
 pub mod error;
 pub mod limit;
@@ -35,7 +32,6 @@ pub mod registry;
 pub mod reward;
 pub mod rng;
 pub mod service;
-#[allow(missing_docs)] // see `env`
 pub mod session;
 pub mod shutdown;
 pub mod size;

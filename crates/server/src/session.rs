@@ -20,13 +20,19 @@ use rayon::prelude::*;
 use sim::batch::EnvLoop;
 use std::sync::Arc;
 
+/// One client's session: its envs, what they share, and the spec it was created with.
 pub struct Session {
+    /// The session id clients name in their requests.
     pub id: String,
+    /// What the envs share: model, dataset, features, config.
     pub shared: Arc<EnvShared>,
+    /// The envs, by index in the session.
     pub envs: Vec<EnvState>,
+    /// Control steps taken by the session (StepResponse.step_count).
     pub step_count: u64,
     /// SampleReference calls served from the session's own stream.
     pub sample_calls: u64,
+    /// The spec returned by CreateSession (defaults filled in).
     pub spec: SessionSpec,
     /// The loop the envs are reset and stepped in (the one `sim::Batch` steps in), with one
     /// scratch per thread of the pool that steps the session: the envs keep only their own

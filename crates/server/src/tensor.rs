@@ -167,29 +167,6 @@ pub fn f32_tensor(shape: &[usize], values: &[f64]) -> Tensor {
     t.into_proto()
 }
 
-/// A uint8 tensor (booleans as 0/1, or small integers).
-pub fn u8_tensor(shape: &[usize], values: Vec<u8>) -> Tensor {
-    debug_assert_eq!(shape.iter().product::<usize>(), values.len());
-    Tensor {
-        dtype: DType::DtypeUint8 as i32,
-        shape: shape.iter().map(|&d| d as i64).collect(),
-        data: Bytes::from(values),
-    }
-}
-
-/// An int32 tensor.
-pub fn i32_tensor(shape: &[usize], values: &[i32]) -> Tensor {
-    let mut bytes = Vec::with_capacity(values.len() * 4);
-    for v in values {
-        bytes.extend_from_slice(&v.to_le_bytes());
-    }
-    Tensor {
-        dtype: DType::DtypeInt32 as i32,
-        shape: shape.iter().map(|&d| d as i64).collect(),
-        data: Bytes::from(bytes),
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -126,12 +126,15 @@ pub fn step_substeps(
 /// (see [`crate::state`] for why) by the [`EnvLoop`]. Read an env's kinematics or mass matrix
 /// by loading its state into a `Data` ([`Data::load_state`]) and running the stage wanted.
 pub struct Batch {
+    /// The model every env steps on.
     pub model: Arc<Model>,
+    /// One state per env, stepped in place by [`Batch::step`].
     pub envs: Vec<State>,
     env_loop: EnvLoop<Data>,
 }
 
 impl Batch {
+    /// `num_envs` envs at the model's initial state (qpos0, at rest).
     pub fn new(model: Arc<Model>, num_envs: usize) -> Self {
         let envs = (0..num_envs).map(|_| State::new(&model)).collect();
         Batch {
@@ -141,10 +144,12 @@ impl Batch {
         }
     }
 
+    /// The number of envs.
     pub fn len(&self) -> usize {
         self.envs.len()
     }
 
+    /// Whether the batch has no envs.
     pub fn is_empty(&self) -> bool {
         self.envs.is_empty()
     }

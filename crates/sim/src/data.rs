@@ -38,8 +38,9 @@ pub struct Data {
     pub xipos: Vec<DVec3>,
     /// Body inertias at the world origin.
     pub cinert: Vec<RigidInertia>,
-    /// Joint anchors and axes in world coordinates.
+    /// Joint anchors in world coordinates (m), per joint.
     pub xanchor: Vec<DVec3>,
+    /// Joint axes in world coordinates (unit), per joint.
     pub xaxis: Vec<DVec3>,
     /// Motion subspace column `S_i` of each dof (world Plücker coordinates).
     pub cdof: Vec<SpatialVec>,
@@ -68,6 +69,7 @@ pub struct Data {
     /// `L` (strictly lower part, tree-sparse, in the ancestor-compact layout of
     /// [`crate::crba::factor_entry`]) and `D` of `M = Lᵀ D L`.
     pub qld: Vec<f64>,
+    /// `D` of `M = Lᵀ D L` (nv).
     pub qld_diag: Vec<f64>,
     /// Bias force `C(q, q̇) = RNEA(q, q̇, 0)`, gravity included (MuJoCo's `qfrc_bias`).
     pub qfrc_bias: Vec<f64>,
@@ -86,11 +88,17 @@ pub struct Data {
     /// gradient, direction d, M̂ d; and the
     /// line search's knees and curvature changes (capacity 2 nu).
     pub servo_rhs: Vec<f64>,
+    /// Servo solve: the iterate v (nv).
     pub servo_v: Vec<f64>,
+    /// Servo solve: the residual M̂ v − r (nv).
     pub servo_residual: Vec<f64>,
+    /// Servo solve: the gradient (nv).
     pub servo_grad: Vec<f64>,
+    /// Servo solve: the direction d (nv).
     pub servo_dir: Vec<f64>,
+    /// Servo solve: M̂ d (nv).
     pub servo_hd: Vec<f64>,
+    /// Servo line search: (step length, curvature change) at each knee (capacity 2 nu).
     pub servo_knees: Vec<(f64, f64)>,
     /// Per actuator: whether its implicit damping `h D_a` is in the factored Hessian in `qld`
     /// (a bounded servo inside its bounds at the velocity of the last factorisation).
@@ -103,16 +111,22 @@ pub struct Data {
     // --- scratch for RNEA and ABA (Featherstone's names) ---
     /// RNEA: link accelerations and forces.
     pub rnea_acc: Vec<SpatialVec>,
+    /// RNEA: link forces (spatial), per dof.
     pub rnea_force: Vec<SpatialVec>,
     /// ABA: articulated inertias `I_A`, bias forces `p_A`, `U = I_A S`, `D = Sᵀ U + armature`,
     /// `u = τ − Sᵀ p_A`, velocity-product accelerations `c`.
     pub aba_ia: Vec<SpatialInertia>,
     /// CRBA: composite inertias `I^c_i`.
     pub composite_inertia: Vec<RigidInertia>,
+    /// ABA: bias forces `p_A`, per dof.
     pub aba_pa: Vec<SpatialVec>,
+    /// ABA: `U = I_A S`, per dof.
     pub aba_u_vec: Vec<SpatialVec>,
+    /// ABA: `D = Sᵀ U + armature`, per dof.
     pub aba_d: Vec<f64>,
+    /// ABA: `u = τ − Sᵀ p_A`, per dof.
     pub aba_u: Vec<f64>,
+    /// ABA: velocity-product accelerations `c`, per dof.
     pub aba_c: Vec<SpatialVec>,
     /// Generic nv-sized scratch.
     pub scratch_nv: Vec<f64>,
@@ -120,6 +134,7 @@ pub struct Data {
     // --- collision and constraints ---
     /// World poses of the geoms.
     pub geom_xpos: Vec<DVec3>,
+    /// World orientations of the geoms (rotation matrices).
     pub geom_xmat: Vec<DMat3>,
     /// Per dof: the link velocities at the unconstrained next velocity `v*` (spatial, world
     /// frame at the origin, like `cvel`), for the collision look-ahead.

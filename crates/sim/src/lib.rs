@@ -38,15 +38,11 @@
 
 pub mod aba;
 pub mod actuation;
-// `batch`, `data` and `state` are being restructured on another branch (one env loop, issue
-// #20); their public items are documented after that merge, until then they are exempt.
-#[allow(missing_docs)]
 pub mod batch;
 pub mod cli;
 pub mod collision;
 pub mod constraint;
 pub mod crba;
-#[allow(missing_docs)] // see `batch`
 pub mod data;
 pub mod forward;
 pub mod integrate;
@@ -58,7 +54,6 @@ pub mod passive;
 pub mod rnea;
 pub mod servo_solve;
 pub mod spatial;
-#[allow(missing_docs)] // see `batch`
 pub mod state;
 pub mod step;
 pub mod velocity;
