@@ -1,9 +1,9 @@
 """gRPC session wrapper of the rollout service, with zero-copy NumPy views of its tensors.
 
-The Python stubs are generated from proto/ into py_client/_gen/ by ``py_client/gen_proto.py``
-(the set-up command); no copy of them is kept in the tree. If they are missing or older than
-the .proto file, ``load_stubs`` regenerates them with that script (or, equivalently, with
-grpc_tools.protoc directly if the script is absent).
+The Python stubs are generated from proto/ into py_client/_gen/ by the build step, ``make
+stubs`` (``python py_client/gen_proto.py``); no copy of them is kept in the tree, and importing
+this module never runs protoc: where they are missing or older than the .proto file,
+``load_stubs`` raises :class:`StubsMissing`, which names that command.
 
 Tensors (proto ``Tensor``: dtype, shape, little-endian row-major bytes) become NumPy arrays
 with ``np.frombuffer`` on the message's bytes: no copy, read-only. This module, vec_env.py and
@@ -14,63 +14,58 @@ wraps such an array as a tensor sharing its memory, for the learner.
 from __future__ import annotations
 
 import importlib
-import subprocess
 import sys
 from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
 from types import ModuleType
 
+import grpc
 import numpy as np
 
-REPO_ROOT = Path(__file__).resolve().parent.parent
+from py_client.constants import REPO_ROOT
+
 PROTO_ROOT = REPO_ROOT / "proto"
 PROTO_FILE = PROTO_ROOT / "rollout" / "v1" / "rollout.proto"
 GEN_DIR = Path(__file__).resolve().parent / "_gen"
-GEN_SCRIPT = Path(__file__).resolve().parent / "gen_proto.py"
+
+#: The command that generates the stubs (the build step; `make stubs` runs it).
+GEN_COMMAND = "make stubs (or: python py_client/gen_proto.py)"
 
 #: Default gRPC message limit (both directions), bytes: 1 GiB, for large batches.
 MAX_MESSAGE_BYTES = 1 << 30
 
 
-def _generated_files() -> list[Path]:
+class StubsMissing(ImportError):
+    """The generated gRPC stubs are missing, or older than the .proto file they come from."""
+
+
+def _generated_files(gen_dir: Path) -> list[Path]:
     return [
-        GEN_DIR / "rollout" / "v1" / "rollout_pb2.py",
-        GEN_DIR / "rollout" / "v1" / "rollout_pb2_grpc.py",
+        gen_dir / "rollout" / "v1" / "rollout_pb2.py",
+        gen_dir / "rollout" / "v1" / "rollout_pb2_grpc.py",
     ]
 
 
-def _stale() -> bool:
-    files = _generated_files()
-    if not all(f.is_file() for f in files):
-        return True
-    return min(f.stat().st_mtime for f in files) < PROTO_FILE.stat().st_mtime
-
-
-def generate_stubs() -> None:
-    """Generate py_client/_gen/rollout/v1/rollout_pb2{,_grpc}.py from proto/."""
-    if GEN_SCRIPT.is_file():
-        cmd = [sys.executable, str(GEN_SCRIPT)]
-    else:
-        GEN_DIR.mkdir(parents=True, exist_ok=True)
-        cmd = [
-            sys.executable,
-            "-m",
-            "grpc_tools.protoc",
-            f"-I{PROTO_ROOT}",
-            f"--python_out={GEN_DIR}",
-            f"--grpc_python_out={GEN_DIR}",
-            str(PROTO_FILE),
-        ]
-    proc = subprocess.run(cmd, capture_output=True, text=True, cwd=REPO_ROOT)
-    if proc.returncode != 0:
-        raise RuntimeError(f"generating the gRPC stubs failed ({' '.join(cmd)}):\n{proc.stderr}")
+def check_stubs(gen_dir: Path = GEN_DIR, proto_file: Path = PROTO_FILE) -> None:
+    """Raise :class:`StubsMissing` (naming the command that generates them) where the stubs in
+    `gen_dir` are missing or older than `proto_file` (not checked where there is no proto)."""
+    files = _generated_files(gen_dir)
+    missing = [f for f in files if not f.is_file()]
+    if missing:
+        raise StubsMissing(
+            f"the gRPC stubs are not generated ({missing[0]} is missing): run {GEN_COMMAND}"
+        )
+    if proto_file.is_file() and min(f.stat().st_mtime for f in files) < proto_file.stat().st_mtime:
+        raise StubsMissing(
+            f"the gRPC stubs in {gen_dir} are older than {proto_file}: run {GEN_COMMAND}"
+        )
 
 
 def load_stubs() -> tuple[ModuleType, ModuleType]:
-    """(rollout_pb2, rollout_pb2_grpc), generating them first if missing or stale."""
-    if PROTO_FILE.is_file() and _stale():
-        generate_stubs()
+    """(rollout_pb2, rollout_pb2_grpc); :class:`StubsMissing` if missing or stale."""
+    check_stubs()
+    # protoc's Python code imports its own modules by the .proto's package path
+    # (``from rollout.v1 import rollout_pb2``), so py_client/_gen is a root on sys.path.
     if str(GEN_DIR) not in sys.path:
         sys.path.insert(0, str(GEN_DIR))
     pb2 = importlib.import_module("rollout.v1.rollout_pb2")
@@ -79,8 +74,6 @@ def load_stubs() -> tuple[ModuleType, ModuleType]:
 
 
 pb, pb_grpc = load_stubs()
-
-import grpc  # noqa: E402  (after the stubs, which import grpc themselves)
 
 _DTYPES = {
     pb.DTYPE_FLOAT32: np.dtype("<f4"),
@@ -117,72 +110,45 @@ def from_numpy(a: np.ndarray):
     return pb.Tensor(dtype=code, shape=list(a.shape), data=data)
 
 
-@dataclass
 class StepResult:
-    """NumPy views (read-only, zero-copy) of one StepResponse; shapes for N envs."""
+    """NumPy views (read-only, zero-copy) of one StepResponse, one attribute per output that
+    the session's spec lists (``SessionSpec.outputs``), named after its StepResponse field:
+    ``r.observation`` [N, obs_dim], ``r.reward`` [N], ``r.terminated`` [N], ``r.q`` [N, nq],
+    ... (the proto gives each one's shape, dtype, units and when it is sent), and
+    ``step_count`` (the session's control steps). uint8 outputs are flags, viewed as bool. An
+    output the response leaves out (those sent only with return_state, without it) is an empty
+    array of its dtype. ``arrays`` holds them all by name, in the spec's order."""
 
-    observation: np.ndarray  # [N, obs_dim] float32 (first obs of the new episode where done)
-    reward: np.ndarray  # [N] float32, pose-tracking reward r^G
-    reward_components: np.ndarray  # [N, n_components]
-    terminated: np.ndarray  # [N] bool
-    truncated: np.ndarray  # [N] bool
-    pose_error: np.ndarray  # [N] metres
-    global_error: np.ndarray  # [N] metres
-    local_features: np.ndarray  # [N, 2, local_dim]
-    global_features: np.ndarray  # [N, global_dim]
-    final_observation: np.ndarray  # [N, obs_dim], rows valid where done
-    final_local_features: np.ndarray  # [N, 2, local_dim], rows valid where done
-    final_global_features: np.ndarray  # [N, global_dim], rows valid where done
-    physics_reset: np.ndarray  # [N] bool
-    step_count: int
-    ref_clip: np.ndarray  # [N] int32 clip index of the current reference ([] if not sent)
-    ref_time: np.ndarray  # [N] float64 clip time of the current state, s
-    episode_step: np.ndarray  # [N] int32 control steps into the current episode
-    # Only when the request set return_state (else empty arrays); current state, i.e. after
-    # the reset for envs that were done:
-    q: np.ndarray  # [N, nq] float64, MuJoCo qpos
-    qd: np.ndarray  # [N, nv] float64, MuJoCo qvel
-    body_pos: np.ndarray  # [N, nbody, 3] float64 world positions, m
-    ref_body_pos: np.ndarray  # [N, nbody, 3] float64, the reference at ref_time
+    def __init__(self, arrays: dict[str, np.ndarray], step_count: int):
+        self.arrays = arrays
+        self.step_count = step_count
 
+    def __getattr__(self, name: str) -> np.ndarray:
+        arrays = self.__dict__.get("arrays", {})
+        if name in arrays:
+            return arrays[name]
+        raise AttributeError(f"StepResult has no output {name!r} (it has {list(arrays)})")
 
-def _opt(msg, name: str, like: np.ndarray | None = None) -> np.ndarray:
-    """The field's array, or an empty/zero one if the server left the tensor unset."""
-    if msg.HasField(name) and len(getattr(msg, name).shape):
-        return to_numpy(getattr(msg, name))
-    return np.zeros_like(like) if like is not None else np.zeros((0,), np.float32)
+    def replace(self, **arrays: np.ndarray) -> StepResult:
+        """A copy with the outputs named in `arrays` replaced (the views themselves shared)."""
+        unknown = set(arrays) - set(self.arrays)
+        if unknown:
+            raise ValueError(f"StepResult.replace: no output {sorted(unknown)}")
+        return StepResult({**self.arrays, **arrays}, self.step_count)
 
 
-def parse_step(msg) -> StepResult:
-    """StepResult views of a StepResponse message."""
-    obs = to_numpy(msg.observation)
-    n = obs.shape[0]
-    lf = _opt(msg, "local_features")
-    gf = _opt(msg, "global_features")
-    zeros_n = np.zeros(n, np.uint8)
-    return StepResult(
-        observation=obs,
-        reward=to_numpy(msg.reward),
-        reward_components=_opt(msg, "reward_components"),
-        terminated=_opt(msg, "terminated", zeros_n).view(np.bool_),
-        truncated=_opt(msg, "truncated", zeros_n).view(np.bool_),
-        pose_error=_opt(msg, "pose_error", np.zeros(n, np.float32)),
-        global_error=_opt(msg, "global_error", np.zeros(n, np.float32)),
-        local_features=lf,
-        global_features=gf,
-        final_observation=_opt(msg, "final_observation", obs),
-        final_local_features=_opt(msg, "final_local_features", lf),
-        final_global_features=_opt(msg, "final_global_features", gf),
-        physics_reset=_opt(msg, "physics_reset", zeros_n).view(np.bool_),
-        step_count=int(msg.step_count),
-        ref_clip=_opt(msg, "ref_clip"),
-        ref_time=_opt(msg, "ref_time"),
-        episode_step=_opt(msg, "episode_step"),
-        q=_opt(msg, "q"),
-        qd=_opt(msg, "qd"),
-        body_pos=_opt(msg, "body_pos"),
-        ref_body_pos=_opt(msg, "ref_body_pos"),
-    )
+def parse_step(msg, outputs) -> StepResult:
+    """StepResult views of StepResponse `msg`, one per entry of `outputs` (the session spec's
+    ``outputs``: each names the response field it reads, and gives its dtype)."""
+    arrays = {}
+    for out in outputs:
+        name = out.name
+        if msg.HasField(name) and len(getattr(msg, name).shape):
+            a = to_numpy(getattr(msg, name))
+        else:  # not sent (e.g. the state without return_state)
+            a = np.zeros((0,), _DTYPES[out.dtype])
+        arrays[name] = a.view(np.bool_) if out.dtype == pb.DTYPE_UINT8 else a
+    return StepResult(arrays, int(msg.step_count))
 
 
 def connect(address: str, max_message_bytes: int = MAX_MESSAGE_BYTES) -> grpc.Channel:
@@ -252,6 +218,13 @@ class Session:
         self.global_dim = (
             int(np.prod(spec.global_features.shape)) if spec.global_features.shape else 0
         )
+        #: What the responses hold (SessionSpec.outputs), the list parse_step reads them by.
+        self.outputs = list(spec.outputs)
+        if not self.outputs:
+            raise ValueError(
+                f"the server at {client.address} announced no outputs in its session spec "
+                "(SessionSpec.outputs): it is older than this client"
+            )
         self.closed = False
 
     def reset(self, env_ids: list[int] | None = None, return_state: bool = False) -> StepResult:
@@ -260,7 +233,7 @@ class Session:
         req = pb.ResetRequest(
             session_id=self.id, env_ids=list(env_ids or []), return_state=return_state
         )
-        return parse_step(self.client.stub.Reset(req, timeout=self.client.timeout_s))
+        return parse_step(self.client.stub.Reset(req, timeout=self.client.timeout_s), self.outputs)
 
     def step(self, actions: np.ndarray, return_state: bool = False) -> StepResult:
         """One control step; `actions` [num_envs, act_dim] in [-1, 1] (sent as float32).
@@ -270,7 +243,7 @@ class Session:
             want = (self.num_envs, self.act_dim)
             raise ValueError(f"actions of shape {a.shape}, expected {want}")
         req = pb.StepRequest(session_id=self.id, actions=from_numpy(a), return_state=return_state)
-        return parse_step(self.client.stub.Step(req, timeout=self.client.timeout_s))
+        return parse_step(self.client.stub.Step(req, timeout=self.client.timeout_s), self.outputs)
 
     def sample_reference(
         self, n: int, seed: int = 0, local_only: bool = False

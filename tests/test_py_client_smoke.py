@@ -10,19 +10,17 @@ from __future__ import annotations
 
 import json
 import math
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
 
-REPO = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(REPO))
+from py_client import checkpoint as ckpt
+from py_client.client import RolloutClient
+from py_client.server_process import DEFAULT_BINARY, ServerProcess
 
-from py_client import checkpoint as ckpt  # noqa: E402
-from py_client.client import RolloutClient  # noqa: E402
-from py_client.server_process import DEFAULT_BINARY, ServerProcess  # noqa: E402
+REPO = Path(__file__).resolve().parent.parent
 
 #: Smoke-run sizes: small enough for ~40 s per algorithm on 2 cores, large enough to learn.
 SMOKE = [
@@ -75,7 +73,7 @@ def _train(args: list[str]) -> dict:
 
 def test_vec_env_contract_on_the_real_server(server):
     from py_client.config import Config
-    from py_client.train import session_config
+    from py_client.learner_setup import session_config
     from py_client.vec_env import RolloutVecEnv
 
     cfg = Config()
@@ -124,6 +122,10 @@ def test_smoke_training_reduces_pose_error(server, tmp_path, algo):
     )
     evals = [e["eval/pose_error"] for e in out["eval"]]
     print(algo, "eval pose error", evals)
+    # The session config as the server filled it in: its defaults where the config left 0.
+    session = json.loads((run / "session_config.json").read_text())
+    assert (session["control_hz"], session["substeps"], session["global_window"]) == (30.0, 4, 10)
+    assert session["reward"]["pose"] == 0.5
     assert [e["iteration"] for e in out["eval"]] == [0, 24, 48]
     assert evals[-1] < 0.85 * evals[0], f"{algo}: eval pose error {evals} did not fall"
     m = out["metrics"][-1]
@@ -208,7 +210,7 @@ def test_evaluation_tiles_every_clip_and_is_deterministic(walk_server):
     with the dataset's weights."""
     from py_client.config import Config
     from py_client.evaluate import run_evaluation
-    from py_client.train import build_learner, session_config
+    from py_client.learner_setup import build_learner, session_config
     from py_client.vec_env import RolloutVecEnv
 
     cfg = Config()

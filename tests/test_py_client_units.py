@@ -5,17 +5,13 @@ normaliser, checkpoints, config parsing, tensor conversion, glTF export and plot
 from __future__ import annotations
 
 import math
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-
-from py_client import checkpoint as ckpt  # noqa: E402
-from py_client.config import (  # noqa: E402
+from py_client import checkpoint as ckpt
+from py_client.config import (
     Config,
     add_config_arguments,
     config_from_args,
@@ -24,13 +20,13 @@ from py_client.config import (  # noqa: E402
     markdown_table,
     to_dict,
 )
-from py_client.discriminators import make_discriminator  # noqa: E402
-from py_client.discriminators.adaptive import (  # noqa: E402
+from py_client.discriminators import make_discriminator
+from py_client.discriminators.adaptive import (
     adaptive_alpha_step,
     normalized_alpha_step,
     normalized_alpha_target,
 )
-from py_client.discriminators.base import (  # noqa: E402
+from py_client.discriminators.base import (
     DiscNet,
     bce_loss,
     bce_reward,
@@ -39,9 +35,9 @@ from py_client.discriminators.base import (  # noqa: E402
     lsgan_loss,
     lsgan_reward,
 )
-from py_client.discriminators.hierarchical import weight_objective  # noqa: E402
-from py_client.normalizer import RunningNormalizer  # noqa: E402
-from py_client.ppo import (  # noqa: E402
+from py_client.discriminators.hierarchical import weight_objective
+from py_client.normalizer import RunningNormalizer
+from py_client.ppo import (
     PPO,
     Batch,
     bound_loss,
@@ -51,7 +47,7 @@ from py_client.ppo import (  # noqa: E402
     policy_loss,
     value_loss,
 )
-from py_client.replay import ReplayBuffer  # noqa: E402
+from py_client.replay import ReplayBuffer
 
 torch.set_num_threads(1)
 
@@ -565,6 +561,28 @@ def test_config_layers_yaml_flags_and_set(tmp_path):
         _parse(["--env.num_envs", "1.5"])
 
 
+def test_session_config_leaves_the_server_defaults_to_the_server():
+    """Python keeps no copy of the server's defaults: fields it leaves at 0 or unset are the
+    server's to fill in (the server echoes them in the spec), and env.reward sends only its
+    overrides."""
+    from py_client.client import pb
+    from py_client.learner_setup import session_config
+
+    cfg = Config()
+    msg = session_config(cfg, seed=3)
+    assert (msg.control_hz, msg.substeps, msg.episode_length, msg.global_window) == (0, 0, 0, 0)
+    assert not msg.HasField("reward")
+    cfg.env.reward = {"pose": 0.0, "root_scale": 2.0}
+    msg = session_config(cfg, seed=3)
+    set_fields = {f.name: v for f, v in msg.reward.ListFields()}
+    assert set_fields == {"pose": 0.0, "root_scale": 2.0}
+    assert msg.reward.HasField("pose") and not msg.reward.HasField("velocity")
+    assert pb.RewardWeights().HasField("pose") is False
+    cfg.env.reward = {"pose_weight": 1.0}
+    with pytest.raises(ValueError, match="unknown keys.*pose_weight"):
+        session_config(cfg, seed=3)
+
+
 def test_default_yaml_matches_the_dataclass_defaults():
     """configs/default.yaml restates the documented defaults (no silent divergence)."""
     assert _parse([]) == Config()
@@ -601,6 +619,53 @@ def test_tensor_round_trip_is_zero_copy_on_read():
     bad.shape[:] = [4]
     with pytest.raises(ValueError, match="bytes"):
         to_numpy(bad)
+
+
+def test_step_results_are_parsed_by_the_spec_outputs():
+    """parse_step and the vec env's info follow SessionSpec.outputs alone: an output the spec
+    lists is parsed (uint8 as bool; one the response leaves out is empty), one it does not
+    list is not, so a new output needs a row in the server's table and nothing here."""
+    from py_client.client import from_numpy, parse_step, pb
+    from py_client.vec_env import _info
+
+    n = 2
+    obs = np.arange(6, dtype=np.float32).reshape(n, 3)
+    msg = pb.StepResponse(
+        observation=from_numpy(obs),
+        reward=from_numpy(np.array([0.5, 0.25], np.float32)),
+        terminated=from_numpy(np.array([1, 0], np.uint8)),
+        truncated=from_numpy(np.array([0, 0], np.uint8)),
+        final_observation=from_numpy(obs + 1),
+        qd=from_numpy(np.ones((n, 4))),
+        episode_step=from_numpy(np.array([0, 7], np.int32)),
+        step_count=9,
+    )
+    out = pb.OutputSpec
+    f32, u8 = pb.DTYPE_FLOAT32, pb.DTYPE_UINT8
+    outputs = [
+        out(name="observation", dtype=f32, shape=[3]),
+        out(name="reward", dtype=f32),
+        out(name="terminated", dtype=u8),
+        out(name="truncated", dtype=u8),
+        out(name="final_observation", dtype=f32, shape=[3]),
+        out(name="qd", dtype=pb.DTYPE_FLOAT64, shape=[4], presence=pb.OUTPUT_PRESENCE_WITH_STATE),
+        out(name="q", dtype=pb.DTYPE_FLOAT64, shape=[5], presence=pb.OUTPUT_PRESENCE_WITH_STATE),
+    ]
+    r = parse_step(msg, outputs)
+    assert list(r.arrays) == [o.name for o in outputs] and r.step_count == 9
+    np.testing.assert_array_equal(r.observation, obs)
+    assert r.terminated.dtype == np.bool_ and r.terminated.tolist() == [True, False]
+    assert r.qd.shape == (n, 4) and r.q.shape == (0,) and r.q.dtype == np.float64
+    with pytest.raises(AttributeError, match="episode_step"):
+        _ = r.episode_step  # sent, but not in the spec
+    # A row added to the spec is enough for the result and for info.
+    r = parse_step(msg, [*outputs, out(name="episode_step", dtype=pb.DTYPE_INT32)])
+    assert r.episode_step.tolist() == [0, 7]
+    info = _info(r, n, copy=False)
+    assert list(info) == ["final_obs", "_final_obs", "qd", "q", "episode_step", "step_count"]
+    assert info["_final_obs"].tolist() == [True, False] and info["q"].shape == (n, 0)
+    assert info["step_count"].tolist() == [9, 9]
+    assert r.replace(reward=np.zeros(n, np.float32)).reward.tolist() == [0.0, 0.0]
 
 
 def test_glb_export_round_trip(tmp_path):

@@ -52,12 +52,14 @@
 //! one stride).
 
 use crate::clip::{Clip, MotionError};
+use crate::library::MotionLibrary;
 use crate::quat::{twist_angle, TripleAxes};
 use glam::{DMat3, DQuat, DVec3};
 use sim::data::quat_to_q;
 use sim::model::{GeomKind, JointKind};
 use sim::Model;
 use std::f64::consts::{PI, TAU};
+use std::sync::Arc;
 
 const DEG: f64 = PI / 180.0;
 
@@ -124,26 +126,35 @@ pub struct GaitParams {
     pub fps: f64,
     /// Static anterior pelvic tilt removed from the published hip angle, rad.
     pub pelvic_tilt_static: f64,
-    /// Pelvis rotation, obliquity and tilt amplitudes, rad.
+    /// Amplitude of the pelvis's transverse rotation (yaw), rad.
     pub pelvis_rotation: f64,
+    /// Amplitude of the pelvic obliquity (roll; contralateral drop in loading response), rad.
     pub pelvis_obliquity: f64,
+    /// Amplitude of the pelvic tilt (pitch, twice a cycle) about the static tilt, rad.
     pub pelvis_tilt: f64,
     /// Smallest stance knee flexion, rad (sets the pelvis height).
     pub min_stance_knee: f64,
-    /// Shoulder swing amplitude and mean flexion, elbow mean and amplitude, arm abduction, rad.
+    /// Shoulder swing amplitude (flexion, opposite to the hip of the same side), rad.
     pub shoulder_swing: f64,
+    /// Mean shoulder flexion (negative: behind the trunk), rad.
     pub shoulder_mean: f64,
+    /// Mean elbow flexion, rad.
     pub elbow_mean: f64,
+    /// Elbow flexion amplitude (most flexed with the arm forward), rad.
     pub elbow_swing: f64,
+    /// Arm abduction from the trunk, rad.
     pub arm_abduction: f64,
     /// Trunk forward lean, rad.
     pub trunk_lean: f64,
-    /// Gait events as fractions of a leg's cycle: foot flat, heel off, toe off.
+    /// End of the heel rocker (loading response), fraction of a leg's cycle from its heel strike.
     pub foot_flat: f64,
+    /// Heel off (the foot starts to roll about the toe), fraction of a leg's cycle.
     pub heel_off: f64,
+    /// Toe off (stance ends), fraction of a leg's cycle.
     pub toe_off: f64,
-    /// Hermite blend windows after toe-off and before heel strike (fractions of the cycle).
+    /// Hermite blend window after toe-off (fraction of the cycle).
     pub early_swing: f64,
+    /// Hermite blend window before heel strike (fraction of the cycle).
     pub late_swing: f64,
     /// Sole clearance enforced in mid swing (m): where the published angles would bring the
     /// foot lower (this model's ankle sits lower above its sole than a human's), the swing foot
@@ -152,6 +163,7 @@ pub struct GaitParams {
     /// Time at the start and end of swing (fraction of the cycle) during which the toe only
     /// rises and the heel only descends, between the ground and `settle_height` (m).
     pub contact_settle: f64,
+    /// Height the toe rises to and the heel descends from in the settle phases (m).
     pub settle_height: f64,
 }
 
@@ -187,8 +199,11 @@ impl Default for GaitParams {
 /// A periodic curve `a₀ + Σ_k a_k cos(2πkφ) + b_k sin(2πkφ)` over the phase φ ∈ [0, 1).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Fourier {
+    /// The mean `a₀`.
     pub a0: f64,
+    /// Cosine coefficients `a_k`, k = 1, 2, ….
     pub a: Vec<f64>,
+    /// Sine coefficients `b_k`, k = 1, 2, ….
     pub b: Vec<f64>,
     /// Frequency of the first harmonic in cycles per phase unit (1: period 1; 2: period ½).
     pub base: f64,
@@ -278,12 +293,16 @@ fn solve(a: &mut [f64], b: &mut [f64], n: usize) -> Vec<f64> {
 /// The published curves as Fourier series.
 #[derive(Clone, Debug)]
 pub struct GaitCurves {
+    /// Hip flexion relative to the pelvis ([`HIP_FLEXION_DEG`]), rad over the leg's phase.
     pub hip: Fourier,
+    /// Knee flexion ([`KNEE_FLEXION_DEG`]), rad over the leg's phase.
     pub knee: Fourier,
+    /// Ankle dorsiflexion ([`ANKLE_DORSIFLEXION_DEG`]), rad over the leg's phase.
     pub ankle: Fourier,
 }
 
 impl GaitCurves {
+    /// Least-squares fits with 5 harmonics through the published key points (module docs).
     pub fn published() -> Self {
         Self {
             hip: Fourier::fit(&HIP_FLEXION_DEG, 5),
@@ -826,6 +845,13 @@ pub fn generate(model: &Model) -> Result<Clip, MotionError> {
     generate_with(model, &GaitParams::default())
 }
 
+/// The default walking clip ([`generate`]) as a one-clip library on `model`, which must be the
+/// default humanoid (same joint names and structure).
+pub fn library(model: Arc<Model>) -> Result<MotionLibrary, MotionError> {
+    let clip = generate(&model)?;
+    MotionLibrary::new(model, vec![(clip, 1.0)])
+}
+
 /// The walking clip with parameters `p` (module docs). Errors if the model lacks the default
 /// humanoid's bodies or joints, or the legs cannot reach the footprints.
 pub fn generate_with(model: &Model, p: &GaitParams) -> Result<Clip, MotionError> {
@@ -963,93 +989,4 @@ pub fn generate_with(model: &Model, p: &GaitParams) -> Result<Clip, MotionError>
         frames,
         looping: true,
     })
-}
-
-/// Foot contact quality of a clip, measured with the model's forward kinematics over the corners
-/// of the foot boxes (bodies `right_foot` and `left_foot`).
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-pub struct FootStats {
-    /// Mean horizontal root speed over the measured span, m/s.
-    pub speed: f64,
-    /// Deepest corner below the ground (z = 0), m (0 if none).
-    pub max_penetration: f64,
-    /// Largest / mean horizontal speed of corners in contact (height ≤ `contact_height` at both
-    /// ends of a sample interval), m/s.
-    pub max_skating: f64,
-    pub mean_skating: f64,
-    /// Lowest corner of a foot none of whose corners is in contact, m (foot clearance in swing).
-    pub min_swing_clearance: f64,
-}
-
-/// Measures [`FootStats`] of clip `clip` of `lib` over `[0, span]` s, sampled with
-/// [`crate::library::MotionLibrary::state_at`] at `rate` Hz (speeds by finite differences between samples).
-pub fn foot_stats(
-    lib: &crate::library::MotionLibrary,
-    clip: usize,
-    span: f64,
-    rate: f64,
-    contact_height: f64,
-) -> Result<FootStats, MotionError> {
-    let model = lib.model();
-    let mut corners_local = Vec::new();
-    for name in ["right_foot", "left_foot"] {
-        let b = body(model, name)?;
-        let g = model
-            .geoms
-            .iter()
-            .find(|g| g.body == b && g.kind == GeomKind::Box)
-            .ok_or_else(|| MotionError::model(model, format!("{name} has no box geom")))?;
-        for i in 0..8 {
-            let sgn = |bit: usize| if i & bit == 0 { -1.0 } else { 1.0 };
-            let c = g.pos + g.quat * (g.size * DVec3::new(sgn(1), sgn(2), sgn(4)));
-            corners_local.push((b, c));
-        }
-    }
-    let mut data = sim::Data::new(model);
-    let mut qd = vec![0.0; model.nv];
-    let steps = (span * rate).round() as usize;
-    let dt = span / steps as f64;
-    let mut prev: Vec<DVec3> = Vec::new();
-    let mut stats = FootStats {
-        min_swing_clearance: f64::INFINITY,
-        ..Default::default()
-    };
-    let (mut sum, mut count) = (0.0, 0usize);
-    let mut root0 = DVec3::ZERO;
-    for k in 0..=steps {
-        let t = k as f64 * dt;
-        let mut q = std::mem::take(&mut data.q);
-        lib.state_at(clip, t, &mut q, &mut qd);
-        data.q = q;
-        sim::kinematics::forward_kinematics(model, &mut data);
-        let cur: Vec<DVec3> = corners_local
-            .iter()
-            .map(|&(b, c)| data.xpos[b] + data.xmat[b] * c)
-            .collect();
-        let root = data.xpos[1];
-        if k == 0 {
-            root0 = root;
-        } else if k == steps {
-            stats.speed = (root - root0).truncate().length() / span;
-        }
-        for foot in 0..2 {
-            let cs = &cur[foot * 8..foot * 8 + 8];
-            if cs.iter().all(|c| c.z > contact_height) {
-                let low = cs.iter().map(|c| c.z).fold(f64::INFINITY, f64::min);
-                stats.min_swing_clearance = stats.min_swing_clearance.min(low);
-            }
-        }
-        for (i, c) in cur.iter().enumerate() {
-            stats.max_penetration = stats.max_penetration.max(-c.z);
-            if k > 0 && c.z <= contact_height && prev[i].z <= contact_height {
-                let v = (c.truncate() - prev[i].truncate()).length() / dt;
-                stats.max_skating = stats.max_skating.max(v);
-                sum += v;
-                count += 1;
-            }
-        }
-        prev = cur;
-    }
-    stats.mean_skating = if count > 0 { sum / count as f64 } else { 0.0 };
-    Ok(stats)
 }

@@ -106,11 +106,14 @@ pub fn leading_dim(tensor: Option<&Tensor>, what: &str, tail: &[usize]) -> Resul
 
 /// A float32 tensor being filled row by row; `bytes` has its final size.
 pub struct F32Tensor {
+    /// Dimensions (the first is the row axis).
     pub shape: Vec<usize>,
+    /// The values, little-endian float32, row-major.
     pub bytes: Vec<u8>,
 }
 
 impl F32Tensor {
+    /// A tensor of `shape` filled with zeros.
     pub fn zeros(shape: &[usize]) -> Self {
         let n: usize = shape.iter().product();
         F32Tensor {
@@ -124,6 +127,7 @@ impl F32Tensor {
         self.shape[1..].iter().product::<usize>() * 4
     }
 
+    /// The wire message (dtype float32, the shape, the bytes as they are).
     pub fn into_proto(self) -> Tensor {
         Tensor {
             dtype: DType::DtypeFloat32 as i32,
@@ -161,29 +165,6 @@ pub fn f32_tensor(shape: &[usize], values: &[f64]) -> Tensor {
     let mut t = F32Tensor::zeros(shape);
     write_f32(&mut t.bytes, values);
     t.into_proto()
-}
-
-/// A uint8 tensor (booleans as 0/1, or small integers).
-pub fn u8_tensor(shape: &[usize], values: Vec<u8>) -> Tensor {
-    debug_assert_eq!(shape.iter().product::<usize>(), values.len());
-    Tensor {
-        dtype: DType::DtypeUint8 as i32,
-        shape: shape.iter().map(|&d| d as i64).collect(),
-        data: Bytes::from(values),
-    }
-}
-
-/// An int32 tensor.
-pub fn i32_tensor(shape: &[usize], values: &[i32]) -> Tensor {
-    let mut bytes = Vec::with_capacity(values.len() * 4);
-    for v in values {
-        bytes.extend_from_slice(&v.to_le_bytes());
-    }
-    Tensor {
-        dtype: DType::DtypeInt32 as i32,
-        shape: shape.iter().map(|&d| d as i64).collect(),
-        data: Bytes::from(bytes),
-    }
 }
 
 #[cfg(test)]

@@ -19,13 +19,21 @@ use glam::{DMat3, DVec3};
 /// One contact point.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct Contact {
+    /// Contact point, midway between the two surfaces (world frame, m).
     pub pos: DVec3,
+    /// Unit normal from `geom1` to `geom2` (world frame).
     pub normal: DVec3,
+    /// Signed distance between the surfaces along `normal` (m; negative = penetration).
     pub dist: f64,
+    /// The pair's first geom (lower shape order, [`crate::model::CollisionPair`]).
     pub geom1: usize,
+    /// The pair's second geom.
     pub geom2: usize,
+    /// Sliding friction coefficient of the pair (the larger of the two geoms').
     pub friction: f64,
+    /// Contact dimensionality of the pair (the larger of the two geoms').
     pub condim: u32,
+    /// Which contact of the pair this is (e.g. the box corner), for warm starts across steps.
     pub feature: u32,
 }
 
@@ -47,9 +55,14 @@ struct Shape {
 
 /// Fills `data.contacts` for all candidate pairs closer than the contact margin, keeping the
 /// deepest `max_contacts`. Needs kinematics and the unconstrained next velocity `v*` in
-/// `data.efc.velocity` (for the look-ahead). Allocation-free: `data.contacts` has its capacity.
+/// `data.efc.unconstrained_velocity` (for the look-ahead). Allocation-free: `data.contacts` has its capacity.
 pub fn detect_contacts(model: &Model, data: &mut Data) {
-    velocity::link_velocities(model, &data.cdof, &data.efc.velocity, &mut data.cvel_next);
+    velocity::link_velocities(
+        model,
+        &data.cdof,
+        &data.efc.unconstrained_velocity,
+        &mut data.cvel_next,
+    );
     for (g, geom) in model.geoms.iter().enumerate() {
         let b = geom.body;
         data.geom_xpos[g] = data.xpos[b] + data.xmat[b] * geom.pos;

@@ -9,8 +9,9 @@ use glam::{DMat3, DQuat, DVec3};
 
 /// Mutable state of one env and the workspace of its computations. Created by [`Data::new`];
 /// every array has its final size, so a step allocates nothing. What a step carries from one
-/// step to the next is [`crate::State`]'s part ([`Data::load_state`], [`Data::save_state`]);
-/// a field added here that a step reads before writing it belongs there too.
+/// step to the next is [`crate::State`]'s part ([`Data::load_state`], [`Data::save_state`],
+/// [`Data::reset`]); a field added here that a step reads before writing it gets a line in the
+/// list in `crate::state`, which generates those.
 #[derive(Clone, Debug)]
 pub struct Data {
     /// Simulation time (s).
@@ -37,8 +38,9 @@ pub struct Data {
     pub xipos: Vec<DVec3>,
     /// Body inertias at the world origin.
     pub cinert: Vec<RigidInertia>,
-    /// Joint anchors and axes in world coordinates.
+    /// Joint anchors in world coordinates (m), per joint.
     pub xanchor: Vec<DVec3>,
+    /// Joint axes in world coordinates (unit), per joint.
     pub xaxis: Vec<DVec3>,
     /// Motion subspace column `S_i` of each dof (world Plücker coordinates).
     pub cdof: Vec<SpatialVec>,
@@ -67,6 +69,7 @@ pub struct Data {
     /// `L` (strictly lower part, tree-sparse, in the ancestor-compact layout of
     /// [`crate::crba::factor_entry`]) and `D` of `M = Lᵀ D L`.
     pub qld: Vec<f64>,
+    /// `D` of `M = Lᵀ D L` (nv).
     pub qld_diag: Vec<f64>,
     /// Bias force `C(q, q̇) = RNEA(q, q̇, 0)`, gravity included (MuJoCo's `qfrc_bias`).
     pub qfrc_bias: Vec<f64>,
@@ -85,11 +88,17 @@ pub struct Data {
     /// gradient, direction d, M̂ d; and the
     /// line search's knees and curvature changes (capacity 2 nu).
     pub servo_rhs: Vec<f64>,
+    /// Servo solve: the iterate v (nv).
     pub servo_v: Vec<f64>,
+    /// Servo solve: the residual M̂ v − r (nv).
     pub servo_residual: Vec<f64>,
+    /// Servo solve: the gradient (nv).
     pub servo_grad: Vec<f64>,
+    /// Servo solve: the direction d (nv).
     pub servo_dir: Vec<f64>,
+    /// Servo solve: M̂ d (nv).
     pub servo_hd: Vec<f64>,
+    /// Servo line search: (step length, curvature change) at each knee (capacity 2 nu).
     pub servo_knees: Vec<(f64, f64)>,
     /// Per actuator: whether its implicit damping `h D_a` is in the factored Hessian in `qld`
     /// (a bounded servo inside its bounds at the velocity of the last factorisation).
@@ -102,16 +111,22 @@ pub struct Data {
     // --- scratch for RNEA and ABA (Featherstone's names) ---
     /// RNEA: link accelerations and forces.
     pub rnea_acc: Vec<SpatialVec>,
+    /// RNEA: link forces (spatial), per dof.
     pub rnea_force: Vec<SpatialVec>,
     /// ABA: articulated inertias `I_A`, bias forces `p_A`, `U = I_A S`, `D = Sᵀ U + armature`,
     /// `u = τ − Sᵀ p_A`, velocity-product accelerations `c`.
     pub aba_ia: Vec<SpatialInertia>,
     /// CRBA: composite inertias `I^c_i`.
     pub composite_inertia: Vec<RigidInertia>,
+    /// ABA: bias forces `p_A`, per dof.
     pub aba_pa: Vec<SpatialVec>,
+    /// ABA: `U = I_A S`, per dof.
     pub aba_u_vec: Vec<SpatialVec>,
+    /// ABA: `D = Sᵀ U + armature`, per dof.
     pub aba_d: Vec<f64>,
+    /// ABA: `u = τ − Sᵀ p_A`, per dof.
     pub aba_u: Vec<f64>,
+    /// ABA: velocity-product accelerations `c`, per dof.
     pub aba_c: Vec<SpatialVec>,
     /// Generic nv-sized scratch.
     pub scratch_nv: Vec<f64>,
@@ -119,6 +134,7 @@ pub struct Data {
     // --- collision and constraints ---
     /// World poses of the geoms.
     pub geom_xpos: Vec<DVec3>,
+    /// World orientations of the geoms (rotation matrices).
     pub geom_xmat: Vec<DMat3>,
     /// Per dof: the link velocities at the unconstrained next velocity `v*` (spatial, world
     /// frame at the origin, like `cvel`), for the collision look-ahead.
@@ -204,22 +220,6 @@ impl Data {
             bad_state_count: 0,
             bad_state: false,
         }
-    }
-
-    /// Puts the state back at `qpos0`, at rest, time 0, with no contacts and no warm start
-    /// (keeps the health counter), as [`crate::State::reset`] does.
-    pub fn reset(&mut self, model: &Model) {
-        self.time = 0.0;
-        self.q.copy_from_slice(&model.qpos0);
-        self.qd.fill(0.0);
-        self.qacc.fill(0.0);
-        self.qfrc_applied.fill(0.0);
-        self.ctrl.fill(0.0);
-        self.efc.prev_keys.clear();
-        self.efc.prev_lambda.clear();
-        self.bad_state = false;
-        self.contacts.clear();
-        self.contacts_dropped = 0;
     }
 
     /// Sets `q` and `q̇`, checking lengths. Quaternions are used as given (normalised later).

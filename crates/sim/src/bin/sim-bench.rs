@@ -1,5 +1,8 @@
 //! `sim-bench`: times batched physics steps of a model, for the side-by-side benchmark script
-//! (bench/step_peers.py), which times MuJoCo in the same run.
+//! (bench/step_peers.py), which times MuJoCo in the same run. The batch (`sim::Batch`) steps
+//! its envs in the server's path: the env loop (`sim::batch::EnvLoop`, one workspace per
+//! thread) and per-env physics (`sim::batch::step_substeps`) that a session's Step runs, less
+//! the server's reward, observation and features.
 //!
 //! `sim-bench MODEL.xml --envs N --threads T --steps S [--mode torque|pd] [--seed K]
 //!  [--iterations N] [--tolerance X] [--stall-sweeps N] [--relaxation W]
@@ -21,7 +24,7 @@
 //! the last physics step of each batch call). Errors → exit 2 with a one-line message.
 
 use rayon::prelude::*;
-use sim::{Batch, ControlMode, Data};
+use sim::{Batch, Constraints, ControlMode, Data};
 use std::process::ExitCode;
 use std::sync::Arc;
 use std::time::Instant;
@@ -211,7 +214,7 @@ fn run(args: Args) -> Result<String, String> {
                     .with_max_len(1)
                     .for_each(|(d, c)| {
                         for _ in 0..args.substeps {
-                            sim::step::step(&model, d, c, args.mode, true);
+                            sim::step::step(&model, d, c, args.mode, Constraints::Solved);
                         }
                     });
                 own_seconds += start.elapsed().as_secs_f64();
