@@ -58,6 +58,12 @@ fn humanoid() -> Arc<Model> {
 }
 
 /// Random PD targets within the joint ranges, one row per env.
+/// One physics step with the actuators in their native mode and the constraints solved (what
+/// the server steps).
+fn step_native(model: &Model, data: &mut Data, ctrl: &[f64]) {
+    sim::step::step(model, data, ctrl, ControlMode::Native, Constraints::Solved);
+}
+
 fn random_targets(model: &Model, rng: &mut ChaCha8Rng, n: usize) -> Vec<f64> {
     let mut out = Vec::with_capacity(n * model.nu());
     for _ in 0..n {
@@ -240,24 +246,12 @@ fn a_step_allocates_nothing() {
     // Warm up (lying on the ground gives many contacts and limits).
     data.q[2] = 0.3;
     for _ in 0..200 {
-        sim::step::step(
-            &model,
-            &mut data,
-            &ctrl,
-            ControlMode::Native,
-            Constraints::Solved,
-        );
+        step_native(&model, &mut data, &ctrl);
     }
     STEP_ALLOCATIONS.store(0, Ordering::SeqCst);
     count_here(Some(&STEP_ALLOCATIONS));
     for _ in 0..200 {
-        sim::step::step(
-            &model,
-            &mut data,
-            &ctrl,
-            ControlMode::Native,
-            Constraints::Solved,
-        );
+        step_native(&model, &mut data, &ctrl);
     }
     count_here(None);
     assert!(
@@ -325,13 +319,7 @@ fn a_non_finite_control_never_poisons_the_state() {
     ctrl[3] = f64::NAN;
     ctrl[4] = f64::INFINITY;
     for _ in 0..50 {
-        sim::step::step(
-            &model,
-            &mut data,
-            &ctrl,
-            ControlMode::Native,
-            Constraints::Solved,
-        );
+        step_native(&model, &mut data, &ctrl);
     }
     assert!(data.q.iter().chain(&data.qd).all(|v| v.is_finite()));
 }
@@ -343,26 +331,14 @@ fn a_runaway_state_is_flagged_restored_and_counted() {
     let ctrl = vec![0.0; model.nu()];
     data.qd[10] = 1e9;
     let before = data.q.clone();
-    sim::step::step(
-        &model,
-        &mut data,
-        &ctrl,
-        ControlMode::Native,
-        Constraints::Solved,
-    );
+    step_native(&model, &mut data, &ctrl);
     assert!(data.bad_state);
     assert_eq!(data.bad_state_count, 1);
     assert_eq!(data.q, before);
     assert!(data.qd.iter().all(|v| *v == 0.0));
     data.q[5] = f64::NAN;
     data.bad_state = false;
-    sim::step::step(
-        &model,
-        &mut data,
-        &ctrl,
-        ControlMode::Native,
-        Constraints::Solved,
-    );
+    step_native(&model, &mut data, &ctrl);
     assert!(data.bad_state);
     assert_eq!(data.bad_state_count, 2);
 }
