@@ -238,12 +238,20 @@ class Session:
     def step(self, actions: np.ndarray, return_state: bool = False) -> StepResult:
         """One control step; `actions` [num_envs, act_dim] in [-1, 1] (sent as float32).
         With `return_state` the result also holds q, qd, body_pos and ref_body_pos."""
+        return self.step_async(actions, return_state)()
+
+    def step_async(
+        self, actions: np.ndarray, return_state: bool = False
+    ) -> Callable[[], StepResult]:
+        """:meth:`step` sent now; returns a function that waits for its result, so that the
+        caller computes (e.g. another env group's actions) while the server steps."""
         a = np.ascontiguousarray(actions, dtype="<f4")
         if a.shape != (self.num_envs, self.act_dim):
             want = (self.num_envs, self.act_dim)
             raise ValueError(f"actions of shape {a.shape}, expected {want}")
         req = pb.StepRequest(session_id=self.id, actions=from_numpy(a), return_state=return_state)
-        return parse_step(self.client.stub.Step(req, timeout=self.client.timeout_s), self.outputs)
+        future = self.client.stub.Step.future(req, timeout=self.client.timeout_s)
+        return lambda: parse_step(future.result(), self.outputs)
 
     def sample_reference(
         self, n: int, seed: int = 0, local_only: bool = False

@@ -170,6 +170,24 @@ class PPOConfig:
 
 
 @dataclass
+class CollectConfig:
+    """How rollouts are collected and overlapped with learning (py_client/collect.py)."""
+
+    pipeline: bool = doc(
+        False,
+        "pipelined collection: the envs in `groups` groups, the server stepping one while the "
+        "learner acts for another; the observation normaliser then lags one step",
+    )
+    groups: int = doc(2, "env groups of the pipelined collection (a session each per server)")
+    overlap: bool = doc(
+        False,
+        "collect the next rollout while this iteration's update runs, with a copy of the "
+        "policy from before the update (one iteration old; PPO's ratios are taken against "
+        "it); not across checkpoint boundaries, so resuming stays exact",
+    )
+
+
+@dataclass
 class DiscConfig:
     """Discriminators (shared by amp, adaptive and hier) and the reward mixing of amp/hier."""
 
@@ -272,11 +290,15 @@ class Config:
     torch_threads: int = doc(
         1,
         "PyTorch intra-op threads; 1 because the learn phase is small-matrix work that "
-        "OpenMP's second thread slows down as soon as anything else uses a core",
+        "OpenMP's second thread slows down as soon as anything else uses a core; 0 = the "
+        "CPUs this process may use, one less with collect.overlap (the server's share)",
     )
     progress: bool = doc(True, "show a progress bar")
     env: EnvConfig = field(default_factory=EnvConfig, metadata={"help": "rollout session"})
     ppo: PPOConfig = field(default_factory=PPOConfig, metadata={"help": "PPO"})
+    collect: CollectConfig = field(
+        default_factory=CollectConfig, metadata={"help": "rollout collection"}
+    )
     disc: DiscConfig = field(default_factory=DiscConfig, metadata={"help": "discriminators"})
     adaptive: AdaptiveConfig = field(
         default_factory=AdaptiveConfig, metadata={"help": "Algorithm 1"}
@@ -424,6 +446,8 @@ def validate(cfg: Config) -> None:
         (cfg.env.num_envs >= 1, "env.num_envs must be >= 1"),
         (0 <= cfg.env.clip_reweight <= 1, "env.clip_reweight must be in [0, 1]"),
         (cfg.ppo.steps_per_iter >= 1, "ppo.steps_per_iter must be >= 1"),
+        (cfg.collect.groups >= 1, "collect.groups must be >= 1"),
+        (cfg.torch_threads >= 0, "torch_threads must be >= 0 (0 = auto)"),
         (cfg.ppo.minibatches >= 1, "ppo.minibatches must be >= 1"),
         (0 < cfg.ppo.gamma <= 1, "ppo.gamma must be in (0, 1]"),
         (0 <= cfg.ppo.lam <= 1, "ppo.lam must be in [0, 1]"),

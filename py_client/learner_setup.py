@@ -13,6 +13,7 @@ the learner (networks, normalisers, discriminators, replay, RNGs) and its checkp
 
 from __future__ import annotations
 
+import os
 import random
 import subprocess
 from dataclasses import dataclass
@@ -187,6 +188,16 @@ def connect_servers(cfg: Config) -> Servers | None:
 # ============================================================================================
 # Learner
 # ============================================================================================
+
+
+def learner_threads(cfg: Config) -> int:
+    """PyTorch's intra-op threads: ``torch_threads``, or with 0 the CPUs this process may use
+    (the server idles while the learner runs), one less with ``collect.overlap`` (the server
+    then steps the next rollout meanwhile)."""
+    if cfg.torch_threads:
+        return cfg.torch_threads
+    cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    return max(1, (cpus or 1) - (1 if cfg.collect.overlap else 0))
 
 
 def seed_everything(seed: int) -> torch.Generator:

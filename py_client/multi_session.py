@@ -1,14 +1,20 @@
 """One learner's envs split across several rollout servers, stepped concurrently.
 
-``MultiSession(clients, config)`` has the interface of :class:`py_client.client.Session`
-(``spec``, ``num_envs``, ``reset``, ``step``, ``sample_reference(_async)``,
-``query_reference``, ``close``) over one session per server:
+``MultiSession(clients, config, groups=G)`` has the interface of
+:class:`py_client.client.Session` (``spec``, ``num_envs``, ``reset``, ``step``,
+``sample_reference(_async)``, ``query_reference``, ``close``) over one session per block:
 
-- the ``config.num_envs`` envs are split into contiguous blocks, one per server, of sizes as
-  equal as possible (the first ``num_envs % len(clients)`` blocks one env larger);
+- the ``config.num_envs`` envs are split into G contiguous groups (the pipeline groups of
+  py_client/collect.py; G = 1 by default), and each group into contiguous blocks, one per
+  server, all of sizes as equal as possible (``split_envs``); block b = g * S + s is group g's
+  part on server s (S servers), so with G = 1 the blocks are the servers;
 - block b's session is created with ``SessionConfig.env_id_offset`` = the global index of its
   first env, so every env draws its episodes from the stream of its global index: 1 server ×
-  128 envs and 2 servers × 64 envs give bit-identical rollouts (tests/test_multi_server.py);
+  128 envs and 2 servers × 64 envs give bit-identical rollouts (tests/test_multi_server.py),
+  and so do 2 groups of 64 on one server (tests/test_pipelined_collection.py);
+- ``step_group_async(g, actions)`` steps group g alone and returns a function that waits for
+  its merged result: the pipelined collector steps one group while it computes another's
+  actions;
 - ``reset`` and ``step`` send one request to every server at once (gRPC futures, one call in
   flight per server) and concatenate the responses' arrays in env order;
 - reference samples for the discriminators (``sample_reference``) and reference queries come
@@ -17,16 +23,17 @@
   them does not matter (with seed 0, the session's own stream, they are block 0's).
 
 Fault handling (``replace``): when a server stops answering (UNAVAILABLE or DEADLINE_EXCEEDED
-on Reset/Step) and the session was given a ``replace`` callback (block index → a new
+on Reset/Step) and the session was given a ``replace`` callback (server index → a new
 ``RolloutClient``, e.g. a restarted :class:`~py_client.server_process.ServerProcess`), the
 block's session is created again on the new server (same env block, a seed drawn for the
-restart, so fresh episodes) and reset. The step that failed returns, for that block's envs,
-the new episodes' first observations, reward 0, ``truncated`` True and as ``final_*`` rows the
-last observation and features the learner saw for them: the learner bootstraps there, losing
-at most those envs' last transition (the action that was never stepped). A reference request
-to a dead first server is answered by the next server. A server found dead when
-the sessions are created (train.py re-seeds them at every checkpoint boundary) is replaced
-first. Without ``replace`` the error propagates.
+restart, so fresh episodes) and reset; the server's other blocks (other groups) move to the
+new server when their own requests fail, without starting yet another server. The step that
+failed returns, for that block's envs, the new episodes' first observations, reward 0,
+``truncated`` True and as ``final_*`` rows the last observation and features the learner saw
+for them: the learner bootstraps there, losing at most those envs' last transition (the action
+that was never stepped). A reference request to a dead first server is answered by the next
+server. A server found dead when the sessions are created (train.py re-seeds them at every
+checkpoint boundary) is replaced first. Without ``replace`` the error propagates.
 """
 
 from __future__ import annotations
@@ -41,19 +48,29 @@ from py_client.client import RolloutClient, Session, StepResult, from_numpy, grp
 LOST_SERVER_CODES = (grpc.StatusCode.UNAVAILABLE, grpc.StatusCode.DEADLINE_EXCEEDED)
 
 
-def split_envs(num_envs: int, parts: int) -> list[tuple[int, int]]:
+def split_envs(num_envs: int, parts: int, what: str = "servers") -> list[tuple[int, int]]:
     """(offset, count) of `parts` contiguous blocks covering `num_envs` envs, sizes as equal as
     possible (the first ``num_envs % parts`` one larger). Every block holds at least one env."""
     if parts < 1:
-        raise ValueError(f"split_envs: at least one server, got {parts}")
+        raise ValueError(f"split_envs: at least one of the {what}, got {parts}")
     if num_envs < parts:
-        raise ValueError(f"{num_envs} envs cannot be split across {parts} servers (>= 1 each)")
+        raise ValueError(f"{num_envs} envs cannot be split across {parts} {what} (>= 1 each)")
     base, extra = divmod(num_envs, parts)
     blocks, offset = [], 0
     for b in range(parts):
         n = base + (1 if b < extra else 0)
         blocks.append((offset, n))
         offset += n
+    return blocks
+
+
+def split_groups(num_envs: int, groups: int, servers: int) -> list[tuple[int, int]]:
+    """The blocks of `groups` contiguous env groups each split across `servers`: block
+    g * servers + s is group g's part on server s, as (global offset, count)."""
+    blocks = []
+    for g_offset, g_count in split_envs(num_envs, groups, "pipeline groups"):
+        for offset, count in split_envs(g_count, servers):
+            blocks.append((g_offset + offset, count))
     return blocks
 
 
@@ -80,25 +97,38 @@ class MultiSession:
         clients: list[RolloutClient],
         config,
         replace: Callable[[int], RolloutClient] | None = None,
+        groups: int = 1,
     ):
         if config.start_clips or config.start_times:
-            raise ValueError("MultiSession: fixed starts (start_clips) need a single server")
+            raise ValueError(
+                "MultiSession: fixed starts (start_clips) need a single server and group"
+            )
         if config.env_id_offset:
-            raise ValueError("MultiSession: config.env_id_offset is set per server; leave it 0")
+            raise ValueError("MultiSession: config.env_id_offset is set per block; leave it 0")
         # The caller's list itself (when a list), so that a replacement shows there too.
         self.clients = clients if isinstance(clients, list) else list(clients)
         self.config = config
         self.replace = replace
-        self.blocks = split_envs(int(config.num_envs), len(self.clients))
+        n_servers = len(self.clients)
+        self.blocks = split_groups(int(config.num_envs), groups, n_servers)
+        #: The server (index into ``clients``) of every block.
+        self.block_server = [b % n_servers for b in range(len(self.blocks))]
+        #: (offset, count) of every pipeline group, and its blocks.
+        self.groups = split_envs(int(config.num_envs), groups, "pipeline groups")
+        self.group_blocks = [list(range(g * n_servers, (g + 1) * n_servers)) for g in range(groups)]
+        # How often each server was replaced, and at which count each block's session was
+        # made: a block whose server was already replaced moves to the new one.
+        self._server_generation = [0] * n_servers
+        self._block_generation = [0] * len(self.blocks)
         self.sessions: list[Session] = []
         try:
-            for b in range(len(self.clients)):
+            for b in range(len(self.blocks)):
                 try:
                     self.sessions.append(self._create(b))
                 except grpc.RpcError as e:  # a server gone between sessions: replace it
                     if self.replace is None or e.code() not in LOST_SERVER_CODES:
                         raise
-                    self.clients[b] = self.replace(b)
+                    self._replace_server_of(b)
                     self.sessions.append(self._create(b))
         except BaseException:
             self.close()
@@ -126,26 +156,58 @@ class MultiSession:
         cfg.num_envs, cfg.env_id_offset = n, offset
         if seed is not None:
             cfg.seed = seed
-        return self.clients[b].create_session(cfg)
+        server = self.block_server[b]
+        self._block_generation[b] = self._server_generation[server]
+        return self.clients[server].create_session(cfg)
 
-    def _gather(self, send: Callable[[int], object], parse, stepping: bool) -> StepResult:
-        """Sends request `send(b)` to every block at once; the merged results."""
-        futures = [send(b) for b in range(len(self.sessions))]
-        results: list[StepResult] = []
-        for b, fut in enumerate(futures):
-            try:
-                results.append(parse(fut.result()))
-            except grpc.RpcError as e:
-                if self.replace is None or e.code() not in LOST_SERVER_CODES:
-                    raise
-                results.append(self._replace_block(b, stepping))
-        self._last = results
-        return _concat(results)
+    def _replace_server_of(self, b: int) -> None:
+        """Replace block `b`'s server, unless another block already did since `b`'s session
+        was made (then `b` just moves to that replacement)."""
+        server = self.block_server[b]
+        if self._block_generation[b] == self._server_generation[server]:
+            # The owner of `replace` closes the old client.
+            self.clients[server] = self.replace(server)
+            self._server_generation[server] += 1
+
+    def _moved(self, b: int) -> bool:
+        """Whether block `b`'s server was replaced after `b`'s session was made."""
+        return self._block_generation[b] != self._server_generation[self.block_server[b]]
+
+    def _gather(
+        self,
+        send: Callable[[int], object],
+        parse,
+        stepping: bool,
+        blocks: list[int] | None = None,
+    ) -> Callable[[], StepResult]:
+        """Sends request `send(b)` to every block of `blocks` (default all) at once; returns
+        the function that waits for them and merges their results in env order."""
+        blocks = list(range(len(self.sessions))) if blocks is None else blocks
+        # A block whose server another block already replaced is not sent (its channel is
+        # closed): it moves to the replacement like a block whose request failed.
+        futures = [None if self._moved(b) else send(b) for b in blocks]
+
+        def result() -> StepResult:
+            results: list[StepResult] = []
+            for b, fut in zip(blocks, futures, strict=True):
+                if fut is None:
+                    results.append(self._replace_block(b, stepping))
+                else:
+                    try:
+                        results.append(parse(fut.result()))
+                    except grpc.RpcError as e:
+                        if self.replace is None or e.code() not in LOST_SERVER_CODES:
+                            raise
+                        results.append(self._replace_block(b, stepping))
+                self._last[b] = results[-1]
+            return _concat(results)
+
+        return result
 
     def _replace_block(self, b: int, stepping: bool) -> StepResult:
         """Re-creates block `b` on a replacement server; its envs' result (module docstring)."""
         self.replacements += 1
-        self.clients[b] = self.replace(b)  # the owner of `replace` closes the old client
+        self._replace_server_of(b)
         seed = int(
             np.random.SeedSequence(
                 [self.config.seed & 0xFFFFFFFF, b, self.replacements]
@@ -198,24 +260,41 @@ class MultiSession:
             s = self.sessions[b]
             return s.client.stub.Reset.future(req, timeout=s.client.timeout_s)
 
-        return self._gather(send, self._parse, stepping=False)
+        return self._gather(send, self._parse, stepping=False)()
 
     def step(self, actions: np.ndarray, return_state: bool = False) -> StepResult:
         """One control step of every env; `actions` [num_envs, act_dim]."""
+        return self._step_async(actions, 0, None, return_state)()
+
+    def step_group_async(
+        self, group: int, actions: np.ndarray, return_state: bool = False
+    ) -> Callable[[], StepResult]:
+        """One control step of pipeline group `group`'s envs alone (`actions` [its count,
+        act_dim], in env order); returns the function that waits for its result."""
+        return self._step_async(
+            actions, self.groups[group][0], self.group_blocks[group], return_state
+        )
+
+    def _step_async(
+        self, actions: np.ndarray, first: int, blocks: list[int] | None, return_state: bool
+    ) -> Callable[[], StepResult]:
+        """Steps `blocks` (default all) with `actions`, whose row 0 is global env `first`."""
         a = np.ascontiguousarray(actions, dtype="<f4")
-        if a.shape != (self.num_envs, self.act_dim):
-            want = (self.num_envs, self.act_dim)
+        covered = range(len(self.blocks)) if blocks is None else blocks
+        want = (sum(self.blocks[b][1] for b in covered), self.act_dim)
+        if a.shape != want:
             raise ValueError(f"actions of shape {a.shape}, expected {want}")
 
         def send(b: int):
             o, n = self.blocks[b]
+            o -= first
             s = self.sessions[b]
             req = pb.StepRequest(
                 session_id=s.id, actions=from_numpy(a[o : o + n]), return_state=return_state
             )
             return s.client.stub.Step.future(req, timeout=s.client.timeout_s)
 
-        return self._gather(send, self._parse, stepping=True)
+        return self._gather(send, self._parse, stepping=True, blocks=blocks)
 
     def sample_reference(self, n: int, seed: int = 0, local_only: bool = False):
         """Reference samples from the first server's session (module docstring)."""

@@ -8,6 +8,7 @@ normalised (normalizer.RunningNormalizer).
 
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import dataclass
 
@@ -176,6 +177,63 @@ def bound_loss(mean: torch.Tensor) -> torch.Tensor:
     return (mean.abs() - 1.0).clamp(min=0.0).square().sum(-1).mean()
 
 
+@torch.no_grad()
+def sample_action(
+    actor: Actor,
+    critic: Critic | None,
+    obs: torch.Tensor,
+    generator: torch.Generator | None,
+    deterministic: bool = False,
+    noise: torch.Tensor | None = None,
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """(action, log-prob, value) at normalised `obs` [B, obs_dim]:
+
+        a = mu(s) + sigma * eps,  eps ~ N(0, 1) drawn from `generator` ([B, act_dim]),
+
+    or given as `noise` (the pipelined collector draws one step's noise for all envs at once
+    and hands each group its rows); a = mu(s) if `deterministic`. The value is None without
+    a `critic` (the pipelined collector evaluates it for all groups at once: a [B, 1] output
+    layer's rows are not the same bits in every batch size)."""
+    mean = actor(obs)
+    std = actor.log_std.exp()
+    if deterministic:
+        action = mean
+    else:
+        if noise is None:
+            noise = torch.randn(mean.shape, generator=generator, dtype=mean.dtype)
+        action = mean + std * noise
+    logp = torch.distributions.Normal(mean, std.expand_as(mean)).log_prob(action).sum(-1)
+    return action, logp, None if critic is None else critic(obs)
+
+
+class BehaviourPolicy:
+    """A frozen copy of a PPO's actor and critic, with the same ``act`` and ``critic``: what
+    overlapped collection samples with while the update changes the originals. The samples'
+    log-probabilities are this policy's, so PPO's ratios are taken against it."""
+
+    def __init__(self, ppo: PPO):
+        self.actor = copy.deepcopy(ppo.actor).requires_grad_(False)
+        self.critic = copy.deepcopy(ppo.critic).requires_grad_(False)
+
+    def sync(self, ppo: PPO) -> BehaviourPolicy:
+        """Copy `ppo`'s current parameters in; returns self."""
+        with torch.no_grad():
+            self.actor.load_state_dict(ppo.actor.state_dict())
+            self.critic.load_state_dict(ppo.critic.state_dict())
+        return self
+
+    def act(
+        self,
+        obs: torch.Tensor,
+        generator: torch.Generator | None,
+        deterministic: bool = False,
+        noise: torch.Tensor | None = None,
+        value: bool = True,
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
+        critic = self.critic if value else None
+        return sample_action(self.actor, critic, obs, generator, deterministic, noise)
+
+
 class PPO:
     """Actor and critic with their Adam optimisers and the clipped-surrogate update."""
 
@@ -198,18 +256,17 @@ class PPO:
 
     @torch.no_grad()
     def act(
-        self, obs: torch.Tensor, generator: torch.Generator | None, deterministic: bool = False
-    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """(action, log-prob, value) at normalised `obs`; the mean action if deterministic."""
-        mean = self.actor(obs)
-        std = self.actor.log_std.exp()
-        if deterministic:
-            action = mean
-        else:
-            noise = torch.randn(mean.shape, generator=generator, dtype=mean.dtype)
-            action = mean + std * noise
-        logp = torch.distributions.Normal(mean, std.expand_as(mean)).log_prob(action).sum(-1)
-        return action, logp, self.critic(obs)
+        self,
+        obs: torch.Tensor,
+        generator: torch.Generator | None,
+        deterministic: bool = False,
+        noise: torch.Tensor | None = None,
+        value: bool = True,
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
+        """(action, log-prob, value or None without `value`) at normalised `obs`: see
+        :func:`sample_action`."""
+        critic = self.critic if value else None
+        return sample_action(self.actor, critic, obs, generator, deterministic, noise)
 
     def update(self, batch: Batch, rng: np.random.Generator) -> dict[str, float]:
         """Minibatch epochs of the PPO loss over `batch`; returns mean statistics."""

@@ -36,6 +36,7 @@ import json
 import math
 import sys
 import time
+from concurrent.futures import Future, ThreadPoolExecutor, wait
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -53,7 +54,7 @@ from py_client.config import (
     from_dict,
     to_dict,
 )
-from py_client.constants import REPO_ROOT, SUCCESS_THRESHOLD_M
+from py_client.constants import REPO_ROOT
 from py_client.discriminators.base import mean_stats
 from py_client.evaluate import run_evaluation
 from py_client.learner_setup import (
@@ -65,11 +66,18 @@ from py_client.learner_setup import (
     connect_servers,
     derived_seed,
     git_revision,
+    learner_threads,
     restore,
     session_config,
 )
-from py_client.ppo import Batch, compute_gae, lr_factor
-from py_client.tensor_views import as_torch
+from py_client.ppo import Batch, BehaviourPolicy, compute_gae, lr_factor
+from py_client.collect import (
+    EpisodeTracker,
+    Rollout,
+    collect_rollout,
+    collect_rollout_pipelined,
+)
+from py_client.timing import PhaseTimes, phase
 from py_client.vec_env import RolloutVecEnv
 
 # ============================================================================================
@@ -161,125 +169,8 @@ def make_run_dir(cfg: Config) -> Path:
 # ============================================================================================
 
 
-@dataclass
-class Rollout:
-    """T steps of N envs (tensors [T, N, ...]) and per-episode results that ended in it."""
-
-    obs: torch.Tensor
-    actions: torch.Tensor
-    logp: torch.Tensor
-    values: torch.Tensor
-    next_values: torch.Tensor
-    reward_task: torch.Tensor
-    reward_components: torch.Tensor
-    terminated: torch.Tensor
-    truncated: torch.Tensor
-    pose_error: torch.Tensor
-    global_error: torch.Tensor
-    clip: torch.Tensor  # [T, N] clip index of each transition's reference
-    features: dict  # "local" [T*N, 2*local_dim], "global" [T*N, global_dim]
-    episodes: dict  # lists over episodes that ended: length, success, terminated
-
-
-class EpisodeTracker:
-    """Per-env running episode length, return (sum of the env's reward r^G) and max global
-    error, and the clip of the current state's reference (`clip`, from the last response's
-    ``ref_clip``). An episode succeeds when it was not terminated (it ran to its length) and
-    its global error stayed <= SUCCESS_THRESHOLD_M."""
-
-    def __init__(self, n: int, clip: np.ndarray):
-        self.length = np.zeros(n, np.int64)
-        self.ret = np.zeros(n, np.float64)
-        self.max_err = np.zeros(n, np.float64)
-        self.clip = np.array(clip, np.int64) if len(clip) else np.zeros(n, np.int64)
-
-    def step(
-        self,
-        global_error: np.ndarray,
-        terminated: np.ndarray,
-        done: np.ndarray,
-        reward: np.ndarray | None = None,
-    ) -> dict:
-        """Account one transition (call before `next_clip`); returns the ended episodes."""
-        self.length += 1
-        if reward is not None:
-            self.ret += reward
-        self.max_err = np.maximum(self.max_err, global_error)
-        ok = (self.max_err <= SUCCESS_THRESHOLD_M) & ~np.asarray(terminated, bool)
-        ended = {
-            "length": self.length[done].tolist(),
-            "return": self.ret[done].tolist(),
-            "success": ok[done].tolist(),
-            "terminated": terminated[done].tolist(),
-        }
-        self.length[done] = 0
-        self.ret[done] = 0.0
-        self.max_err[done] = 0.0
-        return ended
-
-    def next_clip(self, ref_clip: np.ndarray) -> None:
-        """The clips after the step (new episodes' clips where done)."""
-        if len(ref_clip):
-            self.clip[:] = ref_clip
-
-
-@torch.no_grad()
-def collect_rollout(
-    env: RolloutVecEnv, learner: Learner, obs: np.ndarray, tracker: EpisodeTracker, cfg: Config
-) -> tuple[Rollout, np.ndarray]:
-    """Run ``ppo.steps_per_iter`` steps from `obs`; returns the rollout and the last obs."""
-    T, N = cfg.ppo.steps_per_iter, env.num_envs
-    ppo, norm = learner.ppo, learner.obs_norm
-    keys = learner.disc.feature_keys
-    buf: dict[str, list] = {
-        k: [] for k in Rollout.__dataclass_fields__ if k not in ("episodes", "features")
-    }
-    feats: dict[str, list] = {k: [] for k in keys}
-    episodes: dict[str, list] = {"length": [], "return": [], "success": [], "terminated": []}
-    for _ in range(T):
-        raw = torch.from_numpy(np.array(obs, dtype=np.float32))
-        norm.update(raw)
-        x = norm(raw)
-        action, logp, value = ppo.act(x, learner.gen)
-        obs_next, reward, term, trunc, info = env.step(learner.env_action(obs, action))
-        done = term | trunc
-        next_value = torch.zeros(N)
-        if done.any():
-            idx = np.flatnonzero(done)
-            final = as_torch(info["final_obs"][idx]).float()
-            next_value[idx] = ppo.critic(norm(final))
-        if "local" in keys:
-            lf = np.where(done[:, None, None], info["final_local_features"], info["local_features"])
-            feats["local"].append(torch.from_numpy(lf.reshape(N, -1).astype(np.float32)))
-        if "global" in keys:
-            gf = np.where(done[:, None], info["final_global_features"], info["global_features"])
-            feats["global"].append(torch.from_numpy(gf.astype(np.float32)))
-        buf["clip"].append(torch.from_numpy(tracker.clip.copy()))
-        for k, v in tracker.step(info["global_error"], term, done, reward).items():
-            episodes[k] += v
-        tracker.next_clip(info["ref_clip"])
-        buf["obs"].append(x)
-        buf["actions"].append(action)
-        buf["logp"].append(logp)
-        buf["values"].append(value)
-        buf["next_values"].append(next_value)
-        buf["reward_task"].append(torch.from_numpy(np.array(reward, dtype=np.float32)))
-        buf["reward_components"].append(torch.tensor(np.array(info["reward_components"])))
-        buf["terminated"].append(torch.from_numpy(term.copy()))
-        buf["truncated"].append(torch.from_numpy(trunc.copy()))
-        buf["pose_error"].append(torch.from_numpy(np.array(info["pose_error"])))
-        buf["global_error"].append(torch.from_numpy(np.array(info["global_error"])))
-        obs = obs_next
-    last_value = ppo.critic(norm(torch.from_numpy(np.array(obs, dtype=np.float32))))
-    out = {k: torch.stack(v) for k, v in buf.items()}
-    # Where an episode did not end, the next state's value is V of the next step's obs.
-    following = torch.cat([out["values"][1:], last_value[None]])
-    ended = out["terminated"] | out["truncated"]
-    out["next_values"] = torch.where(ended, out["next_values"], following)
-    rollout = Rollout(
-        **out, features={k: torch.cat(v) for k, v in feats.items()}, episodes=episodes
-    )
-    return rollout, obs
+# Rollout, EpisodeTracker and the two collectors (plain and pipelined) live in
+# py_client/collect.py.
 
 
 # ============================================================================================
@@ -339,15 +230,26 @@ def disc_update(learner: Learner, rollout: Rollout, cfg: Config, pending_referen
     """``disc.epochs`` passes over the rollout's policy samples (part replaced by replay
     samples) against as many fresh reference samples (``pending_reference``: from
     :func:`request_reference`); then the rollout enters the replay."""
-    dc, disc = cfg.disc, learner.disc
+    disc = learner.disc
     policy = rollout.features
     m, mb, steps_per_epoch = disc_batch(rollout, cfg)
-    local, glob = pending_reference()
+    with phase("disc/reference_wait"):
+        local, glob = pending_reference()
     n_ref = local.shape[0]
     reference = {"local": torch.from_numpy(local.reshape(n_ref, -1).astype(np.float32))}
     if "global" in disc.feature_keys:
         reference["global"] = torch.from_numpy(np.array(glob, dtype=np.float32))
-    disc.update_normalizers(policy, reference)
+    with phase("disc/normalizers"):
+        disc.update_normalizers(policy, reference)
+    with phase("disc/steps"):
+        history = _disc_steps(learner, policy, reference, m, mb, steps_per_epoch, cfg)
+    learner.replay.add(policy)
+    return mean_stats(history)
+
+
+def _disc_steps(learner: Learner, policy, reference, m, mb, steps_per_epoch, cfg) -> list:
+    """The minibatch steps of :func:`disc_update`; their statistics."""
+    dc, disc = cfg.disc, learner.disc
     history = []
     k = 0
     for _ in range(dc.epochs):
@@ -362,8 +264,7 @@ def disc_update(learner: Learner, rollout: Rollout, cfg: Config, pending_referen
             ref = {key: v[k * mb : (k + 1) * mb] for key, v in reference.items()}
             k += 1
             history.append(disc.step(pol, ref))
-    learner.replay.add(policy)
-    return mean_stats(history)
+    return history
 
 
 # ============================================================================================
@@ -468,6 +369,121 @@ def evaluate_all(client: RolloutClient, cfg: Config, learner: Learner) -> dict:
 
 
 # ============================================================================================
+# One iteration's learning, and where its rollout comes from
+# ============================================================================================
+
+
+@dataclass
+class Learned:
+    """What one iteration's update produced: the reward it optimised and the statistics."""
+
+    total: torch.Tensor  # [T, N] total reward
+    parts: dict  # reward components to log
+    algo_stats: dict
+    ppo_stats: dict
+    disc_stats: dict
+
+
+def learn(env: RolloutVecEnv, learner: Learner, rollout: Rollout, cfg: Config, iteration: int):
+    """Steps 3-6 on `rollout`: its reward (the discriminator before its update), advantages,
+    the PPO update (while the server draws the reference samples), the discriminator update."""
+    shape = rollout.reward_task.shape
+    with phase("reward"):
+        feats = rollout.features
+        total, parts = learner.disc.total_reward(rollout.reward_task.reshape(-1), feats)
+        total = total.reshape(shape)
+        algo_stats = learner.disc.end_iteration()
+    pending_reference = request_reference(env, learner, rollout, cfg, iteration)
+    with phase("gae"):
+        batch = estimate_advantages(rollout, total, cfg)
+    with phase("ppo"):
+        ppo_stats = learner.ppo.update(batch, learner.rng)
+    with phase("disc"):
+        disc_stats = disc_update(learner, rollout, cfg, pending_reference)
+    return Learned(total, parts, algo_stats, ppo_stats, disc_stats)
+
+
+def iteration_scalars(
+    rollout: Rollout, learned: Learned, component_names, env: RolloutVecEnv, cfg: Config
+) -> dict:
+    """The iteration's metrics but the perf/ ones."""
+    scalars = rollout_scalars(rollout, learned.parts, learned.total, component_names)
+    scalars.update(clip_scalars(rollout, env.session_spec))
+    scalars.update({f"ppo/{k}": v for k, v in learned.ppo_stats.items()})
+    # What the algorithm logs under its own prefix (hier/w_local) is not repeated
+    # under disc/ (the value after the discriminator step, one iteration later).
+    algo_stats = learned.algo_stats
+    scalars.update({f"disc/{k}": v for k, v in learned.disc_stats.items() if k not in algo_stats})
+    prefix = {"amp": "amp", "adaptive": "adaptive", "hier": "hier"}[cfg.algo]
+    scalars.update({f"{prefix}/{k}": v for k, v in algo_stats.items()})
+    return scalars
+
+
+@dataclass
+class Collected:
+    """A rollout, the observation after it, the collector's phase times and wall time."""
+
+    rollout: Rollout
+    last_obs: np.ndarray
+    times: PhaseTimes
+    collect_s: float
+    overlapped: bool = False
+
+
+class RolloutSource:
+    """Each iteration's rollout: collected when asked (:meth:`next`), or, with
+    ``collect.overlap``, collected in a background thread during the previous iteration's
+    update (:meth:`prefetch`) by a copy of the policy taken before that update. Collection
+    (obs normaliser, action-noise generator, tracker, session) and the update (networks,
+    optimisers, minibatch RNG) share no state, so the result does not depend on timing."""
+
+    def __init__(self, cfg: Config, learner: Learner):
+        self.cfg, self.learner = cfg, learner
+        self.collector = collect_rollout_pipelined if cfg.collect.pipeline else collect_rollout
+        self.overlap = cfg.collect.overlap
+        self.behaviour = BehaviourPolicy(learner.ppo) if self.overlap else None
+        self.pool = ThreadPoolExecutor(1, thread_name_prefix="collect") if self.overlap else None
+        self.pending: Future | None = None
+
+    def _collect(self, env, obs, tracker, policy) -> Collected:
+        times = PhaseTimes()
+        with times.active():
+            t = time.monotonic()
+            with phase("collect"):
+                rollout, last_obs = self.collector(
+                    env, self.learner, obs, tracker, self.cfg, policy
+                )
+        return Collected(rollout, last_obs, times, time.monotonic() - t)
+
+    def next(self, env, obs, tracker) -> Collected:
+        """The rollout from `obs` (the prefetched one if there is one)."""
+        if self.pending is None:
+            return self._collect(env, obs, tracker, None)
+        with phase("collect/wait"):
+            got = self.pending.result()
+        self.pending = None
+        got.overlapped = True
+        return got
+
+    def prefetch(self, env, obs, tracker) -> None:
+        """With overlap: start collecting the next rollout from `obs` now, with the policy as
+        it is before this iteration's update."""
+        if self.overlap:
+            policy = self.behaviour.sync(self.learner.ppo)
+            self.pending = self.pool.submit(self._collect, env, obs, tracker, policy)
+
+    def settle(self) -> None:
+        """Wait until no collection runs (its result stays for :meth:`next`)."""
+        if self.pending is not None:
+            wait([self.pending])
+
+    def close(self) -> None:
+        self.settle()
+        if self.pool is not None:
+            self.pool.shutdown()
+
+
+# ============================================================================================
 # The loop
 # ============================================================================================
 
@@ -484,7 +500,7 @@ def train(
 
     With `servers` the training envs are split across them (evaluation runs on the first:
     fixed starts, one session); `client` is then unused."""
-    torch.set_num_threads(cfg.torch_threads)
+    torch.set_num_threads(learner_threads(cfg))
     start = int(resume["iteration"]) if resume else 0
     step = int(resume["global_step"]) if resume else 0
     wall_before = float(resume["wall_time_s"]) if resume else 0.0
@@ -495,13 +511,17 @@ def train(
     if resume and "clip_sampling" in resume:
         clip_sampling.load_state_dict(resume["clip_sampling"])
 
+    groups = cfg.collect.groups if cfg.collect.pipeline else 1
+
     def new_session(iteration: int) -> RolloutVecEnv:
         weights = clip_sampling.next_weights()
         config = session_config(cfg, derived_seed(cfg.seed, iteration, 0), clip_weights=weights)
         if servers is None:
-            env = RolloutVecEnv(client, config, writable=False)  # zero-copy views, read only
+            clients, replace = [client], None
         else:
-            env = RolloutVecEnv(servers.clients, config, writable=False, replace=servers.replace)
+            clients, replace = servers.clients, servers.replace
+        # Zero-copy views, read only.
+        env = RolloutVecEnv(clients, config, writable=False, replace=replace, groups=groups)
         clip_sampling.attach(env.session_spec.config.clip_weights)
         return env
 
@@ -537,101 +557,106 @@ def train(
             dynamic_ncols=True,
             mininterval=0.1 if interactive else 60.0,
         )
+    source = RolloutSource(cfg, learner)
+    times = PhaseTimes()  # this thread's phases; the collector's come with each rollout
     t0 = time.monotonic()
     last: dict = {}
     last_eval: dict = {}
     iteration = start
     try:
-        if cfg.eval_every and start == 0:  # the untrained policy: the curves' first point
-            last_eval = evaluate_all(eval_client(), cfg, learner)
-            logger.write("eval.jsonl", 0, 0, {**last_eval, "perf/wall_time_s": 0.0})
-        while iteration < cfg.iterations:
-            if cfg.time_budget_s and wall_before + time.monotonic() - t0 >= cfg.time_budget_s:
-                break
-            # 1. env: a fresh session at every checkpoint boundary (exact resume).
-            if iteration != start and iteration % cfg.checkpoint_every == 0:
-                env.close()
-                env = new_session(iteration)
-                obs, info = env.reset()
-                tracker = EpisodeTracker(env.num_envs, info["ref_clip"])
-            lr = lr_factor(cfg.ppo.lr_schedule, iteration, cfg.iterations, cfg.ppo.lr_min_factor)
-            learner.ppo.set_lr_factor(lr)
-
-            # 2. rollout
-            tc = time.monotonic()
-            rollout, obs = collect_rollout(env, learner, obs, tracker, cfg)
-            collect_s = time.monotonic() - tc
-            clip_sampling.observe(rollout.clip.numpy(), rollout.terminated.numpy())
-            tl = time.monotonic()
-
-            # 3. reward (discriminator before its update)
-            shape = rollout.reward_task.shape
-            feats = rollout.features
-            total, parts = learner.disc.total_reward(rollout.reward_task.reshape(-1), feats)
-            total = total.reshape(shape)
-            algo_stats = learner.disc.end_iteration()
-
-            # 4. advantages, 5. PPO update, while the server draws the reference samples
-            pending_reference = request_reference(env, learner, rollout, cfg, iteration)
-            batch = estimate_advantages(rollout, total, cfg)
-            ppo_stats = learner.ppo.update(batch, learner.rng)
-
-            # 6. discriminator update
-            disc_stats = disc_update(learner, rollout, cfg, pending_reference)
-            learn_s = time.monotonic() - tl
-
-            iteration += 1
-            n_steps = shape[0] * shape[1]
-            step += n_steps
-
-            # 7. logging
-            scalars = rollout_scalars(rollout, parts, total, component_names)
-            scalars.update(clip_scalars(rollout, env.session_spec))
-            scalars.update({f"ppo/{k}": v for k, v in ppo_stats.items()})
-            # What the algorithm logs under its own prefix (hier/w_local) is not repeated
-            # under disc/ (the value after the discriminator step, one iteration later).
-            scalars.update({f"disc/{k}": v for k, v in disc_stats.items() if k not in algo_stats})
-            prefix = {"amp": "amp", "adaptive": "adaptive", "hier": "hier"}[cfg.algo]
-            scalars.update({f"{prefix}/{k}": v for k, v in algo_stats.items()})
-            scalars.update(
-                {
-                    "perf/steps_per_s": n_steps / (collect_s + learn_s),
-                    "perf/collect_steps_per_s": n_steps / collect_s,
-                    "perf/collect_s": collect_s,
-                    "perf/learn_s": learn_s,
-                    "perf/wall_time_s": wall_before + time.monotonic() - t0,
-                    "ppo/lr_factor": lr,
-                }
-            )
-            if servers is not None:
-                scalars["perf/servers"] = len(servers.clients)
-                scalars["perf/servers_replaced"] = getattr(servers.pool, "replaced", 0)
-            logger.write("metrics.jsonl", iteration, step, scalars)
-            last = scalars
-            is_last = iteration >= cfg.iterations or (
-                cfg.time_budget_s and wall_before + time.monotonic() - t0 >= cfg.time_budget_s
-            )
-            if cfg.eval_every and (iteration % cfg.eval_every == 0 or is_last):
+        with times.active():
+            if cfg.eval_every and start == 0:  # the untrained policy: the curves' first point
                 last_eval = evaluate_all(eval_client(), cfg, learner)
-                wall = {"perf/wall_time_s": scalars["perf/wall_time_s"]}
-                logger.write("eval.jsonl", iteration, step, {**last_eval, **wall})
-            if bar is not None:
-                bar.update(1)
-                bar.set_postfix(
-                    sps=f"{scalars['perf/steps_per_s']:.0f}",
-                    collect=f"{collect_s:.2f}s",
-                    learn=f"{learn_s:.2f}s",
-                    pose_err=f"{scalars['tracking/pose_error']:.3f}m",
-                    eval_err=f"{last_eval.get('eval/pose_error', float('nan')):.3f}m",
-                    refresh=False,  # the bar redraws at its own interval
+                logger.write("eval.jsonl", 0, 0, {**last_eval, "perf/wall_time_s": 0.0})
+            while iteration < cfg.iterations:
+                if cfg.time_budget_s and wall_before + time.monotonic() - t0 >= cfg.time_budget_s:
+                    break
+                t_iteration = time.monotonic()
+                # 1. env: a fresh session at every checkpoint boundary (exact resume).
+                if iteration != start and iteration % cfg.checkpoint_every == 0:
+                    with phase("session"):
+                        env.close()
+                        env = new_session(iteration)
+                        obs, info = env.reset()
+                        tracker = EpisodeTracker(env.num_envs, info["ref_clip"])
+                lr = lr_factor(
+                    cfg.ppo.lr_schedule, iteration, cfg.iterations, cfg.ppo.lr_min_factor
                 )
+                learner.ppo.set_lr_factor(lr)
 
-            # 8. checkpoint
-            if iteration % cfg.checkpoint_every == 0 or is_last:
-                wall = wall_before + time.monotonic() - t0
-                state = checkpoint_state(learner, clip_sampling, cfg, iteration, step, wall)
-                ckpt.save(ckpt.checkpoint_path(run_dir, iteration), state, cfg.keep_checkpoints)
+                # 2. rollout: collected now, or during the previous update (collect.overlap)
+                got = source.next(env, obs, tracker)
+                rollout, obs = got.rollout, got.last_obs
+                times.merge(got.times)
+                clip_sampling.observe(rollout.clip.numpy(), rollout.terminated.numpy())
+                # The next rollout starts now (with overlap), unless a session begins there.
+                following = iteration + 1
+                if following < cfg.iterations and following % cfg.checkpoint_every != 0:
+                    source.prefetch(env, obs, tracker)
+                tl = time.monotonic()
+
+                # 3.-6. reward, advantages, PPO and discriminator updates
+                learned = learn(env, learner, rollout, cfg, iteration)
+                learn_s = time.monotonic() - tl
+                iteration_s = time.monotonic() - t_iteration
+
+                iteration += 1
+                n_steps = rollout.reward_task.numel()
+                step += n_steps
+
+                # 7. logging
+                with phase("log"):
+                    scalars = iteration_scalars(rollout, learned, component_names, env, cfg)
+                    scalars.update(
+                        {
+                            "perf/steps_per_s": n_steps / iteration_s,
+                            "perf/collect_steps_per_s": n_steps / got.collect_s,
+                            "perf/collect_s": got.collect_s,
+                            "perf/learn_s": learn_s,
+                            "perf/iteration_s": iteration_s,
+                            "perf/overlapped": float(got.overlapped),
+                            "perf/wall_time_s": wall_before + time.monotonic() - t0,
+                            "ppo/lr_factor": lr,
+                        }
+                    )
+                    if servers is not None:
+                        scalars["perf/servers"] = len(servers.clients)
+                        scalars["perf/servers_replaced"] = getattr(servers.pool, "replaced", 0)
+                    # Phase times: this iteration's, and the evaluation and checkpoint that
+                    # followed the previous one.
+                    scalars.update(times.pop())
+                    logger.write("metrics.jsonl", iteration, step, scalars)
+                last = scalars
+                is_last = iteration >= cfg.iterations or (
+                    cfg.time_budget_s and wall_before + time.monotonic() - t0 >= cfg.time_budget_s
+                )
+                if cfg.eval_every and (iteration % cfg.eval_every == 0 or is_last):
+                    source.settle()  # evaluation reads the normaliser the collector updates
+                    with phase("eval"):
+                        last_eval = evaluate_all(eval_client(), cfg, learner)
+                    wall = {"perf/wall_time_s": scalars["perf/wall_time_s"]}
+                    logger.write("eval.jsonl", iteration, step, {**last_eval, **wall})
+                if bar is not None:
+                    bar.update(1)
+                    bar.set_postfix(
+                        sps=f"{scalars['perf/steps_per_s']:.0f}",
+                        collect=f"{got.collect_s:.2f}s",
+                        learn=f"{learn_s:.2f}s",
+                        pose_err=f"{scalars['tracking/pose_error']:.3f}m",
+                        eval_err=f"{last_eval.get('eval/pose_error', float('nan')):.3f}m",
+                        refresh=False,  # the bar redraws at its own interval
+                    )
+
+                # 8. checkpoint
+                if iteration % cfg.checkpoint_every == 0 or is_last:
+                    source.settle()  # the RNG and normaliser states, not mid-rollout
+                    with phase("checkpoint"):
+                        wall = wall_before + time.monotonic() - t0
+                        state = checkpoint_state(learner, clip_sampling, cfg, iteration, step, wall)
+                        path = ckpt.checkpoint_path(run_dir, iteration)
+                        ckpt.save(path, state, cfg.keep_checkpoints)
     finally:
+        source.close()
         if bar is not None:
             bar.close()
         logger.close()

@@ -110,13 +110,18 @@ class RolloutVecEnv(VectorEnv):
         autoreset_mode: AutoresetMode = AutoresetMode.SAME_STEP,
         writable: bool = True,
         replace: Callable[[int], RolloutClient] | None = None,
+        groups: int = 1,
     ):
         """`config`: a rollout.v1 SessionConfig message (its `autoreset` is set from
         `autoreset_mode`); `writable`: return copies (True) or read-only zero-copy views.
 
         `client` may be a list of clients of several servers: the envs are then split across
         them (``py_client.multi_session.MultiSession``; a list of one is the plain session),
-        and `replace` (block index → client of a new server) replaces a server that dies."""
+        and `replace` (server index → client of a new server) replaces a server that dies.
+
+        `groups` > 1 splits the envs into that many contiguous pipeline groups, each its own
+        session (per server), which ``step_group_async`` steps one at a time; the episodes
+        are the same as with one group (each env's stream follows its global index)."""
         modes = {
             AutoresetMode.SAME_STEP: pb.AUTORESET_SAME_STEP,
             AutoresetMode.NEXT_STEP: pb.AUTORESET_NEXT_STEP,
@@ -138,7 +143,10 @@ class RolloutVecEnv(VectorEnv):
         if not isinstance(self.clients, list):
             self.clients = list(self.clients)
         self.replace = replace
+        self.num_groups = int(groups)
         self.session: Session | MultiSession = self._create_session()
+        #: (offset, count) of every pipeline group.
+        self.groups = getattr(self.session, "groups", [(0, self.session.num_envs)])
         spec = self.session.spec
         #: The server's SessionSpec (Gymnasium's own ``spec`` attribute stays None).
         self.session_spec = spec
@@ -164,9 +172,9 @@ class RolloutVecEnv(VectorEnv):
         self.return_state = False
 
     def _create_session(self) -> Session | MultiSession:
-        if len(self.clients) == 1:
+        if len(self.clients) == 1 and self.num_groups == 1:
             return self.clients[0].create_session(self.config)
-        return MultiSession(self.clients, self.config, replace=self.replace)
+        return MultiSession(self.clients, self.config, replace=self.replace, groups=self.num_groups)
 
     def __repr__(self) -> str:
         dataset = self.config.dataset or "default"
@@ -201,8 +209,22 @@ class RolloutVecEnv(VectorEnv):
         """Step all envs with `actions` [N, act_dim] (clipped to the action bounds)."""
         a = np.clip(actions, self.single_action_space.low, self.single_action_space.high)
         r = self.session.step(a, return_state=self.return_state)
+        return self._step_tuple(r, self.num_envs)
+
+    def step_group_async(self, group: int, actions: np.ndarray) -> Callable[[], tuple]:
+        """Step pipeline group `group` alone (`actions` [its count, act_dim]); returns the
+        function that waits for its result, ``step``'s tuple for that group's envs."""
+        a = np.clip(actions, self.single_action_space.low, self.single_action_space.high)
+        n = self.groups[group][1]
+        if isinstance(self.session, MultiSession):
+            pending = self.session.step_group_async(group, a, return_state=self.return_state)
+        else:
+            pending = self.session.step_async(a, return_state=self.return_state)
+        return lambda: self._step_tuple(pending(), n)
+
+    def _step_tuple(self, r: StepResult, n: int) -> tuple:
         out = self._out
-        info = _info(r, self.num_envs, self.writable)
+        info = _info(r, n, self.writable)
         return out(r.observation), out(r.reward), out(r.terminated), out(r.truncated), info
 
     def render(self) -> None:

@@ -30,6 +30,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from py_client.normalizer import RunningNormalizer
+from py_client.timing import phase
 
 
 def lsgan_loss(d_ref: torch.Tensor, d_pol: torch.Tensor) -> torch.Tensor:
@@ -113,7 +114,8 @@ def disc_loss_terms(
     d_ref = net.from_normalised(x_ref_n)
     d_pol = net(x_pol)
     cls = loss_fn(d_ref, d_pol)
-    gp = gradient_penalty(net.from_normalised, x_ref_n) if cfg.grad_penalty > 0 else cls * 0
+    with phase("disc/gradient_penalty"):  # its forward and first backward (create_graph)
+        gp = gradient_penalty(net.from_normalised, x_ref_n) if cfg.grad_penalty > 0 else cls * 0
     lreg = net.logit_reg()
     wd = net.weight_decay()
     total = cls + 0.5 * cfg.grad_penalty * gp + cfg.logit_reg * lreg + cfg.weight_decay * wd
