@@ -33,6 +33,9 @@ def summarise(run: Path) -> dict:
     evals = read_jsonl(run / "eval.jsonl")
     collect = sum(m["perf/collect_s"] for m in metrics)
     learn = sum(m["perf/learn_s"] for m in metrics)
+    # Iteration wall time (collection and learning overlap under collect.overlap); runs from
+    # before perf/iteration_s have the sum of both.
+    wall = sum(m.get("perf/iteration_s", m["perf/collect_s"] + m["perf/learn_s"]) for m in metrics)
     steps = metrics[-1]["global_step"] if metrics else 0
     last = evals[-1] if evals else {}
     return {
@@ -46,9 +49,12 @@ def summarise(run: Path) -> dict:
         "train_pose_error": float(np.mean([m["tracking/pose_error"] for m in metrics[-10:]]))
         if metrics
         else None,
-        "steps_per_s": steps / (collect + learn) if steps else None,
+        "steps_per_s": steps / wall if steps else None,
         "collect_steps_per_s": steps / collect if collect else None,
         "collect_fraction": collect / (collect + learn) if steps else None,
+        "first_eval_below_0_05_s": next(
+            (e["perf/wall_time_s"] for e in evals if e["eval/pose_error"] <= 0.05), None
+        ),
         "collect_s": collect,
         "learn_s": learn,
     }
@@ -62,8 +68,9 @@ def table(rows: list[dict]) -> str:
 
     lines = [
         "| algo | seed | eval pose err (m) | best (m) | global err (m) | success | "
-        "iterations | env steps | steps/s | collect steps/s | collect / learn |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "iterations | env steps | steps/s | collect steps/s | collect / learn | "
+        "first eval <= 0.05 m (s) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         lines.append(
@@ -72,7 +79,8 @@ def table(rows: list[dict]) -> str:
             f"{f(r['eval_success_rate'], '.2f')} | {r['iterations']} | {r['env_steps']} | "
             f"{f(r['steps_per_s'], '.0f')} | {f(r['collect_steps_per_s'], '.0f')} | "
             f"{f(r['collect_fraction'] and 100 * r['collect_fraction'], '.0f')}% / "
-            f"{f(r['collect_fraction'] and 100 * (1 - r['collect_fraction']), '.0f')}% |"
+            f"{f(r['collect_fraction'] and 100 * (1 - r['collect_fraction']), '.0f')}% | "
+            f"{f(r.get('first_eval_below_0_05_s'), '.0f')} |"
         )
     return "\n".join(lines)
 

@@ -28,6 +28,11 @@ env:
   reference_frames_in_obs: 1  # the policy sees the next reference frame (tracking target)
   reward: {}                  # {} = the server's weights and scales (session_config.json)
 
+collect:
+  pipeline: false             # true: env groups, one stepped while the learner acts for another
+  groups: 2
+  overlap: false              # true: the next rollout collected during this update
+
 ppo:
   steps_per_iter: 32
   epochs: 4

@@ -47,6 +47,12 @@ from google.protobuf import json_format
 from py_client import checkpoint as ckpt
 from py_client.client import RolloutClient
 from py_client.clip_sampling import ClipReweighter
+from py_client.collect import (
+    EpisodeTracker,
+    Rollout,
+    collect_rollout,
+    collect_rollout_pipelined,
+)
 from py_client.config import (
     Config,
     add_config_arguments,
@@ -71,12 +77,6 @@ from py_client.learner_setup import (
     session_config,
 )
 from py_client.ppo import Batch, BehaviourPolicy, compute_gae, lr_factor
-from py_client.collect import (
-    EpisodeTracker,
-    Rollout,
-    collect_rollout,
-    collect_rollout_pipelined,
-)
 from py_client.timing import PhaseTimes, phase
 from py_client.vec_env import RolloutVecEnv
 

@@ -26,10 +26,10 @@ import pytest
 import torch
 
 from py_client.client import RolloutClient
+from py_client.collect import EpisodeTracker, collect_rollout, collect_rollout_pipelined
 from py_client.config import Config
 from py_client.learner_setup import build_learner, session_config
 from py_client.multi_session import MultiSession, split_groups
-from py_client.collect import EpisodeTracker, collect_rollout, collect_rollout_pipelined
 from py_client.server_process import DEFAULT_BINARY, ServerProcess
 from py_client.vec_env import RolloutVecEnv
 
