@@ -30,7 +30,9 @@ def run(main: Callable[[list[str] | None], int], argv: list[str] | None = None) 
     """`main(argv)`, with a user's mistake printed as ``<tool>: error: <message>`` and exit
     status 2 (argparse's own status for bad arguments)."""
     from py_client.config import ConfigError
+    from py_client.server_process import die_with_parent_from_env
 
+    die_with_parent_from_env()  # a tool started by the study's runner ends with it
     try:
         return main(argv)
     except (*USER_ERRORS, ConfigError) as e:

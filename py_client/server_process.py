@@ -43,9 +43,27 @@ def _load_prctl():
 _PRCTL = _load_prctl() if sys.platform.startswith("linux") else None
 
 
-def _die_with_parent() -> None:  # runs in the child between fork and exec
-    if _PRCTL is not None:
-        _PRCTL(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+#: Environment of a child Python tool (train.py, evaluate.py) that should end with its parent:
+#: the parent's pid, read by :func:`die_with_parent_from_env` in the child.
+DIE_WITH_PARENT_ENV = "PY_CLIENT_DIE_WITH_PARENT_PID"
+
+
+def die_with_parent_env() -> dict[str, str]:
+    """The environment for a child Python tool that ends when this process does (SIGTERM):
+    the child sets PR_SET_PDEATHSIG itself, so no Python runs between fork and exec here (a
+    ``preexec_fn`` in a process with threads can deadlock the child)."""
+    return {**os.environ, DIE_WITH_PARENT_ENV: str(os.getpid())}
+
+
+def die_with_parent_from_env() -> None:
+    """In a child started with :func:`die_with_parent_env`: ask for SIGTERM when the parent
+    dies, and end now if it already has (it died before the request)."""
+    parent = os.environ.pop(DIE_WITH_PARENT_ENV, "")
+    if not parent or _PRCTL is None:
+        return
+    _PRCTL(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    if os.getppid() != int(parent):
+        os.kill(os.getpid(), signal.SIGTERM)
 
 
 class ServerProcess:

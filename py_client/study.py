@@ -285,7 +285,7 @@ def run_trial(trial: Trial, study_dir: Path, cpus: int, report=None) -> dict:
     """Run (or resume, or skip) one trial; returns its summary row (study_report.summarize).
     `report(dict)` is called with each new evaluation while train.py runs."""
     from py_client import checkpoint as ckpt
-    from py_client.server_process import _die_with_parent
+    from py_client.server_process import die_with_parent_env
     from py_client.study_report import read_jsonl, summarize_run
 
     run_dir = study_dir / "runs" / trial.name
@@ -334,7 +334,7 @@ def run_trial(trial: Trial, study_dir: Path, cpus: int, report=None) -> dict:
             stdout=log,
             stderr=subprocess.STDOUT,
             stdin=subprocess.DEVNULL,
-            preexec_fn=_die_with_parent if sys.platform.startswith("linux") else None,
+            env=die_with_parent_env(),
         )
         try:
             while proc.poll() is None:
@@ -376,7 +376,7 @@ def checkpoint_iteration(path: Path) -> int:
 def final_evaluations(trial: Trial, run_dir: Path) -> None:
     """Per-clip tables of the final checkpoint (evaluate.py) on the evaluation dataset and on
     the run's own dataset: run_dir/final_eval/<dataset>/eval_report.json."""
-    from py_client.server_process import _die_with_parent
+    from py_client.server_process import die_with_parent_env
 
     datasets = dict.fromkeys([*trial.overrides.get("eval_datasets", []), trial.dataset])
     evaluate = [sys.executable, str(REPO_ROOT / "py_client" / "evaluate.py"), str(run_dir)]
@@ -391,7 +391,7 @@ def final_evaluations(trial: Trial, run_dir: Path) -> None:
                 stderr=subprocess.STDOUT,
                 stdin=subprocess.DEVNULL,
                 check=True,
-                preexec_fn=_die_with_parent if sys.platform.startswith("linux") else None,
+                env=die_with_parent_env(),
             )
 
 

@@ -140,8 +140,8 @@ def resume_run_dir(args: argparse.Namespace) -> Path:
     return target
 
 
-def make_run_dir(cfg: Config) -> Path:
-    """Create the run directory (config.yaml and git.txt written by the caller)."""
+def new_run_dir(cfg: Config) -> Path:
+    """The run directory of a new run (absolute; created by :func:`write_run_dir`)."""
     if cfg.run_dir:
         path = Path(cfg.run_dir)
         if holds_a_run(path):
@@ -152,7 +152,6 @@ def make_run_dir(cfg: Config) -> Path:
     else:
         stamp = time.strftime("%Y%m%d-%H%M%S")
         path = REPO_ROOT / "runs" / f"{cfg.algo}_{cfg.env.dataset or 'default'}_s{cfg.seed}_{stamp}"
-    path.mkdir(parents=True, exist_ok=True)
     return path.resolve()
 
 
@@ -666,32 +665,36 @@ def train(
 
 def main(argv: list[str] | None = None) -> int:
     cfg, args, resume = parse_args(argv)
-    run_dir = resume_run_dir(args) if resume is not None else make_run_dir(cfg)
-    run_dir.mkdir(parents=True, exist_ok=True)
-    cfg.run_dir = str(run_dir)  # absolute in config.yaml and in the checkpoints
+    # The run directory is chosen (and checked) first, but written only once the servers
+    # answer: a run that cannot start leaves nothing behind.
+    run_dir = resume_run_dir(args) if resume is not None else new_run_dir(cfg)
+    servers = connect_servers(cfg)
+    client, proc = connect_server(cfg) if servers is None else (None, None)
+    try:
+        write_run_dir(run_dir, cfg)
+        result = train(cfg, client, run_dir, resume, servers=servers)
+    finally:
+        if servers is not None:
+            servers.close()
+        if client is not None:
+            client.close()
+        if proc is not None:
+            proc.stop()
+    summary = {k: result[k] for k in sorted(result) if k.startswith(("eval/", "tracking/"))}
+    print(json.dumps({"run_dir": str(run_dir), "iteration": result["iteration"], **summary}))
+    return 0
+
+
+def write_run_dir(run_dir: Path, cfg: Config) -> None:
+    """Create `run_dir` with config.yaml and a line in git.txt (``cfg.run_dir`` set to it)."""
     import yaml
 
+    run_dir.mkdir(parents=True, exist_ok=True)
+    cfg.run_dir = str(run_dir)  # absolute in config.yaml and in the checkpoints
     (run_dir / "config.yaml").write_text(yaml.safe_dump(to_dict(cfg), sort_keys=False))
     with open(run_dir / "git.txt", "a") as f:
         f.write(f"{time.strftime('%Y-%m-%dT%H:%M:%S')} {git_revision()}\n")
     print(f"run directory: {run_dir}", file=sys.stderr)
-    servers = connect_servers(cfg)
-    if servers is not None:
-        try:
-            result = train(cfg, None, run_dir, resume, servers=servers)
-        finally:
-            servers.close()
-    else:
-        client, proc = connect_server(cfg)
-        try:
-            result = train(cfg, client, run_dir, resume)
-        finally:
-            client.close()
-            if proc is not None:
-                proc.stop()
-    summary = {k: result[k] for k in sorted(result) if k.startswith(("eval/", "tracking/"))}
-    print(json.dumps({"run_dir": str(run_dir), "iteration": result["iteration"], **summary}))
-    return 0
 
 
 if __name__ == "__main__":

@@ -123,10 +123,15 @@ def test_resume_continues_the_given_run_from_anywhere_and_refuses_another_runs_f
 
 
 def test_an_unreachable_server_is_said_within_seconds(tmp_path):
+    runs = REPO / "runs"
+    before = set(runs.iterdir()) if runs.is_dir() else set()
     t0 = time.monotonic()
     out = _run([PY, TRAIN, "--server", "127.0.0.1:9", "--iterations", "1"], tmp_path, 60)
     assert time.monotonic() - t0 < 25
     _one_line_error(out, "train.py", "no rollout server answering at 127.0.0.1:9")
+    # Nothing is written for a run that could not start.
+    after = set(runs.iterdir()) if runs.is_dir() else set()
+    assert after == before, sorted(after - before)
 
 
 def test_config_mistakes_are_one_line(tmp_path):
@@ -224,3 +229,43 @@ def test_evaluations_log_every_clip_and_plot_draws_them(tmp_path):
     out = _run([PY, plot, run, "--source", "eval", "--out", tmp_path / "p.png"], tmp_path, 120)
     assert out.returncode == 0, out.stderr
     assert (tmp_path / "p.png").stat().st_size > 5_000
+
+
+def test_a_tool_started_by_the_study_runner_ends_with_it(tmp_path):
+    """die_with_parent_env: the child sets PR_SET_PDEATHSIG itself (no preexec_fn in the
+    threaded runner); killing the parent outright ends the child."""
+    if not sys.platform.startswith("linux"):
+        pytest.skip("PR_SET_PDEATHSIG is Linux's")
+    pid_file = tmp_path / "child.pid"
+    child = (
+        "import os, sys, time; from py_client.server_process import die_with_parent_from_env; "
+        f"die_with_parent_from_env(); open({str(pid_file)!r}, 'w').write(str(os.getpid())); "
+        "time.sleep(60)"
+    )
+    parent = (
+        "import subprocess, sys, time; from py_client.server_process import die_with_parent_env; "
+        f"subprocess.Popen([sys.executable, '-c', {child!r}], env=die_with_parent_env()); "
+        "time.sleep(60)"
+    )
+    proc = subprocess.Popen([PY, "-c", parent], cwd=REPO)
+    try:
+        deadline = time.monotonic() + 30
+        while not pid_file.is_file() or not pid_file.read_text():
+            assert time.monotonic() < deadline, "the child did not start"
+            time.sleep(0.05)
+        child_pid = int(pid_file.read_text())
+        proc.kill()
+        proc.wait()
+        deadline = time.monotonic() + 10
+        while True:
+            try:
+                status = Path(f"/proc/{child_pid}/status").read_text()
+            except FileNotFoundError:
+                break  # gone
+            if "zombie" in status:
+                break  # ended, not reaped yet
+            assert time.monotonic() < deadline, "the child outlived its killed parent"
+            time.sleep(0.05)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
