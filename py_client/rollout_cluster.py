@@ -119,6 +119,11 @@ class _ServerActor:
     def pid(self) -> int:
         return self.proc.proc.pid if self.proc.proc is not None else -1
 
+    def node_id(self) -> str:
+        import ray
+
+        return ray.get_runtime_context().get_node_id()
+
     def stop(self) -> None:
         self.proc.stop()
 
@@ -203,6 +208,12 @@ class RolloutCluster:
         import ray
 
         return ray.get([a.pid.remote() for a in self.actors])
+
+    def node_ids(self) -> list[str]:
+        """The Ray node each server runs on."""
+        import ray
+
+        return ray.get([a.node_id.remote() for a in self.actors])
 
     def _kill(self, actor) -> None:
         import ray

@@ -516,7 +516,14 @@ def run_study(
             include_dashboard=False,
         )
     else:
-        ray.init(num_cpus=os.cpu_count() or 1, include_dashboard=False, log_to_driver=False)
+        # "local": a new instance, never a cluster that `ray start` (or a test) left
+        # recorded on this machine.
+        ray.init(
+            address="local",
+            num_cpus=os.cpu_count() or 1,
+            include_dashboard=False,
+            log_to_driver=False,
+        )
     try:
         failures = 0
         for label, group in trial_groups(trials):

@@ -9,9 +9,11 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -246,3 +248,39 @@ def test_rollout_cluster_on_local_ray():
         assert (
             not Path(f"/proc/{pid}").exists() or "zombie" in Path(f"/proc/{pid}/status").read_text()
         )
+
+
+def test_rollout_cluster_places_servers_on_the_nodes_of_a_cluster(monkeypatch):
+    """Two Ray nodes of one CPU each (ray.cluster_utils.Cluster, on this machine): the two
+    servers land on different nodes, are reached by node address, step as one session and
+    a killed one is replaced."""
+    pytest.importorskip("ray")
+    from ray.cluster_utils import Cluster
+
+    from py_client.rollout_cluster import RolloutCluster
+
+    # Ray's files (and the "current cluster" address it records) in a directory of their
+    # own, so that no other Ray program on this machine connects to this cluster later.
+    ray_tmp = tempfile.mkdtemp(prefix="rt", dir="/tmp")  # short: Ray's socket paths
+    monkeypatch.setenv("RAY_TMPDIR", ray_tmp)
+    os.mkdir(f"{ray_tmp}/ray")  # Ray's temp dir under RAY_TMPDIR
+    node = {"num_cpus": 1, "temp_dir": f"{ray_tmp}/ray", "object_store_memory": 80 * 1024 * 1024}
+    cluster = Cluster(initialize_head=True, head_node_args={**node, "include_dashboard": False})
+    try:
+        cluster.add_node(**node)
+        cluster.wait_for_nodes()
+        with RolloutCluster(2, DEFAULT_BINARY, threads=1, ray_address=cluster.address) as rc:
+            assert len(set(rc.node_ids())) == 2, "both servers on one node"
+            s = MultiSession(rc.clients, _config(4), replace=rc.replace)
+            try:
+                s.reset()
+                s.step(np.zeros((4, s.act_dim), np.float32))
+                os.kill(rc.pids()[1], signal.SIGKILL)
+                time.sleep(0.5)
+                r = s.step(np.zeros((4, s.act_dim), np.float32))
+                assert rc.replaced == 1 and r.truncated[2:].all() and not r.truncated[:2].any()
+            finally:
+                s.close()
+    finally:
+        cluster.shutdown()
+        shutil.rmtree(ray_tmp, ignore_errors=True)
