@@ -65,6 +65,8 @@ bench: venv build stubs
 	$(PY) bench/step_peers.py --envs 128 --repeats 9
 	$(PY) bench/physics_accuracy.py
 	$(PY) bench/server_throughput.py
+	$(PY) bench/multi_server.py
+	$(PY) bench/train_throughput.py
 
 clean:
 	rm -rf target $(VENV)
