@@ -54,56 +54,55 @@ fn cmu_walks_meet_the_targets_on_both_amp_humanoids() {
     }
 }
 
-/// Every motion-capture clip in ../shared/data that maps onto the default humanoid, with the
-/// hinge jumps the temporally consistent retarget still makes (`flips_unexplained`: steps over
-/// 30 rad/s whose source segment turns slower; measured 2026-12-24, docs/retargeting.md). The
-/// bound is the measured count: a change that adds jumps fails here.
+/// Every motion-capture clip in ../shared/data that maps onto the default humanoid retargets
+/// without a hinge step faster than 30 rad/s unless its source segment turns faster itself
+/// (`flips_unexplained` = 0; the temporal retarget's speed bound, docs/retargeting.md), and
+/// the flips that remain name a source faster than 30 rad/s.
 #[test]
-fn every_mocap_clip_retargets_without_unexplained_jumps_except_the_listed_ones() {
+fn every_mocap_clip_retargets_without_unexplained_jumps() {
     let d = data_dir();
     let model = sim::mjcf::load_file(&models()[0]).expect("model loads");
     let asf = |s: &str| Some(d.join("cmu_asf_amc").join(s));
-    let clips: Vec<(PathBuf, Option<PathBuf>, usize)> = vec![
-        (d.join("bvh_cmu/01_01.bvh"), None, 0),
-        (d.join("bvh_cmu/02_01.bvh"), None, 0),
-        (d.join("bvh_cmu/11_01_daz.bvh"), None, 0),
-        (d.join("bvh_cmu/131_01_max.bvh"), None, 0),
-        (d.join("bvh_cmu/131_03_max.bvh"), None, 1),
-        (d.join("cmu_asf_amc/01_01.amc"), asf("01.asf"), 0),
-        (d.join("cmu_asf_amc/07_05-walk.amc"), asf("07-walk.asf"), 0),
-        (d.join("cmu_asf_amc/09_06-run.amc"), asf("09-run.asf"), 0),
-        (d.join("cmu_asf_amc/11_01.amc"), asf("11.asf"), 0),
-        (
-            d.join("cmu_asf_amc/131_04-dance.amc"),
-            asf("131-dance.asf"),
-            2,
-        ),
+    let clips: Vec<(PathBuf, Option<PathBuf>)> = vec![
+        (d.join("bvh_cmu/01_01.bvh"), None),
+        (d.join("bvh_cmu/02_01.bvh"), None),
+        (d.join("bvh_cmu/11_01_daz.bvh"), None),
+        (d.join("bvh_cmu/131_01_max.bvh"), None),
+        (d.join("bvh_cmu/131_03_max.bvh"), None),
+        (d.join("cmu_asf_amc/01_01.amc"), asf("01.asf")),
+        (d.join("cmu_asf_amc/07_05-walk.amc"), asf("07-walk.asf")),
+        (d.join("cmu_asf_amc/09_06-run.amc"), asf("09-run.asf")),
+        (d.join("cmu_asf_amc/11_01.amc"), asf("11.asf")),
+        (d.join("cmu_asf_amc/131_04-dance.amc"), asf("131-dance.asf")),
         (
             d.join("cmu_asf_amc/135_06-martialArts.amc"),
             asf("135-martialArts.asf"),
-            2,
         ),
-        (d.join("cmu_asf_amc/49_18.amc"), asf("49.asf"), 0),
-        (d.join("gltf/CesiumMan.glb"), None, 0),
-        (d.join("gltf/RiggedFigure.glb"), None, 0),
+        (d.join("cmu_asf_amc/49_18.amc"), asf("49.asf")),
+        (d.join("gltf/CesiumMan.glb"), None),
+        (d.join("gltf/RiggedFigure.glb"), None),
     ];
-    for (input, skeleton, allowed) in clips {
+    for (input, skeleton) in clips {
         let src = load_source(&input, skeleton.as_deref(), None).expect("source loads");
         let r = retarget::retarget(&src, &model, None, &RetargetOptions::default(), "clip")
             .expect("retargets");
         let rep = &r.report;
         let what = format!("{}: {:?}", input.display(), rep.fast_steps);
+        assert_eq!(rep.flips_unexplained, 0, "{what}");
+        let fastest = rep
+            .max_joint_speed_at
+            .as_ref()
+            .expect("more than one frame");
         assert!(
-            rep.flips_unexplained <= allowed,
-            "{} {what}",
-            rep.flips_unexplained
+            fastest.speed_rad_s <= 30.0 || fastest.source_speed_rad_s.is_some_and(|v| v > 30.0),
+            "{what}: fastest {fastest:?}"
         );
         assert_eq!(rep.joint_limit_violations, 0, "{what}");
         assert!(rep.max_penetration_m <= 0.01, "{what}");
-        // Every listed step is a flip, and its source speed is reported.
+        // Every listed step is a flip whose source segment turns faster than 30 rad/s.
         for s in &rep.fast_steps {
             assert!(
-                s.speed_rad_s > 30.0 && s.source_speed_rad_s.is_some(),
+                s.speed_rad_s > 30.0 && s.source_speed_rad_s.is_some_and(|v| v > 30.0),
                 "{what}"
             );
         }

@@ -1292,9 +1292,27 @@ fn a_mapping_file_overrides_the_automatic_mapping() {
 // ---------------------------------------------------------------------------------------------
 // The CLI: --help and the report's drivers, on a BVH file written from a built rig.
 
-/// BVH text of a rig whose rest rotations are the identity (every joint with rotation channels,
-/// position channels where its translation varies).
+/// BVH text of a rig whose rest rotations are the identity (every joint with rotation channels
+/// in Z, X, Y order, position channels where its translation varies).
 fn to_bvh(rig: &Rig) -> String {
+    to_bvh_with_orders(rig, &|_| EulerRot::ZXY)
+}
+
+/// The BVH rotation channels of an intrinsic Euler order (`CHANNELS` lists them in order).
+fn rotation_channels(order: EulerRot) -> &'static str {
+    match order {
+        EulerRot::XYZ => "Xrotation Yrotation Zrotation",
+        EulerRot::XZY => "Xrotation Zrotation Yrotation",
+        EulerRot::YXZ => "Yrotation Xrotation Zrotation",
+        EulerRot::YZX => "Yrotation Zrotation Xrotation",
+        EulerRot::ZXY => "Zrotation Xrotation Yrotation",
+        EulerRot::ZYX => "Zrotation Yrotation Xrotation",
+        other => panic!("not an intrinsic three-axis order: {other:?}"),
+    }
+}
+
+/// [`to_bvh`] with joint `j`'s rotation channels in the order `order(j)`.
+fn to_bvh_with_orders(rig: &Rig, order_of: &dyn Fn(usize) -> EulerRot) -> String {
     let sk = &rig.0.skeleton;
     let frames = &rig.0.animation.frames;
     let moves = |j: usize| {
@@ -1307,11 +1325,13 @@ fn to_bvh(rig: &Rig) -> String {
     };
     let mut out = String::from("HIERARCHY\n");
     let mut order = Vec::new();
+    #[allow(clippy::too_many_arguments)]
     fn write(
         sk: &motion::skeleton::SourceSkeleton,
         j: usize,
         depth: usize,
         moves: &dyn Fn(usize) -> bool,
+        rotation: &dyn Fn(usize) -> EulerRot,
         out: &mut String,
         order: &mut Vec<usize>,
     ) {
@@ -1327,14 +1347,15 @@ fn to_bvh(rig: &Rig) -> String {
         };
         let n = if moves(j) { 6 } else { 3 };
         out.push_str(&format!(
-            "{pad}  CHANNELS {n} {pos}Zrotation Xrotation Yrotation\n"
+            "{pad}  CHANNELS {n} {pos}{}\n",
+            rotation_channels(rotation(j))
         ));
         order.push(j);
         let kids: Vec<usize> = (0..sk.len())
             .filter(|&c| sk.joints[c].parent == Some(j))
             .collect();
         for c in &kids {
-            write(sk, *c, depth + 1, moves, out, order);
+            write(sk, *c, depth + 1, moves, rotation, out, order);
         }
         if let (true, Some(e)) = (kids.is_empty(), sk.joints[j].end_site) {
             out.push_str(&format!(
@@ -1344,7 +1365,7 @@ fn to_bvh(rig: &Rig) -> String {
         }
         out.push_str(&format!("{pad}}}\n"));
     }
-    write(sk, 0, 0, &moves, &mut out, &mut order);
+    write(sk, 0, 0, &moves, order_of, &mut out, &mut order);
     out.push_str(&format!(
         "MOTION\nFrames: {}\nFrame Time: {:.7}\n",
         frames.len(),
@@ -1361,8 +1382,8 @@ fn to_bvh(rig: &Rig) -> String {
                 };
                 row.extend([t.x, t.y, t.z]);
             }
-            let (z, x, y) = f.local_rotations[j].to_euler(EulerRot::ZXY);
-            row.extend([z, x, y].map(f64::to_degrees));
+            let (a, b, c) = f.local_rotations[j].to_euler(order_of(j));
+            row.extend([a, b, c].map(f64::to_degrees));
         }
         let row: Vec<String> = row.iter().map(|v| format!("{v:.9}")).collect();
         out.push_str(&(row.join(" ") + "\n"));
@@ -1428,4 +1449,67 @@ fn cli_report_says_what_drives_each_body_and_why() {
         .output()
         .unwrap();
     common::assert_fails_with(&out, "no source joint matches the required joints [neck");
+}
+
+// ---------------------------------------------------------------------------------------------
+// Mixed channel orders (issue #18 §1): the same motion written with a different Euler order
+// per joint, as 3ds Max and DAZ exports do, retargets to the same clip within the targets.
+
+#[test]
+fn mixed_channel_orders_give_the_same_retarget_within_the_targets() {
+    let opts = bvh::BvhOptions {
+        scale: 1.0,
+        skip_tpose: true,
+    };
+    let whole = Rig(bvh::load(data_dir().join("bvh_cmu/02_01.bvh"), &opts)
+        .unwrap()
+        .clip);
+    let plain = run(&whole);
+    let orders = [
+        EulerRot::ZXY,
+        EulerRot::XYZ,
+        EulerRot::YZX,
+        EulerRot::ZYX,
+        EulerRot::XZY,
+        EulerRot::YXZ,
+    ];
+    for shift in [0, 3] {
+        let text = to_bvh_with_orders(&whole, &|j| orders[(j + shift) % orders.len()]);
+        let no_skip = bvh::BvhOptions {
+            scale: 1.0,
+            skip_tpose: false,
+        };
+        let mixed = bvh::parse(&text, "mixed.bvh", &no_skip).unwrap();
+        let used: std::collections::HashSet<String> = mixed
+            .channels
+            .iter()
+            .map(|c| format!("{:?}", &c[c.len() - 3..]))
+            .collect();
+        assert_eq!(used.len(), 6, "every order is used: {used:?}");
+        let r = run(&Rig(mixed.clip));
+        let rep = &r.report;
+        let what = format!("orders shifted by {shift}: {rep:?}");
+        // The walk targets of the issue, and no jump.
+        assert!(
+            rep.keypoint_mpjpe_m <= 0.03 && rep.keypoint_max_m <= 0.08,
+            "{what}"
+        );
+        assert!(rep.foot_skate_m_per_s <= 0.05, "{what}");
+        assert!(rep.max_penetration_m <= 0.01, "{what}");
+        assert_eq!(rep.joint_limit_violations, 0, "{what}");
+        assert!(rep.max_joint_speed_rad_s <= 30.0, "{what}");
+        // The same motion: the same clip as the original file's, up to the 1e-9 degrees the
+        // text keeps.
+        let worst = r
+            .clip
+            .frames
+            .iter()
+            .zip(&plain.clip.frames)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0f64, f64::max);
+        assert!(
+            worst < 1e-4,
+            "{what}: largest coordinate difference {worst}"
+        );
+    }
 }

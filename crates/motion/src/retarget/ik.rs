@@ -6,8 +6,9 @@
 //! `μ (q_ref − q)` on the hinges (`q_ref` = the starting point). One step solves
 //!   (JᵀJ + λ I) Δ = Jᵀ e
 //! with `J` from [`sim::jacobian::point_jacobian`], applies `Δ` (free joint: world position,
-//! body-frame rotation `quat ← quat · exp(Δω)`; hinges: `q += Δ`, then clamped to the range),
-//! and keeps the step only if the cost `|e|²` drops; otherwise `λ` grows ×10.
+//! body-frame rotation `quat ← quat · exp(Δω)`; hinges: `q += Δ`, then clamped to the range,
+//! and with a speed bound ([`Priors::max_step`]) also to `[q_prev − δ, q_prev + δ]`), and
+//! keeps the step only if the cost `|e|²` drops; otherwise `λ` grows ×10.
 
 // Index loops over parallel per-body / per-dof arrays read like the equations.
 #![allow(clippy::needless_range_loop)]
@@ -67,6 +68,9 @@ pub struct Priors<'a> {
     /// twist, a gimbal direction) then stays where it was instead of following the
     /// per-frame solution from one branch to another.
     pub previous: Option<(&'a [f64], f64)>,
+    /// Per joint (model joint index), the most a hinge may move from `previous` in this frame
+    /// (rad): the box `[q_prev − δ, q_prev + δ] ∩ range` replaces the range. Needs `previous`.
+    pub max_step: Option<&'a [f64]>,
 }
 
 /// Scratch for [`Ik::solve`], sized once per model.
@@ -80,6 +84,8 @@ pub struct Ik {
     prior: Vec<f64>,
     previous: Vec<f64>,
     previous_weight: f64,
+    /// Per joint, the hinge's box of this solve (its range, or narrowed by a speed bound).
+    bounds: Vec<[f64; 2]>,
 }
 
 impl Ik {
@@ -95,6 +101,7 @@ impl Ik {
             prior: Vec::new(),
             previous: Vec::new(),
             previous_weight: 0.0,
+            bounds: Vec::new(),
         }
     }
 
@@ -123,6 +130,20 @@ impl Ik {
         if let Some((prev, w)) = priors.previous {
             self.previous.extend_from_slice(prev);
             self.previous_weight = w;
+        }
+        self.bounds.clear();
+        self.bounds
+            .extend((0..m.joints.len()).map(|j| rig.range(j)));
+        if let (Some(step), Some((prev, _))) = (priors.max_step, priors.previous) {
+            for (j, joint) in m.joints.iter().enumerate() {
+                if joint.kind == JointKind::Hinge {
+                    let (p, r) = (prev[joint.qpos_adr], self.bounds[j]);
+                    // Never empty: q_prev lies within the range.
+                    self.bounds[j] = [(p - step[j]).max(r[0]), (p + step[j]).min(r[1])];
+                }
+            }
+            // Start inside the box, so every step the solver takes stays inside it.
+            clamp_hinges(m, &self.bounds, q);
         }
         let mut cost = self.linearise(rig, data, q, points, orients);
         for _ in 0..iterations {
@@ -154,6 +175,7 @@ impl Ik {
             self.trial.clear();
             self.trial.extend_from_slice(q);
             apply_step(rig, &mut self.trial, &delta);
+            clamp_hinges(m, &self.bounds, &mut self.trial);
             let trial = std::mem::take(&mut self.trial);
             let c = self.linearise(rig, data, &trial, points, orients);
             if c < cost {
@@ -277,6 +299,15 @@ impl Ik {
             );
         }
         cost
+    }
+}
+
+/// Each hinge of `q` clamped to its `bounds` entry (per model joint).
+fn clamp_hinges(m: &sim::Model, bounds: &[[f64; 2]], q: &mut [f64]) {
+    for (joint, b) in m.joints.iter().zip(bounds) {
+        if joint.kind == JointKind::Hinge {
+            q[joint.qpos_adr] = q[joint.qpos_adr].clamp(b[0], b[1]);
+        }
     }
 }
 

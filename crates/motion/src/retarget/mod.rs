@@ -151,6 +151,17 @@ pub const TEMPORAL_WEIGHT: f64 = 0.1;
 /// error per rad of angle change; [`rig::damped_triple`]).
 pub const DECOMPOSITION_DAMPING: f64 = 0.1;
 
+/// Hinge speed bound of the temporal retarget (rad/s), just under the report's flip speed
+/// ([`report::FLIP_SPEED_RAD_S`]): a hinge follows a faster demand of the keypoints over a
+/// few frames instead of jumping (leaving a pose clamped at a joint limit, a gimbal
+/// direction). Where the hinge's source segment itself turns faster than the flip speed, the
+/// bound is [`SOURCE_SPEED_FACTOR`] times the source's speed instead.
+pub const HINGE_SPEED_BOUND_RAD_S: f64 = 0.98 * report::FLIP_SPEED_RAD_S;
+
+/// Multiple of the source segment's speed a hinge may reach where the source turns faster
+/// than the flip speed (an Euler angle can turn faster than the rotation it is part of).
+pub const SOURCE_SPEED_FACTOR: f64 = 1.5;
+
 /// LM iterations of the first frame, relative to `ik_iterations`, with temporal consistency:
 /// later frames start from it, so it is solved to convergence.
 pub const FIRST_FRAME_ITERATIONS: usize = 10;
@@ -250,6 +261,22 @@ pub fn retarget(
         .map(|&r| need(r))
         .collect::<Result<_, _>>()?;
 
+    // The source's world transforms per frame, and each target body's source segment speed
+    // (for the hinge speed bounds and the report).
+    let fps = src.animation.fps;
+    let globals: Vec<Vec<JointTransform>> = src
+        .animation
+        .frames
+        .iter()
+        .map(|pose| scaled(src.skeleton.global_transforms(pose)))
+        .collect();
+    let global_rotations: Vec<Vec<DQuat>> = globals
+        .iter()
+        .map(|g| g.iter().map(|t| t.rotation).collect())
+        .collect();
+    let names: Vec<String> = src.skeleton.joints.iter().map(|j| j.name.clone()).collect();
+    let source_speed = report::source_speeds(&rig, &corr.source, &names, &global_rotations, fps);
+
     // 3. Rotation transfer, 4. IK.
     let nframes = src.num_frames();
     let mut q = rig::rest_q(model);
@@ -258,24 +285,22 @@ pub fn retarget(
     let mut frames: Vec<Vec<f64>> = Vec::with_capacity(nframes);
     let mut reference: Vec<Vec<DVec3>> = Vec::with_capacity(nframes);
     let mut foot_rot: Vec<Vec<DQuat>> = Vec::with_capacity(nframes);
-    // The source joints' world rotations per frame, for the report's source speeds.
-    let mut global_rotations: Vec<Vec<DQuat>> = Vec::with_capacity(nframes);
     let mut prev = q.clone();
     let mut reference_q = q.clone();
-    let temporal_weight = TEMPORAL_WEIGHT * src.animation.fps / 120.0;
-    for (t, pose) in src.animation.frames.iter().enumerate() {
-        let g = scaled(src.skeleton.global_transforms(pose));
-        global_rotations.push(g.iter().map(|t| t.rotation).collect());
+    let mut max_step = Vec::new();
+    let temporal_weight = TEMPORAL_WEIGHT * fps / 120.0;
+    for (t, g) in globals.iter().enumerate() {
+        let g = g.as_slice();
         q.copy_from_slice(&prev);
         let damping = (options.temporal && t > 0).then_some(DECOMPOSITION_DAMPING);
-        transfer.apply(&rig, &g, &mut q, damping);
+        transfer.apply(&rig, g, &mut q, damping);
         reference_q.copy_from_slice(&q);
         let kp: Vec<DVec3> = roles
             .iter()
             .zip(&kp_src)
             .map(|(&r, j)| {
                 if r == Canonical::Hips {
-                    transfer.hip_mid(&g)
+                    transfer.hip_mid(g)
                 } else {
                     j.map_or(DVec3::ZERO, |j| g[j].position)
                 }
@@ -295,9 +320,11 @@ pub fn retarget(
             q[root.clone()].copy_from_slice(&reference_q[root]);
         }
         let priors = if temporal {
+            hinge_max_steps(model, &source_speed, t, fps, &mut max_step);
             ik::Priors {
                 reference: Some(&reference_q),
                 previous: Some((&prev, temporal_weight)),
+                max_step: Some(&max_step),
             }
         } else {
             ik::Priors::default()
@@ -358,6 +385,13 @@ pub fn retarget(
                 moved |= c.length() > 1e-5;
                 foot_targets.push(data.xpos[b] + c.extend(0.0));
             }
+            // With temporal consistency, frame t must also stay within the speed bounds of
+            // frame t − 1 as this pass left it (re-solved when not).
+            let previous = (options.temporal && t > 0).then(|| frames[t - 1].clone());
+            if let Some(p) = &previous {
+                hinge_max_steps(model, &source_speed, t, fps, &mut max_step);
+                moved |= !within_steps(model, p, &frames[t], &max_step);
+            }
             if !moved {
                 continue;
             }
@@ -371,11 +405,11 @@ pub fn retarget(
             let orients = ik::OrientTarget::list(&feet, &foot_rot[t], FOOT_ORIENT_WEIGHT * 3.0);
             let mut q = frames[t].clone();
             // With temporal consistency the legs are also held near the previous frame as
-            // this pass left it.
-            let previous = (options.temporal && t > 0).then(|| frames[t - 1].clone());
+            // this pass left it, within the speed bounds.
             let priors = ik::Priors {
                 reference: None,
                 previous: previous.as_deref().map(|p| (p, temporal_weight)),
+                max_step: previous.is_some().then_some(max_step.as_slice()),
             };
             solver.solve(
                 &rig,
@@ -393,7 +427,6 @@ pub fn retarget(
 
     // 5b. Penetration lift: a smooth upward offset wherever a frame would still put a foot
     // point below the floor (after pinning), applied to the root and the reference alike.
-    let fps = src.animation.fps;
     let lowest = ground::lowest_foot_points(
         model,
         &mut data,
@@ -415,8 +448,6 @@ pub fn retarget(
         looping: false,
     };
     let qd = velocities(model, &clip)?;
-    let names: Vec<String> = src.skeleton.joints.iter().map(|j| j.name.clone()).collect();
-    let source_speed = report::source_speeds(&rig, &corr.source, &names, &global_rotations, fps);
     let mut report = report::measure(
         &rig,
         &frames,
@@ -453,6 +484,41 @@ pub fn retarget(
         })
         .collect();
     Ok(Retargeted { clip, qd, report })
+}
+
+/// Per model joint, the most its hinge may move from frame `t − 1` to `t` (rad):
+/// [`HINGE_SPEED_BOUND_RAD_S`] / fps, or [`SOURCE_SPEED_FACTOR`] × the speed of the body's
+/// source segment where that is faster than the flip speed (`source_speed` from
+/// [`report::source_speeds`]). Written into `out`.
+fn hinge_max_steps(
+    model: &Model,
+    source_speed: &[Option<(String, Vec<f64>)>],
+    t: usize,
+    fps: f64,
+    out: &mut Vec<f64>,
+) {
+    out.clear();
+    out.extend(model.joints.iter().map(|joint| {
+        let source = source_speed
+            .get(joint.body)
+            .and_then(Option::as_ref)
+            .and_then(|(_, v)| v.get(t.wrapping_sub(1)).copied())
+            .unwrap_or(0.0);
+        let speed = if source > report::FLIP_SPEED_RAD_S {
+            SOURCE_SPEED_FACTOR * source
+        } else {
+            HINGE_SPEED_BOUND_RAD_S
+        };
+        speed / fps
+    }));
+}
+
+/// Whether every hinge of `q` is within `max_step` (per joint, rad) of `prev`.
+fn within_steps(model: &Model, prev: &[f64], q: &[f64], max_step: &[f64]) -> bool {
+    model.joints.iter().zip(max_step).all(|(joint, &d)| {
+        joint.kind != sim::model::JointKind::Hinge
+            || (q[joint.qpos_adr] - prev[joint.qpos_adr]).abs() <= d + 1e-12
+    })
 }
 
 /// The `q` coordinates of the root's free joint (position and quaternion).
