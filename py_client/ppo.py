@@ -206,7 +206,28 @@ def sample_action(
     return action, logp, None if critic is None else critic(obs)
 
 
-class BehaviourPolicy:
+class ActorCritic:
+    """What samples actions: an ``actor`` and a ``critic``, and :meth:`act` on them."""
+
+    actor: Actor
+    critic: Critic
+
+    @torch.no_grad()
+    def act(
+        self,
+        obs: torch.Tensor,
+        generator: torch.Generator | None,
+        deterministic: bool = False,
+        noise: torch.Tensor | None = None,
+        value: bool = True,
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
+        """(action, log-prob, value or None without `value`) at normalised `obs`: see
+        :func:`sample_action`."""
+        critic = self.critic if value else None
+        return sample_action(self.actor, critic, obs, generator, deterministic, noise)
+
+
+class BehaviourPolicy(ActorCritic):
     """A frozen copy of a PPO's actor and critic, with the same ``act`` and ``critic``: what
     overlapped collection samples with while the update changes the originals. The samples'
     log-probabilities are this policy's, so PPO's ratios are taken against it."""
@@ -222,19 +243,8 @@ class BehaviourPolicy:
             self.critic.load_state_dict(ppo.critic.state_dict())
         return self
 
-    def act(
-        self,
-        obs: torch.Tensor,
-        generator: torch.Generator | None,
-        deterministic: bool = False,
-        noise: torch.Tensor | None = None,
-        value: bool = True,
-    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
-        critic = self.critic if value else None
-        return sample_action(self.actor, critic, obs, generator, deterministic, noise)
 
-
-class PPO:
+class PPO(ActorCritic):
     """Actor and critic with their Adam optimisers and the clipped-surrogate update."""
 
     def __init__(self, obs_dim: int, act_dim: int, cfg):
@@ -253,20 +263,6 @@ class PPO:
             g["lr"] = self.cfg.actor_lr * factor
         for g in self.critic_opt.param_groups:
             g["lr"] = self.cfg.critic_lr * factor
-
-    @torch.no_grad()
-    def act(
-        self,
-        obs: torch.Tensor,
-        generator: torch.Generator | None,
-        deterministic: bool = False,
-        noise: torch.Tensor | None = None,
-        value: bool = True,
-    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
-        """(action, log-prob, value or None without `value`) at normalised `obs`: see
-        :func:`sample_action`."""
-        critic = self.critic if value else None
-        return sample_action(self.actor, critic, obs, generator, deterministic, noise)
 
     def update(self, batch: Batch, rng: np.random.Generator) -> dict[str, float]:
         """Minibatch epochs of the PPO loss over `batch`; returns mean statistics."""

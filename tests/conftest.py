@@ -93,6 +93,20 @@ def sim_inspect() -> Path:
 # --------------------------------------------------------------------------------------------
 
 
+@pytest.fixture(scope="module")
+def two_servers():
+    """Addresses of two rollout servers of one physics thread each, for a test module."""
+    from py_client.server_process import DEFAULT_BINARY, ServerProcess
+
+    if not DEFAULT_BINARY.is_file():
+        pytest.fail(f"{DEFAULT_BINARY} not found: build it with `make build`", pytrace=False)
+    with (
+        ServerProcess(DEFAULT_BINARY, threads=1) as a,
+        ServerProcess(DEFAULT_BINARY, threads=1) as b,
+    ):
+        yield a.address, b.address
+
+
 def random_unit_quaternions(rng: np.random.Generator, n: int) -> np.ndarray:
     """`n` uniformly distributed unit quaternions (w, x, y, z), shape (n, 4)."""
     q = rng.normal(size=(n, 4))

@@ -25,7 +25,7 @@ from py_client.client import RolloutClient
 from py_client.config import Config
 from py_client.learner_setup import session_config
 from py_client.multi_session import MultiSession, split_envs
-from py_client.server_process import DEFAULT_BINARY, ServerProcess
+from py_client.server_process import DEFAULT_BINARY
 from py_client.vec_env import RolloutVecEnv
 
 REPO = Path(__file__).resolve().parent.parent
@@ -66,14 +66,8 @@ SMALL = [
 
 
 @pytest.fixture(scope="module")
-def servers():
-    if not DEFAULT_BINARY.is_file():
-        pytest.fail(f"{DEFAULT_BINARY} not found: build it with `make build`", pytrace=False)
-    with (
-        ServerProcess(DEFAULT_BINARY, threads=1) as a,
-        ServerProcess(DEFAULT_BINARY, threads=1) as b,
-    ):
-        yield a.address, b.address
+def servers(two_servers):
+    return two_servers
 
 
 def _config(n: int, seed: int = 3):

@@ -30,7 +30,7 @@ from py_client.collect import EpisodeTracker, collect_rollout, collect_rollout_p
 from py_client.config import Config
 from py_client.learner_setup import build_learner, session_config
 from py_client.multi_session import MultiSession, split_groups
-from py_client.server_process import DEFAULT_BINARY, ServerProcess
+from py_client.server_process import DEFAULT_BINARY
 from py_client.vec_env import RolloutVecEnv
 
 torch.set_num_threads(1)
@@ -56,14 +56,8 @@ SMALL = [
 
 
 @pytest.fixture(scope="module")
-def servers():
-    if not DEFAULT_BINARY.is_file():
-        pytest.fail(f"{DEFAULT_BINARY} not found: build it with `make build`", pytrace=False)
-    with (
-        ServerProcess(DEFAULT_BINARY, threads=1) as a,
-        ServerProcess(DEFAULT_BINARY, threads=1) as b,
-    ):
-        yield a.address, b.address
+def servers(two_servers):
+    return two_servers
 
 
 def test_split_groups_blocks():
