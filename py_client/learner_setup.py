@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from py_client.client import RolloutClient, pb
+from py_client.client import RolloutClient, grpc, pb
 from py_client.clip_sampling import ClipReweighter
 from py_client.config import Config, to_dict
 from py_client.constants import REPO_ROOT
@@ -136,21 +136,59 @@ def connect_server(cfg: Config) -> tuple[RolloutClient, ServerProcess | None]:
 
 class Servers:
     """The servers the training envs are split across (py_client/multi_session.py):
-    ``clients`` in block order, and ``replace`` (block index → a client of a new server), or
-    None where train.py cannot start a replacement (servers it was given)."""
+    ``clients`` in block order, and ``replace`` (server index → a client to put in its place).
+
+    Servers train.py started (`pool`: LocalServers or RolloutCluster) are replaced by new
+    ones. Servers it was given by address cannot be restarted from here: a dead one's envs
+    move to the next given server (in order after it) that still answers, which then holds
+    both blocks; training ends only when none answers."""
+
+    #: How long a given server may take to answer before it counts as gone too, s.
+    ANSWER_TIMEOUT_S = 2.0
 
     def __init__(self, clients: list[RolloutClient], pool=None):
         self.clients = clients
         self.pool = pool
-        self.replace = None if pool is None else pool.replace
+        #: The clients of the servers given by address, as given (those still in use or not).
+        self.given = [] if pool is not None else list(clients)
+        self._moved = 0
         if pool is not None:
             self.clients = pool.clients
+            self.replace = pool.replace
+        else:
+            self.replace = self._survivor
+
+    @property
+    def replaced(self) -> int:
+        """Servers replaced so far (started anew, or their envs moved to a survivor)."""
+        return self.pool.replaced if self.pool is not None else self._moved
+
+    def _survivor(self, s: int) -> RolloutClient:
+        """The client of the next given server after slot `s`'s that still answers."""
+        from py_client.cli import ServerUnavailable
+
+        dead = self.clients[s]
+        n = len(self.given)
+        start = next((i for i, c in enumerate(self.given) if c is dead), s % n)
+        for k in range(1, n):
+            c = self.given[(start + k) % n]
+            try:
+                c.wait_ready(self.ANSWER_TIMEOUT_S)
+                c.server_info()
+            except (grpc.RpcError, ServerUnavailable):
+                continue
+            self._moved += 1
+            return c
+        raise ServerUnavailable(
+            f"the rollout server at {dead.address} stopped answering and no other given "
+            f"server answers ({', '.join(c.address for c in self.given)})"
+        )
 
     def close(self) -> None:
         if self.pool is not None:
             self.pool.stop()
         else:
-            for c in self.clients:
+            for c in self.given:
                 c.close()
 
 

@@ -620,7 +620,7 @@ def train(
                     )
                     if servers is not None:
                         scalars["perf/servers"] = len(servers.clients)
-                        scalars["perf/servers_replaced"] = getattr(servers.pool, "replaced", 0)
+                        scalars["perf/servers_replaced"] = servers.replaced
                     # Phase times: this iteration's, and the evaluation and checkpoint that
                     # followed the previous one.
                     scalars.update(times.pop())

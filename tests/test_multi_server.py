@@ -25,7 +25,7 @@ from py_client.client import RolloutClient
 from py_client.config import Config
 from py_client.learner_setup import session_config
 from py_client.multi_session import MultiSession, split_envs
-from py_client.server_process import DEFAULT_BINARY
+from py_client.server_process import DEFAULT_BINARY, ServerProcess
 from py_client.vec_env import RolloutVecEnv
 
 REPO = Path(__file__).resolve().parent.parent
@@ -278,3 +278,69 @@ def test_rollout_cluster_places_servers_on_the_nodes_of_a_cluster(monkeypatch):
     finally:
         cluster.shutdown()
         shutil.rmtree(ray_tmp, ignore_errors=True)
+
+
+def test_given_servers_take_over_a_dead_ones_envs_until_none_is_left():
+    """Servers given by address cannot be restarted: a dead one's block moves to the next given
+    server that answers; when none does, the error says so."""
+    from py_client.cli import ServerUnavailable
+    from py_client.learner_setup import Servers
+
+    with (
+        ServerProcess(DEFAULT_BINARY, threads=1) as a,
+        ServerProcess(DEFAULT_BINARY, threads=1) as b,
+    ):
+        servers = Servers([RolloutClient(a.address), RolloutClient(b.address)])
+        s = MultiSession(servers.clients, _config(4), replace=servers.replace)
+        zeros = np.zeros((4, s.act_dim), np.float32)
+        try:
+            s.reset()
+            first = s.step(zeros)
+            os.kill(b.proc.pid, signal.SIGKILL)
+            time.sleep(0.3)
+            r = s.step(zeros)
+            assert servers.replaced == 1 and servers.clients[1] is servers.clients[0]
+            assert r.truncated[2:].all() and not r.truncated[:2].any()
+            np.testing.assert_array_equal(r.final_observation[2:], first.observation[2:])
+            r = s.step(zeros)  # both blocks now on server a
+            assert not r.truncated[2:].any() and np.isfinite(r.observation).all()
+            os.kill(a.proc.pid, signal.SIGKILL)
+            time.sleep(0.3)
+            with pytest.raises(ServerUnavailable, match="no other given server answers"):
+                s.step(zeros)
+        finally:
+            s.close()
+            servers.close()
+
+
+def test_training_on_given_servers_goes_on_when_one_dies(tmp_path):
+    run = tmp_path / "given"
+    with (
+        ServerProcess(DEFAULT_BINARY, threads=1) as a,
+        ServerProcess(DEFAULT_BINARY, threads=1) as b,
+    ):
+        cmd = [sys.executable, str(REPO / "py_client" / "train.py"), "--algo", "amp"]
+        cmd += ["--iterations", "6", "--run-dir", str(run), *SMALL, "--progress", "false"]
+        cmd += ["--server", f"{a.address},{b.address}"]
+        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        try:
+            deadline = time.monotonic() + 120
+            metrics = run / "metrics.jsonl"
+            while not (metrics.is_file() and metrics.read_text().count("\n") >= 2):
+                assert proc.poll() is None, proc.stdout.read()
+                assert time.monotonic() < deadline, "no iterations within 120 s"
+                time.sleep(0.05)
+            os.kill(b.proc.pid, signal.SIGKILL)
+            out, _ = proc.communicate(timeout=180)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+    assert proc.returncode == 0, out
+    m = _metrics(run)
+    assert [x["iteration"] for x in m] == [1, 2, 3, 4, 5, 6]
+    assert m[-1]["perf/servers_replaced"] == 1
+    for x in m:
+        for key, value in x.items():
+            if isinstance(value, float):
+                assert np.isfinite(value), f"iteration {x['iteration']}: {key} = {value}"
