@@ -168,11 +168,12 @@ def _children(pid: int) -> list[int]:
     return sorted(out)
 
 
-@pytest.mark.parametrize("block", [0, 1])
-def test_a_killed_server_is_replaced_and_training_goes_on(tmp_path, block):
-    run = tmp_path / "fault"
+def _train_killing_a_server(run: Path, servers_args: list[str], kill) -> None:
+    """Runs a 6-iteration train.py into `run` with `servers_args`, calls `kill(pid)` after its
+    second iteration, and checks that training went on: every iteration logged, one server
+    replaced, every metric finite."""
     cmd = [sys.executable, str(REPO / "py_client" / "train.py"), "--algo", "amp"]
-    cmd += ["--iterations", "6", "--run-dir", str(run), "--env.local_servers", "2", *SMALL]
+    cmd += ["--iterations", "6", "--run-dir", str(run), *servers_args, *SMALL]
     cmd += ["--progress", "false"]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
@@ -182,12 +183,7 @@ def test_a_killed_server_is_replaced_and_training_goes_on(tmp_path, block):
             assert proc.poll() is None, proc.stdout.read()
             assert time.monotonic() < deadline, "no iterations within 120 s"
             time.sleep(0.05)
-        servers = [
-            p for p in _children(proc.pid) if "server" in Path(f"/proc/{p}/comm").read_text()
-        ]
-        assert len(servers) == 2, servers
-        # Started in block order; block 0's server also draws the reference samples.
-        os.kill(servers[block], signal.SIGKILL)
+        kill(proc.pid)
         out, _ = proc.communicate(timeout=180)
     finally:
         if proc.poll() is None:
@@ -201,6 +197,17 @@ def test_a_killed_server_is_replaced_and_training_goes_on(tmp_path, block):
         for key, value in x.items():
             if isinstance(value, float):
                 assert np.isfinite(value), f"iteration {x['iteration']}: {key} = {value}"
+
+
+@pytest.mark.parametrize("block", [0, 1])
+def test_a_killed_server_is_replaced_and_training_goes_on(tmp_path, block):
+    def kill(pid: int) -> None:
+        servers = [p for p in _children(pid) if "server" in Path(f"/proc/{p}/comm").read_text()]
+        assert len(servers) == 2, servers
+        # Started in block order; block 0's server also draws the reference samples.
+        os.kill(servers[block], signal.SIGKILL)
+
+    _train_killing_a_server(tmp_path / "fault", ["--env.local_servers", "2"], kill)
 
 
 def test_a_server_dead_before_the_session_is_replaced():
@@ -314,33 +321,11 @@ def test_given_servers_take_over_a_dead_ones_envs_until_none_is_left():
 
 
 def test_training_on_given_servers_goes_on_when_one_dies(tmp_path):
-    run = tmp_path / "given"
     with (
         ServerProcess(DEFAULT_BINARY, threads=1) as a,
         ServerProcess(DEFAULT_BINARY, threads=1) as b,
     ):
-        cmd = [sys.executable, str(REPO / "py_client" / "train.py"), "--algo", "amp"]
-        cmd += ["--iterations", "6", "--run-dir", str(run), *SMALL, "--progress", "false"]
-        cmd += ["--server", f"{a.address},{b.address}"]
-        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-        try:
-            deadline = time.monotonic() + 120
-            metrics = run / "metrics.jsonl"
-            while not (metrics.is_file() and metrics.read_text().count("\n") >= 2):
-                assert proc.poll() is None, proc.stdout.read()
-                assert time.monotonic() < deadline, "no iterations within 120 s"
-                time.sleep(0.05)
-            os.kill(b.proc.pid, signal.SIGKILL)
-            out, _ = proc.communicate(timeout=180)
-        finally:
-            if proc.poll() is None:
-                proc.kill()
-                proc.wait()
-    assert proc.returncode == 0, out
-    m = _metrics(run)
-    assert [x["iteration"] for x in m] == [1, 2, 3, 4, 5, 6]
-    assert m[-1]["perf/servers_replaced"] == 1
-    for x in m:
-        for key, value in x.items():
-            if isinstance(value, float):
-                assert np.isfinite(value), f"iteration {x['iteration']}: {key} = {value}"
+        given = ["--server", f"{a.address},{b.address}"]
+        _train_killing_a_server(
+            tmp_path / "given", given, lambda _: os.kill(b.proc.pid, signal.SIGKILL)
+        )
