@@ -255,6 +255,10 @@ def test_killed_clients_do_not_disturb_the_others(server):
                 p.wait(timeout=10)
 
 
+#: Concurrent long SampleReference requests in flight when SIGTERM comes.
+LONG_REQUESTS = 4
+
+
 def test_sigterm_under_load_refuses_new_work_and_a_second_sigterm_ends_the_drain():
     """Three clients step continuously and a long SampleReference is in flight when SIGTERM
     comes: new work is refused with UNAVAILABLE at once, the stepping clients stop with
@@ -284,17 +288,20 @@ def test_sigterm_under_load_refuses_new_work_and_a_second_sigterm_ends_the_drain
                         outcomes[sid] = e.code()
                         return
 
-        def long_request():
+        def long_request(name: str):
             with srv.channel() as ch:
                 req = pb.SampleReferenceRequest(session_id=long_sid, num_samples=20000)
                 try:
                     pb_grpc.RolloutStub(ch).SampleReference(req, timeout=120)
-                    outcomes["long"] = OK
+                    outcomes[name] = OK
                 except grpc.RpcError as e:
-                    outcomes["long"] = e.code()
+                    outcomes[name] = e.code()
 
+        # Several long requests at once, so that the drain outlasts the checks below on an
+        # idle machine too (one alone took about 10 s beside other work, 1-2 s without).
+        longs = [f"long{k}" for k in range(LONG_REQUESTS)]
         threads = [threading.Thread(target=loader, args=(s,), name=s[:8]) for s in sids]
-        threads.append(threading.Thread(target=long_request, name="long"))
+        threads += [threading.Thread(target=long_request, args=(n,), name=n) for n in longs]
         for t in threads:
             t.start()
         assert started.wait(DEADLINE_S)
@@ -309,9 +316,9 @@ def test_sigterm_under_load_refuses_new_work_and_a_second_sigterm_ends_the_drain
         join_all(threads[:3], 30)
         assert all(outcomes[s] == UNAVAILABLE for s in sids), outcomes
         assert min(steps[s] for s in sids) > 0, steps
-        # The long request (about 10 s here) keeps the drain going; a second SIGTERM ends it.
-        assert srv.proc.poll() is None, f"the drain ended before the long request:\n{srv.log()}"
-        assert "long" not in outcomes, outcomes
+        # The long requests keep the drain going; a second SIGTERM ends it.
+        assert srv.proc.poll() is None, f"the drain ended before the long requests:\n{srv.log()}"
+        assert not all(n in outcomes for n in longs), outcomes
         srv.proc.send_signal(signal.SIGTERM)
         t1 = time.monotonic()
         srv.proc.wait(timeout=10)
@@ -320,4 +327,4 @@ def test_sigterm_under_load_refuses_new_work_and_a_second_sigterm_ends_the_drain
         log = srv.log()
         assert srv.proc.returncode == 0, log
         assert "shutdown requested" in log and "a second signal: stopping now" in log, log
-        assert outcomes["long"] != OK, outcomes
+        assert any(outcomes[n] != OK for n in longs), outcomes
