@@ -57,9 +57,10 @@ fn cmu_walks_meet_the_targets_on_both_amp_humanoids() {
 /// Every motion-capture clip in ../shared/data that maps onto the default humanoid retargets
 /// without a hinge step faster than 30 rad/s unless its source segment turns faster itself
 /// (`flips_unexplained` = 0; the temporal retarget's speed bound, docs/retargeting.md), and
-/// the flips that remain name a source faster than 30 rad/s.
+/// the flips that remain name a source faster than 30 rad/s; and with the stance feet skating
+/// at most 5 cm/s, less than the source's own feet on the same contacts.
 #[test]
-fn every_mocap_clip_retargets_without_unexplained_jumps() {
+fn every_mocap_clip_retargets_without_unexplained_jumps_or_skating() {
     let d = data_dir();
     let model = sim::mjcf::load_file(&models()[0]).expect("model loads");
     let asf = |s: &str| Some(d.join("cmu_asf_amc").join(s));
@@ -99,6 +100,12 @@ fn every_mocap_clip_retargets_without_unexplained_jumps() {
         );
         assert_eq!(rep.joint_limit_violations, 0, "{what}");
         assert!(rep.max_penetration_m <= 0.01, "{what}");
+        let skate = (rep.foot_skate_m_per_s, rep.source_foot_skate_m_per_s);
+        assert!(skate.0 <= 0.05, "skating {skate:?} {what}");
+        assert!(
+            skate.1.is_some_and(|s| skate.0 <= s),
+            "skating {skate:?} {what}"
+        );
         // Every listed step is a flip whose source segment turns faster than 30 rad/s.
         for s in &rep.fast_steps {
             assert!(

@@ -36,7 +36,10 @@ outputs (at least one):
   --report FILE  JSON, lengths in m, speeds in m/s, angles in rad:
                  frames, fps, duration_s, scale (source -> target length factor),
                  ground_offset_m, keypoint_mpjpe_m, keypoint_max_m (against the scaled,
-                 grounded source), keypoint_mean_by_body_m, foot_skate_m_per_s,
+                 grounded source, in the target's proportions unless temporal = false),
+                 keypoint_mean_by_body_m, foot_skate_m_per_s,
+                 source_foot_skate_m_per_s (the source's own skating on the same
+                 contacts: the foot points placed on the source's foot),
                  contact_fraction, max_penetration_m, joint_limit_violations,
                  max_hinge_step_rad, flips (hinge steps faster than 30 rad/s),
                  flips_unexplained (those whose source segment turns slower than 30 rad/s),

@@ -6,13 +6,15 @@
 //! - **Contact**: a foot point is in contact when its height is below [`CONTACT_HEIGHT`].
 //! - **Ground alignment**: a smoothly varying vertical offset (see [`ground_offsets`]), so
 //!   stance feet rest on `z = 0` even where the mocap floor is not level.
-//! - **Pinning**: per foot, every point that touches down records an anchor (its horizontal
-//!   position plus the foot's current correction); while any point is in contact the foot's
-//!   horizontal correction is `c(t) = mean_k (anchor_k − x_k(t))` over the points in contact,
-//!   so the contact points stay where they landed; in the air `c` decays by
-//!   [`SWING_DECAY`] per frame. The corrected foot position is then an IK target.
+//! - **Pinning**: per foot, every point that touches down records an anchor (where the foot's
+//!   current correction puts it); while any point is in contact the correction takes the
+//!   contact points back onto their anchors, so they stay where they landed; in the air it
+//!   decays by [`SWING_DECAY`] per frame. The corrected foot pose is then an IK target. A
+//!   rigid pin ([`Pin::rigid`]) corrects the foot's yaw too, a translation-only pin
+//!   ([`Pin::translation`], the retarget of before temporal consistency) only its position,
+//!   `c(t) = mean_k (anchor_k − x_k(t))`.
 
-use glam::{DVec2, DVec3};
+use glam::{DQuat, DVec2, DVec3};
 use sim::model::GeomKind;
 use sim::{Data, Model};
 
@@ -23,8 +25,12 @@ pub const SWING_DECAY: f64 = 0.9;
 
 /// World contact points of the geoms of `body` (see the module docs).
 pub fn foot_points(model: &Model, data: &Data, body: usize, out: &mut Vec<DVec3>) {
+    foot_points_at(model, body, data.xpos[body], data.xquat[body], out);
+}
+
+/// [`foot_points`] of `body` placed at world position `p` and orientation `r`.
+pub fn foot_points_at(model: &Model, body: usize, p: DVec3, r: DQuat, out: &mut Vec<DVec3>) {
     out.clear();
-    let (p, r) = (data.xpos[body], data.xquat[body]);
     for g in model.geoms.iter().filter(|g| g.body == body) {
         let c = p + r * g.pos;
         let gr = r * g.quat;
@@ -115,36 +121,124 @@ pub fn lift_offsets(need: &[f64], fps: f64) -> Vec<f64> {
         .collect()
 }
 
+/// Contact points closer together than this (m, largest distance from their centroid) fix
+/// no yaw: a rigid pin then keeps the previous frame's.
+pub const MIN_YAW_SPREAD: f64 = 0.01;
+
+/// A foot's pinning correction for one frame: move the foot by `shift` (m, world x–y) and
+/// turn it by `yaw` (rad) about the vertical through its origin:
+///   x ↦ o + R_z(yaw)(x − o) + shift.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Correction {
+    /// Horizontal translation of the foot origin (m).
+    pub shift: DVec2,
+    /// Turn about the vertical through the foot origin (rad); 0 for a translation-only pin.
+    pub yaw: f64,
+}
+
+impl Correction {
+    /// Where the correction takes world point `x` (x–y) of a foot with origin `o` (x–y).
+    pub fn apply(&self, o: DVec2, x: DVec2) -> DVec2 {
+        o + DVec2::from_angle(self.yaw).rotate(x - o) + self.shift
+    }
+
+    /// Whether it moves the foot at all (more than 1e-5 m or rad).
+    pub fn moves(&self) -> bool {
+        self.shift.length() > 1e-5 || self.yaw.abs() > 1e-5
+    }
+}
+
 /// Pinning state of one foot.
 #[derive(Debug, Clone, Default)]
 pub struct Pin {
     anchors: Vec<Option<DVec2>>,
-    correction: DVec2,
+    correction: Correction,
+    rigid: bool,
 }
 
 impl Pin {
-    /// Advances one frame with the foot's points `points` (uncorrected, world) and returns the
-    /// horizontal correction for this frame (m).
-    pub fn step(&mut self, points: &[DVec3]) -> DVec2 {
+    /// A translation-only pin: the contact points' mean stays where they landed, a foot that
+    /// turns in place keeps turning.
+    pub fn translation() -> Self {
+        Pin::default()
+    }
+
+    /// A rigid pin: the correction turns the foot too (the 2-D Procrustes fit of the contact
+    /// points onto their anchors), so a stance foot neither slides nor pivots on the floor.
+    pub fn rigid() -> Self {
+        Pin {
+            rigid: true,
+            ..Pin::default()
+        }
+    }
+
+    /// Advances one frame with the foot's origin `origin` and points `points` (uncorrected,
+    /// world) and returns the correction for this frame.
+    pub fn step(&mut self, origin: DVec3, points: &[DVec3]) -> Correction {
         self.anchors.resize(points.len(), None);
+        if !self.rigid {
+            self.correction.shift = self.translation_step(points);
+            return self.correction;
+        }
+        let o = origin.truncate();
+        // Pairs (u, v) = (point, anchor) relative to the origin, for the points in contact.
+        let mut pairs = Vec::with_capacity(points.len());
+        for (a, p) in self.anchors.iter_mut().zip(points) {
+            let xy = p.truncate();
+            if p.z < CONTACT_HEIGHT {
+                let anchor = *a.get_or_insert_with(|| self.correction.apply(o, xy));
+                pairs.push((xy - o, anchor - o));
+            } else {
+                *a = None;
+            }
+        }
+        if pairs.is_empty() {
+            self.correction.shift *= SWING_DECAY;
+            self.correction.yaw *= SWING_DECAY;
+            return self.correction;
+        }
+        let n = pairs.len() as f64;
+        let u_mean = pairs.iter().map(|p| p.0).sum::<DVec2>() / n;
+        let v_mean = pairs.iter().map(|p| p.1).sum::<DVec2>() / n;
+        let spread = pairs
+            .iter()
+            .fold(0.0_f64, |m, p| m.max((p.0 - u_mean).length()));
+        if spread > MIN_YAW_SPREAD {
+            // θ = atan2(Σ (u−ū) × (v−v̄), Σ (u−ū) · (v−v̄)) minimises Σ |R(θ)(u−ū) − (v−v̄)|².
+            let (mut cross, mut dot) = (0.0, 0.0);
+            for (u, v) in &pairs {
+                let (du, dv) = (*u - u_mean, *v - v_mean);
+                cross += du.perp_dot(dv);
+                dot += du.dot(dv);
+            }
+            self.correction.yaw = cross.atan2(dot);
+        }
+        // shift = v̄ − R(θ) ū: the centroid of the contact points lands on its anchors'.
+        self.correction.shift = v_mean - DVec2::from_angle(self.correction.yaw).rotate(u_mean);
+        self.correction
+    }
+
+    /// The translation-only step: `c(t) = mean_k (anchor_k − x_k(t))` over the points in
+    /// contact, decaying in the air.
+    fn translation_step(&mut self, points: &[DVec3]) -> DVec2 {
+        let c = self.correction.shift;
         let mut sum = DVec2::ZERO;
         let mut n = 0;
         for (a, p) in self.anchors.iter_mut().zip(points) {
             let xy = p.truncate();
             if p.z < CONTACT_HEIGHT {
-                let anchor = *a.get_or_insert(xy + self.correction);
+                let anchor = *a.get_or_insert(xy + c);
                 sum += anchor - xy;
                 n += 1;
             } else {
                 *a = None;
             }
         }
-        self.correction = if n > 0 {
+        if n > 0 {
             sum / n as f64
         } else {
-            self.correction * SWING_DECAY
-        };
-        self.correction
+            c * SWING_DECAY
+        }
     }
 }
 
@@ -233,4 +327,65 @@ pub fn fit_clip_to_ground(model: &Model, clip: &mut crate::clip::Clip, feet: &[u
         worst = worst.max((d + l).abs());
     }
     worst
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Four sole corners that turn by 0.1 rad about the vertical through the foot origin and
+    /// slide by 2 cm after touching down: the rigid pin's correction takes them back onto
+    /// their anchors; a translation-only pin takes back the slide, not the turn.
+    #[test]
+    fn a_rigid_pin_undoes_a_stance_foot_turn_and_slide() {
+        let o = DVec3::new(0.3, -0.1, 0.08);
+        let corners: Vec<DVec3> = [(0.1, 0.04), (0.1, -0.04), (-0.05, 0.04), (-0.05, -0.04)]
+            .iter()
+            .map(|&(x, y)| o + DVec3::new(x, y, -0.07))
+            .collect();
+        let moved = |yaw: f64, slide: DVec2| -> Vec<DVec3> {
+            corners
+                .iter()
+                .map(|c| {
+                    let xy = o.truncate()
+                        + DVec2::from_angle(yaw).rotate(c.truncate() - o.truncate())
+                        + slide;
+                    xy.extend(c.z)
+                })
+                .collect()
+        };
+        let slide = DVec2::new(0.02, 0.0);
+        let after = moved(0.1, slide);
+        let origin = o + slide.extend(0.0);
+        let mut rigid = Pin::rigid();
+        rigid.step(o, &corners);
+        let c = rigid.step(origin, &after);
+        assert!((c.yaw + 0.1).abs() < 1e-12, "{c:?}");
+        for (p, want) in after.iter().zip(&corners) {
+            let back = c.apply(origin.truncate(), p.truncate());
+            assert!((back - want.truncate()).length() < 1e-12);
+        }
+        let mut translation = Pin::translation();
+        translation.step(o, &corners);
+        let c = translation.step(origin, &after);
+        assert_eq!(c.yaw, 0.0);
+        let centroid = |pts: &[DVec2]| pts.iter().sum::<DVec2>() / pts.len() as f64;
+        let back: Vec<DVec2> = after
+            .iter()
+            .map(|p| c.apply(origin.truncate(), p.truncate()))
+            .collect();
+        let want: Vec<DVec2> = corners.iter().map(|p| p.truncate()).collect();
+        assert!(
+            (centroid(&back) - centroid(&want)).length() < 1e-12,
+            "{c:?}"
+        );
+        // ... but the corners stay turned: 0.1 rad × 0.1 m off at the front.
+        assert!((back[0] - want[0]).length() > 0.005);
+        // In the air both decay.
+        let lifted: Vec<DVec3> = after.iter().map(|p| *p + DVec3::Z).collect();
+        let c0 = rigid.step(origin, &after);
+        let c1 = rigid.step(origin, &lifted);
+        assert!((c1.yaw - SWING_DECAY * c0.yaw).abs() < 1e-12);
+        assert!((c1.shift - SWING_DECAY * c0.shift).length() < 1e-12);
+    }
 }

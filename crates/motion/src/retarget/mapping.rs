@@ -14,7 +14,8 @@
 //! rest_pose = "skeleton"   # or "first_frame": which source pose the rest alignment uses
 //! pin_feet = true      # foot-skate reduction on/off
 //! ik_iterations = 8    # Levenberg–Marquardt iterations per frame (0 = no IK)
-//! temporal = true      # temporal consistency of the IK (false: per-frame solves)
+//! temporal = true      # temporal consistency, rigid pins, proportioned keypoints
+//!                      # (false: the per-frame retarget of the study's clips)
 //! ```
 //! A file with a `[joints]` table replaces the automatic matching (names and structure alike,
 //! nothing is derived): only the listed target bodies are driven. Unknown keys, unknown body

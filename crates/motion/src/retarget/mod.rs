@@ -15,7 +15,7 @@
 //!    with the previous frame, clamped to the joint ranges.
 //! 4. **IK refinement** ([`ik`]): a few Levenberg–Marquardt iterations on the keypoints
 //!    (pelvis, head, elbows, hands, knees, feet; body origins against the scaled source
-//!    joints) plus the feet orientations, inside the joint limits. With
+//!    joints, with temporal consistency in the target's proportions: [`proportion`]) plus the feet orientations, inside the joint limits. With
 //!    [`RetargetOptions::temporal`] (the default) each frame starts from the previous frame's
 //!    solution and is held near it ([`TEMPORAL_WEIGHT`]), and three-hinge decompositions are
 //!    damped ([`rig::damped_triple`]), so hinges do not jump between equally good solutions.
@@ -35,6 +35,7 @@ pub mod ground;
 pub mod ik;
 pub mod mapping;
 pub mod names;
+pub mod proportion;
 pub mod report;
 pub mod rig;
 pub mod source;
@@ -88,8 +89,11 @@ pub struct RetargetOptions {
     pub ik_iterations: usize,
     /// Temporal consistency (issue #18): each frame's IK starts from the previous frame's
     /// solution and is held near it by the temporal prior ([`TEMPORAL_WEIGHT`]), so that a
-    /// hinge does not jump between solutions that reach the keypoints equally well. `false`:
-    /// the per-frame solve of the clips retargeted before it (the study's datasets).
+    /// hinge does not jump between solutions that reach the keypoints equally well; the
+    /// foot-pinning passes pin stance feet rigidly (position and yaw, [`ground::Pin::rigid`]),
+    /// and the keypoints take the target's proportions ([`proportion`]). `false`: the
+    /// per-frame solves, translation-only pins and uniformly scaled keypoints of the clips
+    /// retargeted before it (the study's datasets), bit for bit.
     pub temporal: bool,
 }
 
@@ -136,6 +140,14 @@ pub struct Retargeted {
 
 /// Weight of the feet orientation targets in the IK (m per rad).
 const FOOT_ORIENT_WEIGHT: f64 = 0.3;
+
+/// Weight of a pinned foot's position target in the pinning passes (the other keypoints
+/// weigh 1): with rigid pins (temporal consistency), and with the translation-only pins of the
+/// per-frame retarget. The rigid pins' 10 holds every clip's stance feet under 4 cm/s of
+/// skating (docs/retargeting.md#measured-release-build); 3 left 131_04 at 8 cm/s.
+const RIGID_PIN_WEIGHT: f64 = 10.0;
+/// See [`RIGID_PIN_WEIGHT`].
+const TRANSLATION_PIN_WEIGHT: f64 = 3.0;
 
 /// Passes of the foot-pinning IK: each pass pins the feet of the previous pass's result, so the
 /// part of the correction one pass's IK could not reach is taken up by the next.
@@ -254,8 +266,12 @@ pub fn retarget(
     })?;
 
     let roles = keypoint_roles();
+    // With temporal consistency the keypoints take the target's proportions.
+    let proportions = options
+        .temporal
+        .then(|| proportion::Proportions::new(&rig, &corr))
+        .flatten();
     let kp_bodies: Vec<usize> = roles.iter().map(|&r| need(r)).collect::<Result<_, _>>()?;
-    let kp_src: Vec<Option<usize>> = roles.iter().map(|&r| corr.source_of(r)).collect();
     let feet: Vec<usize> = [Canonical::Foot(Side::Left), Canonical::Foot(Side::Right)]
         .iter()
         .map(|&r| need(r))
@@ -295,17 +311,17 @@ pub fn retarget(
         let damping = (options.temporal && t > 0).then_some(DECOMPOSITION_DAMPING);
         transfer.apply(&rig, g, &mut q, damping);
         reference_q.copy_from_slice(&q);
-        let kp: Vec<DVec3> = roles
-            .iter()
-            .zip(&kp_src)
-            .map(|(&r, j)| {
-                if r == Canonical::Hips {
-                    transfer.hip_mid(g)
-                } else {
-                    j.map_or(DVec3::ZERO, |j| g[j].position)
-                }
-            })
-            .collect();
+        let source_at = |r: Canonical| {
+            if r == Canonical::Hips {
+                transfer.hip_mid(g)
+            } else {
+                corr.source_of(r).map_or(DVec3::ZERO, |j| g[j].position)
+            }
+        };
+        let kp: Vec<DVec3> = match &proportions {
+            Some(p) => p.keypoints(&roles, source_at),
+            None => roles.iter().map(|&r| source_at(r)).collect(),
+        };
         data.q.copy_from_slice(&q);
         sim::kinematics::forward_kinematics(model, &mut data);
         let fr: Vec<DQuat> = feet.iter().map(|&b| data.xquat[b]).collect();
@@ -373,17 +389,30 @@ pub fn retarget(
             // Each pass starts with fresh pins at frame 0 and corrects what the last one missed.
             let t = t % frames.len();
             if t == 0 {
-                pins = vec![ground::Pin::default(); feet.len()];
+                let pin = if options.temporal {
+                    ground::Pin::rigid()
+                } else {
+                    ground::Pin::translation()
+                };
+                pins = vec![pin; feet.len()];
             }
             data.q.copy_from_slice(&frames[t]);
             sim::kinematics::forward_kinematics(model, &mut data);
             let mut moved = false;
             let mut foot_targets = Vec::with_capacity(feet.len());
+            let mut foot_orients = Vec::with_capacity(feet.len());
             for (f, &b) in feet.iter().enumerate() {
                 ground::foot_points(model, &data, b, &mut pts);
-                let c = pins[f].step(&pts);
-                moved |= c.length() > 1e-5;
-                foot_targets.push(data.xpos[b] + c.extend(0.0));
+                let c = pins[f].step(data.xpos[b], &pts);
+                moved |= c.moves();
+                foot_targets.push(data.xpos[b] + c.shift.extend(0.0));
+                // A rigid pin turns the foot as it stands now (the first pass followed the
+                // source); a translation-only one keeps the source's orientation target.
+                foot_orients.push(if options.temporal {
+                    DQuat::from_rotation_z(c.yaw) * data.xquat[b]
+                } else {
+                    foot_rot[t][f]
+                });
             }
             // With temporal consistency, frame t must also stay within the speed bounds of
             // frame t − 1 as this pass left it (re-solved when not).
@@ -399,10 +428,14 @@ pub fn retarget(
             for p in points.iter_mut() {
                 if let Some(f) = feet.iter().position(|&b| b == p.body) {
                     p.target = foot_targets[f];
-                    p.weight = 3.0;
+                    p.weight = if options.temporal {
+                        RIGID_PIN_WEIGHT
+                    } else {
+                        TRANSLATION_PIN_WEIGHT
+                    };
                 }
             }
-            let orients = ik::OrientTarget::list(&feet, &foot_rot[t], FOOT_ORIENT_WEIGHT * 3.0);
+            let orients = ik::OrientTarget::list(&feet, &foot_orients, FOOT_ORIENT_WEIGHT * 3.0);
             let mut q = frames[t].clone();
             // With temporal consistency the legs are also held near the previous frame as
             // this pass left it, within the speed bounds.
@@ -456,6 +489,7 @@ pub fn retarget(
             keypoint_bodies: &kp_bodies,
             reference: &reference,
             feet: &feet,
+            foot_orientation: &foot_rot,
             source_speed: &source_speed,
         },
     );

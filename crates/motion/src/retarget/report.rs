@@ -3,9 +3,9 @@
 // Index loops over parallel per-body / per-dof arrays read like the equations.
 #![allow(clippy::needless_range_loop)]
 
-use super::ground::{foot_points, CONTACT_HEIGHT};
+use super::ground::{foot_points, foot_points_at, CONTACT_HEIGHT};
 use super::rig::TargetRig;
-use glam::DVec3;
+use glam::{DQuat, DVec3};
 use serde::Serialize;
 use sim::model::JointKind;
 use sim::Data;
@@ -23,7 +23,8 @@ pub struct Report {
     pub scale: f64,
     /// Mean vertical offset added to the clip for ground alignment (m).
     pub ground_offset_m: f64,
-    /// Mean over frames and keypoints of `|x_k − x̂_k|`, against the scaled, grounded source.
+    /// Mean over frames and keypoints of `|x_k − x̂_k|`, against the reference keypoints (the
+    /// scaled, grounded source; with temporal consistency in the target's proportions).
     pub keypoint_mpjpe_m: f64,
     /// Largest single keypoint error over the clip.
     pub keypoint_max_m: f64,
@@ -32,6 +33,12 @@ pub struct Report {
     /// Mean horizontal speed of the foot points in contact (height < 2 cm) at two successive
     /// frames.
     pub foot_skate_m_per_s: f64,
+    /// The source's own skating on the same contacts: the same mean, over the same (foot
+    /// point, frame pair)s, of the speed the point would have if the foot followed the
+    /// source exactly (at its reference keypoint, in the orientation the rotation transfer
+    /// gives it). Mocap whose feet slide or pivot in stance shows here: the retarget cannot
+    /// skate less without leaving the source. `None` without a foot keypoint or contacts.
+    pub source_foot_skate_m_per_s: Option<f64>,
     /// Fraction of (foot point, frame) pairs in contact.
     pub contact_fraction: f64,
     /// Deepest foot point below z = 0 over the clip (≥ 0).
@@ -104,10 +111,13 @@ pub struct FastStep {
 pub struct Measure<'a> {
     /// The `K` target bodies whose origins are compared with the reference keypoints.
     pub keypoint_bodies: &'a [usize],
-    /// `T × K` reference keypoints (scaled, grounded source).
+    /// `T × K` reference keypoints (scaled, grounded source, or its proportioned version).
     pub reference: &'a [Vec<DVec3>],
     /// The foot bodies whose sole points are checked for skating, contact and penetration.
     pub feet: &'a [usize],
+    /// `T × feet` world orientations of the feet as the source poses them (the rotation
+    /// transfer's, before IK), for `source_foot_skate_m_per_s`; empty to leave it out.
+    pub foot_orientation: &'a [Vec<DQuat>],
     /// Per body, the driving source joint's name and its speed per frame step (`T − 1`
     /// values, rad/s): see [`source_speeds`].
     pub source_speed: &'a [Option<(String, Vec<f64>)>],
@@ -160,6 +170,16 @@ pub fn measure(rig: &TargetRig, frames: &[Vec<f64>], fps: f64, m: &Measure) -> R
     let mut points_n = 0usize;
     let mut prev_pts: Vec<Vec<DVec3>> = vec![Vec::new(); m.feet.len()];
     let mut pts = Vec::new();
+    // Per foot: its keypoint index (where the source puts it), and its points placed on the
+    // source's foot at the previous and this frame.
+    let foot_keypoint: Vec<Option<usize>> = m
+        .feet
+        .iter()
+        .map(|f| m.keypoint_bodies.iter().position(|b| b == f))
+        .collect();
+    let mut prev_src_pts: Vec<Vec<DVec3>> = vec![Vec::new(); m.feet.len()];
+    let mut src_pts = Vec::new();
+    let (mut src_skate_sum, mut src_skate_n) = (0.0, 0usize);
     for (t, q) in frames.iter().enumerate() {
         data.q.copy_from_slice(q);
         sim::kinematics::forward_kinematics(model, &mut data);
@@ -170,6 +190,13 @@ pub fn measure(rig: &TargetRig, frames: &[Vec<f64>], fps: f64, m: &Measure) -> R
         }
         for (f, &b) in m.feet.iter().enumerate() {
             foot_points(model, &data, b, &mut pts);
+            let source_pose = foot_keypoint[f]
+                .zip(m.foot_orientation.get(t).and_then(|o| o.get(f)))
+                .map(|(i, &r)| (m.reference[t][i], r));
+            src_pts.clear();
+            if let Some((p, r)) = source_pose {
+                foot_points_at(model, b, p, r, &mut src_pts);
+            }
             for (n, p) in pts.iter().enumerate() {
                 pen = pen.max(-p.z);
                 points_n += 1;
@@ -179,11 +206,16 @@ pub fn measure(rig: &TargetRig, frames: &[Vec<f64>], fps: f64, m: &Measure) -> R
                         if pp.z < CONTACT_HEIGHT {
                             skate_sum += (p.truncate() - pp.truncate()).length() * fps;
                             skate_n += 1;
+                            if let (Some(s), Some(sp)) = (src_pts.get(n), prev_src_pts[f].get(n)) {
+                                src_skate_sum += (s.truncate() - sp.truncate()).length() * fps;
+                                src_skate_n += 1;
+                            }
                         }
                     }
                 }
             }
             prev_pts[f].clone_from(&pts);
+            prev_src_pts[f].clone_from(&src_pts);
         }
     }
     let mut violations = 0;
@@ -253,6 +285,7 @@ pub fn measure(rig: &TargetRig, frames: &[Vec<f64>], fps: f64, m: &Measure) -> R
         } else {
             0.0
         },
+        source_foot_skate_m_per_s: (src_skate_n > 0).then(|| src_skate_sum / src_skate_n as f64),
         contact_fraction: contact_n as f64 / points_n.max(1) as f64,
         max_penetration_m: pen.max(0.0),
         joint_limit_violations: violations,
@@ -300,6 +333,7 @@ mod tests {
                     keypoint_bodies: &[1],
                     reference: &reference,
                     feet: &[],
+                    foot_orientation: &[],
                     source_speed: &speeds,
                 },
             )
@@ -313,5 +347,57 @@ mod tests {
         assert_eq!(r.fast_steps[0].source_speed_rad_s, Some(2.0));
         let r = run(45.0);
         assert_eq!((r.flips, r.flips_unexplained), (1, 0));
+    }
+
+    /// A foot flat on the floor that slides 1 cm per frame at 100 Hz (1 m/s) while its source
+    /// foot, posed the same, slides half as fast: the source's skating is measured on the same
+    /// contacts.
+    #[test]
+    fn source_foot_skate_is_measured_on_the_targets_contacts() {
+        let m = model();
+        let rig = TargetRig::new(&m);
+        let foot = m.bodies.iter().position(|b| b.name == "left_foot").unwrap();
+        let mut data = Data::new(&m);
+        let mut q = super::super::rig::rest_q(&m);
+        data.q.copy_from_slice(&q);
+        sim::kinematics::forward_kinematics(&m, &mut data);
+        let mut pts = Vec::new();
+        foot_points(&m, &data, foot, &mut pts);
+        let lowest = pts.iter().fold(f64::INFINITY, |a, p| a.min(p.z));
+        q[2] -= lowest; // the foot's sole on z = 0
+        data.q.copy_from_slice(&q);
+        sim::kinematics::forward_kinematics(&m, &mut data);
+        let (origin, orientation) = (data.xpos[foot], data.xquat[foot]);
+        let frames: Vec<Vec<f64>> = (0..5)
+            .map(|t| {
+                let mut f = q.clone();
+                f[0] += 0.01 * t as f64;
+                f
+            })
+            .collect();
+        let reference: Vec<Vec<DVec3>> = (0..5)
+            .map(|t| vec![origin + DVec3::X * 0.005 * t as f64])
+            .collect();
+        let orientations = vec![vec![orientation]; 5];
+        let run = |keypoint: usize, foot_orientation: &[Vec<DQuat>]| {
+            measure(
+                &rig,
+                &frames,
+                100.0,
+                &Measure {
+                    keypoint_bodies: &[keypoint],
+                    reference: &reference,
+                    feet: &[foot],
+                    foot_orientation,
+                    source_speed: &vec![None; m.bodies.len()],
+                },
+            )
+        };
+        let r = run(foot, &orientations);
+        assert!((r.foot_skate_m_per_s - 1.0).abs() < 1e-9);
+        assert!((r.source_foot_skate_m_per_s.unwrap() - 0.5).abs() < 1e-9);
+        // No foot keypoint or no source orientation: nothing to compare.
+        assert_eq!(run(1, &orientations).source_foot_skate_m_per_s, None);
+        assert_eq!(run(foot, &[]).source_foot_skate_m_per_s, None);
     }
 }
