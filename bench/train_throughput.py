@@ -25,6 +25,10 @@ Variants (name: train.py flags):
   both        pipeline + overlap, 1 thread
   both_auto   pipeline + overlap, torch_threads 0 (CPUs - 1)
   no_gp       the plain loop with disc.grad_penalty 0 (timing only: what the penalty costs)
+  overlap_no_gp  overlap with disc.grad_penalty 0 (timing only: the bound of any cheaper
+              penalty on the overlapped path)
+  overlap_gp256  overlap with the gradient penalty on 256 of each step's 1024 reference
+              samples (disc.grad_penalty_samples)
 
 needs target/release/server. Only meaningful on an otherwise idle machine: say what else ran.
 """
@@ -56,6 +60,8 @@ VARIANTS = {
         "0",
     ],
     "no_gp": ["--disc.grad_penalty", "0"],
+    "overlap_no_gp": ["--collect.overlap", "true", "--disc.grad_penalty", "0"],
+    "overlap_gp256": ["--collect.overlap", "true", "--disc.grad_penalty_samples", "256"],
 }
 
 #: Breakdown rows: (label, phase name); nested phases are indented in the label.

@@ -57,6 +57,7 @@ disc:
   epochs: 1
   minibatch_size: 1024
   grad_penalty: 10.0
+  grad_penalty_samples: 0   # reference rows per step the penalty averages over (0: all)
   logit_reg: 0.05
   weight_decay: 1.0e-4
   replay_size: 32768

@@ -203,6 +203,12 @@ class DiscConfig:
     grad_penalty: float = doc(
         10.0, "w_gp: loss += (w_gp/2) E_ref |grad_x D(x)|^2, x the normalised input"
     )
+    grad_penalty_samples: int = doc(
+        0,
+        "reference samples of each step that E_ref |grad_x D|^2 is averaged over (the first "
+        "ones of the step's random draw); 0: all of them. Fewer estimate the same expectation "
+        "with more noise, at a cost that falls with them (the double backward)",
+    )
     logit_reg: float = doc(0.05, "loss += logit_reg * sum of squared logit-layer weights")
     weight_decay: float = doc(1e-4, "loss += weight_decay * sum of squared hidden weights")
     logit_init_scale: float = doc(1.0, "logit-layer weights ~ U(-scale, scale), bias 0")
@@ -456,6 +462,7 @@ def validate(cfg: Config) -> None:
         (cfg.ppo.activation in ("relu", "elu", "tanh"), "ppo.activation invalid"),
         (cfg.disc.loss in ("lsgan", "bce"), "disc.loss must be lsgan or bce"),
         (0 <= cfg.disc.replay_fraction <= 1, "disc.replay_fraction must be in [0, 1]"),
+        (cfg.disc.grad_penalty_samples >= 0, "disc.grad_penalty_samples must be >= 0"),
         (
             0 <= cfg.adaptive.alpha_min <= cfg.adaptive.alpha_init <= cfg.adaptive.alpha_max <= 1,
             "need 0 <= adaptive.alpha_min <= alpha_init <= alpha_max <= 1",

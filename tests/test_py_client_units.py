@@ -243,6 +243,31 @@ def test_gradient_penalty_matches_finite_differences_for_an_mlp():
     assert float(gp.detach()) == pytest.approx(float((grads**2).sum(1).mean()), rel=1e-6)
 
 
+def test_gradient_penalty_samples_average_over_the_first_reference_rows():
+    """grad_penalty_samples N: the penalty is the NumPy mean of |grad|^2 over the first N
+    normalised reference rows (finite differences); 0 and N >= the batch give all rows."""
+    torch.manual_seed(4)
+    net = DiscNet(5, [16], norm_clip=0.0, logit_init=1.0).double()
+    x_ref = torch.randn(12, 5, dtype=torch.float64)
+    x_pol = torch.randn(12, 5, dtype=torch.float64)
+    cfg = Config().disc
+    eps = 1e-6
+    grads = np.zeros((12, 5))
+    with torch.no_grad():
+        x_n = net.norm(x_ref)
+        for j in range(5):
+            e = torch.zeros(5, dtype=torch.float64)
+            e[j] = eps
+            grads[:, j] = (
+                (net.from_normalised(x_n + e) - net.from_normalised(x_n - e)) / (2 * eps)
+            ).numpy()
+    sq = (grads**2).sum(1)
+    for n, want in ((0, sq.mean()), (12, sq.mean()), (40, sq.mean()), (4, sq[:4].mean())):
+        cfg.grad_penalty_samples = n
+        _, t = disc_loss_terms(net, x_ref, x_pol, cfg)
+        assert float(t["grad_penalty"].detach()) == pytest.approx(float(want), rel=1e-6), n
+
+
 def test_disc_total_loss_combines_its_terms():
     torch.manual_seed(3)
     net = DiscNet(4, [8], norm_clip=10.0, logit_init=1.0)

@@ -106,7 +106,8 @@ def disc_loss_terms(
 ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
     """Total loss of one discriminator on raw reference/policy inputs, and its terms.
 
-    total = L_cls + (w_gp/2) E_M|grad d|^2 + logit_reg sum W_logit^2 + weight_decay sum W^2.
+    total = L_cls + (w_gp/2) E_M|grad d|^2 + logit_reg sum W_logit^2 + weight_decay sum W^2,
+    E_M over the first ``cfg.grad_penalty_samples`` reference rows (all of them when 0).
     `cfg` is a config.DiscConfig.
     """
     loss_fn, _ = LOSSES[cfg.loss]
@@ -115,7 +116,12 @@ def disc_loss_terms(
     d_pol = net(x_pol)
     cls = loss_fn(d_ref, d_pol)
     with phase("disc/gradient_penalty"):  # its forward and first backward (create_graph)
-        gp = gradient_penalty(net.from_normalised, x_ref_n) if cfg.grad_penalty > 0 else cls * 0
+        n_gp = cfg.grad_penalty_samples or x_ref_n.shape[0]
+        gp = (
+            gradient_penalty(net.from_normalised, x_ref_n[:n_gp])
+            if cfg.grad_penalty > 0
+            else cls * 0
+        )
     lreg = net.logit_reg()
     wd = net.weight_decay()
     total = cls + 0.5 * cfg.grad_penalty * gp + cfg.logit_reg * lreg + cfg.weight_decay * wd
