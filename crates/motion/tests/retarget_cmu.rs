@@ -116,3 +116,33 @@ fn every_mocap_clip_retargets_without_unexplained_jumps_or_skating() {
         assert!(rep.flips >= rep.flips_unexplained);
     }
 }
+
+/// CesiumMan walks in place (its root moves 0.3 mm in 2 s while its feet step). Retargeted as
+/// it is, its stance feet slide back at about 1 m/s in the source; with `in_place` the body
+/// walks instead: the feet stand (skating ≤ 5 cm/s, the source's own under 15 cm/s), the
+/// keypoints follow (mean ≤ 3 cm) and the root travels more than 2 m.
+#[test]
+fn an_in_place_walk_gets_root_motion_from_its_stance_feet() {
+    let model = sim::mjcf::load_file(&models()[0]).expect("model loads");
+    let src = load_source(&data_dir().join("gltf/CesiumMan.glb"), None, None).expect("loads");
+    let options = RetargetOptions {
+        in_place: true,
+        ..RetargetOptions::default()
+    };
+    let r = retarget::retarget(&src, &model, None, &options, "walk").expect("retargets");
+    let rep = &r.report;
+    let what = format!("{rep:?}");
+    assert!(rep.foot_skate_m_per_s <= 0.05, "{what}");
+    assert!(rep.source_foot_skate_m_per_s.unwrap() < 0.15, "{what}");
+    assert!(rep.keypoint_mpjpe_m <= 0.03, "{what}");
+    assert!(rep.max_penetration_m <= 0.01, "{what}");
+    assert_eq!(rep.joint_limit_violations, 0, "{what}");
+    assert_eq!(rep.flips, 0, "{what}");
+    let nq = r.clip.nq;
+    let (first, last) = (
+        &r.clip.frames[..2],
+        &r.clip.frames[r.clip.frames.len() - nq..][..2],
+    );
+    let travel = ((last[0] - first[0]).powi(2) + (last[1] - first[1]).powi(2)).sqrt();
+    assert!(travel > 2.0, "root travels {travel} m: {what}");
+}

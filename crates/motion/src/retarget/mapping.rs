@@ -16,6 +16,7 @@
 //! ik_iterations = 8    # Levenberg–Marquardt iterations per frame (0 = no IK)
 //! temporal = true      # temporal consistency, rigid pins, proportioned keypoints
 //!                      # (false: the per-frame retarget of the study's clips)
+//! in_place = false     # the source walks in place: root motion from its stance feet
 //! ```
 //! A file with a `[joints]` table replaces the automatic matching (names and structure alike,
 //! nothing is derived): only the listed target bodies are driven. Unknown keys, unknown body
@@ -59,6 +60,8 @@ pub struct MapOptions {
     pub ik_iterations: Option<usize>,
     /// [`RetargetOptions::temporal`](super::RetargetOptions::temporal).
     pub temporal: Option<bool>,
+    /// [`RetargetOptions::in_place`](super::RetargetOptions::in_place).
+    pub in_place: Option<bool>,
 }
 
 /// A parsed mapping file.

@@ -38,6 +38,7 @@ pub mod names;
 pub mod proportion;
 pub mod report;
 pub mod rig;
+pub mod root_motion;
 pub mod source;
 pub mod transfer;
 
@@ -95,6 +96,9 @@ pub struct RetargetOptions {
     /// per-frame solves, translation-only pins and uniformly scaled keypoints of the clips
     /// retargeted before it (the study's datasets), bit for bit.
     pub temporal: bool,
+    /// The source walks in place (a treadmill cycle): the body is moved so that its stance
+    /// foot stays put ([`root_motion`]). Off by default: it changes the source's root path.
+    pub in_place: bool,
 }
 
 impl Default for RetargetOptions {
@@ -105,6 +109,7 @@ impl Default for RetargetOptions {
             pin_feet: true,
             ik_iterations: 10,
             temporal: true,
+            in_place: false,
         }
     }
 }
@@ -123,6 +128,7 @@ impl RetargetOptions {
             pin_feet: o.pin_feet.unwrap_or(self.pin_feet),
             ik_iterations: o.ik_iterations.unwrap_or(self.ik_iterations),
             temporal: o.temporal.unwrap_or(self.temporal),
+            in_place: o.in_place.unwrap_or(self.in_place),
         }
     }
 }
@@ -280,12 +286,26 @@ pub fn retarget(
     // The source's world transforms per frame, and each target body's source segment speed
     // (for the hinge speed bounds and the report).
     let fps = src.animation.fps;
-    let globals: Vec<Vec<JointTransform>> = src
+    let mut globals: Vec<Vec<JointTransform>> = src
         .animation
         .frames
         .iter()
         .map(|pose| scaled(src.skeleton.global_transforms(pose)))
         .collect();
+    if options.in_place {
+        let foot = |s: Side| corr.source_of(Canonical::Foot(s));
+        if let (Some(l), Some(r)) = (foot(Side::Left), foot(Side::Right)) {
+            let feet: Vec<[DVec3; 2]> = globals
+                .iter()
+                .map(|g| [g[l].position, g[r].position])
+                .collect();
+            for (g, d) in globals.iter_mut().zip(root_motion::offsets(&feet)) {
+                for t in g.iter_mut() {
+                    t.position += d.extend(0.0);
+                }
+            }
+        }
+    }
     let global_rotations: Vec<Vec<DQuat>> = globals
         .iter()
         .map(|g| g.iter().map(|t| t.rotation).collect())
