@@ -163,6 +163,13 @@ class PPOConfig:
     norm_adv: bool = doc(True, "normalise advantages over the whole rollout (mean 0, std 1)")
     adv_clip: float = doc(4.0, "clip of the normalised advantages; 0 = off")
     target_kl: float = doc(0.0, "stop the epochs early when approx KL > 1.5 x target; 0 = off")
+    decoupled: bool = doc(
+        True,
+        "for rollouts of an older behaviour policy (collect.overlap): clip the ratio around "
+        "the policy at the update's start (proximal) and weight each sample by "
+        "pi_prox/pi_behaviour (decoupled PPO, Hilton et al. 2022); false: clip around the "
+        "behaviour policy. No effect on on-policy rollouts",
+    )
     obs_clip: float = doc(10.0, "clip of normalised observations, in std units")
     obs_norm_max_samples: int = doc(
         100_000_000, "observation samples after which the running mean/std is frozen"

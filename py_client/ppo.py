@@ -143,18 +143,29 @@ class Batch:
     values: torch.Tensor  # V_old(s)
     advantages: torch.Tensor
     returns: torch.Tensor
+    # log pi_prox(a|s) of the policy at the update's start, when the samples came from an older
+    # behaviour policy (`logp`) and the objective is decoupled; None: on-policy, prox = old.
+    logp_prox: torch.Tensor | None = None
 
 
 def policy_loss(
-    logp: torch.Tensor, logp_old: torch.Tensor, adv: torch.Tensor, clip: float
+    logp: torch.Tensor,
+    logp_old: torch.Tensor,
+    adv: torch.Tensor,
+    clip: float,
+    weight: torch.Tensor | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """Clipped surrogate: -E[min(rho A, clip(rho, 1-eps, 1+eps) A)], rho = pi/pi_old.
+    """Clipped surrogate: -E[w min(rho A, clip(rho, 1-eps, 1+eps) A)], rho = pi/pi_old, w = 1
+    or the given per-sample `weight` (decoupled PPO: pi_old is the proximal policy and
+    w = pi_prox/pi_behaviour).
 
     Returns (loss, approx KL = E[(rho - 1) - log rho], clip fraction = P(|rho - 1| > eps)).
     """
     log_ratio = logp - logp_old
     ratio = log_ratio.exp()
     surr = torch.minimum(ratio * adv, ratio.clamp(1.0 - clip, 1.0 + clip) * adv)
+    if weight is not None:
+        surr = weight * surr
     with torch.no_grad():
         kl = ((ratio - 1.0) - log_ratio).mean()
         clip_frac = ((ratio - 1.0).abs() > clip).float().mean()
@@ -274,6 +285,10 @@ class PPO(ActorCritic):
             if cfg.adv_clip > 0:
                 adv = adv.clamp(-cfg.adv_clip, cfg.adv_clip)
         mb_size = max(1, n // cfg.minibatches)
+        # Decoupled: ratios against the proximal policy, weighted by pi_prox / pi_behaviour.
+        logp_ref, weight = batch.logp, None
+        if batch.logp_prox is not None:
+            logp_ref, weight = batch.logp_prox, (batch.logp_prox - batch.logp).exp()
         stats = {k: 0.0 for k in ("policy_loss", "value_loss", "bound_loss", "entropy")}
         stats.update(approx_kl=0.0, clip_fraction=0.0)
         steps = 0
@@ -285,7 +300,8 @@ class PPO(ActorCritic):
                 dist = self.actor.distribution(batch.obs[idx])
                 logp = dist.log_prob(batch.actions[idx]).sum(-1)
                 entropy = dist.entropy().sum(-1).mean()
-                pl, kl, cf = policy_loss(logp, batch.logp[idx], adv[idx], cfg.clip)
+                w = None if weight is None else weight[idx]
+                pl, kl, cf = policy_loss(logp, logp_ref[idx], adv[idx], cfg.clip, w)
                 bl = bound_loss(dist.mean)
                 actor_loss = pl + cfg.bound_coef * bl - cfg.entropy_coef * entropy
                 self.actor_opt.zero_grad(set_to_none=True)
@@ -321,7 +337,15 @@ class PPO(ActorCritic):
         out["minibatch_steps"] = float(steps)
         out["explained_variance"] = explained_variance(batch.values, batch.returns)
         out["action_std"] = float(self.actor.log_std.exp().mean())
+        if weight is not None:
+            out["behaviour_weight_mean"] = float(weight.mean())
+            out["behaviour_weight_max"] = float(weight.max())
         return out
+
+    @torch.no_grad()
+    def log_prob(self, obs: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+        """log pi(a|s) of the current actor, summed over action dims."""
+        return self.actor.distribution(obs).log_prob(actions).sum(-1)
 
     def state_dict(self) -> dict:
         return {

@@ -383,9 +383,18 @@ class Learned:
     disc_stats: dict
 
 
-def learn(env: RolloutVecEnv, learner: Learner, rollout: Rollout, cfg: Config, iteration: int):
+def learn(
+    env: RolloutVecEnv,
+    learner: Learner,
+    rollout: Rollout,
+    cfg: Config,
+    iteration: int,
+    off_policy: bool = False,
+):
     """Steps 3-6 on `rollout`: its reward (the discriminator before its update), advantages,
-    the PPO update (while the server draws the reference samples), the discriminator update."""
+    the PPO update (while the server draws the reference samples), the discriminator update.
+    `off_policy`: the rollout came from an older behaviour policy (collect.overlap); with
+    ppo.decoupled the update then clips around the current policy (see PPOConfig)."""
     shape = rollout.reward_task.shape
     with phase("reward"):
         feats = rollout.features
@@ -396,6 +405,8 @@ def learn(env: RolloutVecEnv, learner: Learner, rollout: Rollout, cfg: Config, i
     with phase("gae"):
         batch = estimate_advantages(rollout, total, cfg)
     with phase("ppo"):
+        if off_policy and cfg.ppo.decoupled:
+            batch.logp_prox = learner.ppo.log_prob(batch.obs, batch.actions)
         ppo_stats = learner.ppo.update(batch, learner.rng)
     with phase("disc"):
         disc_stats = disc_update(learner, rollout, cfg, pending_reference)
@@ -595,7 +606,7 @@ def train(
                 tl = time.monotonic()
 
                 # 3.-6. reward, advantages, PPO and discriminator updates
-                learned = learn(env, learner, rollout, cfg, iteration)
+                learned = learn(env, learner, rollout, cfg, iteration, got.overlapped)
                 learn_s = time.monotonic() - tl
                 iteration_s = time.monotonic() - t_iteration
 

@@ -127,6 +127,64 @@ def test_policy_loss_clips_the_ratio():
     assert float(kl) == pytest.approx(0.5 - math.log(1.5))
 
 
+def test_decoupled_policy_loss_weights_the_clipped_surrogate_by_prox_over_behaviour():
+    """NumPy twin: -mean(w * min(rho A, clip(rho) A)), rho = pi/pi_prox, w = pi_prox/pi_b."""
+    rng = np.random.default_rng(5)
+    logp, logp_prox, logp_b = (rng.normal(size=64) * 0.3 for _ in range(3))
+    adv = rng.normal(size=64)
+    rho, w = np.exp(logp - logp_prox), np.exp(logp_prox - logp_b)
+    want = -np.mean(w * np.minimum(rho * adv, np.clip(rho, 0.8, 1.2) * adv))
+    t = lambda a: torch.from_numpy(a)  # noqa: E731
+    loss, _, cf = policy_loss(t(logp), t(logp_prox), t(adv), 0.2, t(w))
+    assert float(loss) == pytest.approx(want, rel=1e-12)
+    assert float(cf) == pytest.approx(np.mean(np.abs(rho - 1) > 0.2))
+
+
+def _ppo_batch(seed: int):
+    torch.manual_seed(seed)
+    cfg = Config().ppo
+    cfg.epochs, cfg.minibatches = 2, 2
+    ppo = PPO(5, 2, cfg)
+    obs = torch.randn(128, 5)
+    with torch.no_grad():
+        dist = ppo.actor.distribution(obs)
+        actions = dist.sample()
+        logp = dist.log_prob(actions).sum(-1)
+    adv = actions[:, 0] - actions[:, 0].mean()
+    return ppo, Batch(obs, actions, logp, torch.zeros(128), adv, adv.clone())
+
+
+def test_decoupled_update_with_an_on_policy_batch_is_the_plain_update_bit_for_bit():
+    plain, batch = _ppo_batch(6)
+    decoupled, batch_d = _ppo_batch(6)
+    batch_d.logp_prox = decoupled.log_prob(batch_d.obs, batch_d.actions)
+    torch.testing.assert_close(batch_d.logp_prox, batch_d.logp, rtol=0, atol=0)
+    s_plain = plain.update(batch, np.random.default_rng(0))
+    s_dec = decoupled.update(batch_d, np.random.default_rng(0))
+    for a, b in zip(plain.actor.parameters(), decoupled.actor.parameters()):
+        torch.testing.assert_close(a, b, rtol=0, atol=0)
+    assert s_dec["behaviour_weight_mean"] == 1.0
+    assert s_plain["clip_fraction"] == s_dec["clip_fraction"]
+
+
+def test_decoupled_update_clips_around_the_proximal_policy_not_the_behaviour_one():
+    """Samples from a behaviour policy far from the current one (log-probs 1 lower): plain
+    off-policy PPO sees every ratio outside the clip range from the first minibatch on; the
+    decoupled update starts inside it."""
+    ppo, batch = _ppo_batch(7)
+    batch.logp = batch.logp - 1.0  # the behaviour policy gave these actions e^-1 the density
+    batch.logp_prox = ppo.log_prob(batch.obs, batch.actions)
+    cfg = ppo.cfg
+    cfg.epochs, cfg.minibatches = 1, 1
+    stats = ppo.update(batch, np.random.default_rng(0))
+    assert stats["clip_fraction"] == 0.0
+    assert stats["behaviour_weight_mean"] == pytest.approx(math.e)
+    ppo, batch = _ppo_batch(7)
+    batch.logp = batch.logp - 1.0
+    ppo.cfg.epochs, ppo.cfg.minibatches = 1, 1
+    assert ppo.update(batch, np.random.default_rng(0))["clip_fraction"] == 1.0
+
+
 def test_value_and_bound_losses():
     v = torch.tensor([1.0, 3.0])
     ret = torch.tensor([2.0, 1.0])
