@@ -49,14 +49,15 @@ def load(run: Path) -> dict:
 
 def error_at(run: dict, step: float) -> float | None:
     """The evaluation nearest `step` env steps, if one is within an evaluation interval."""
-    gap = max(b - a for a, b in zip(run["steps"], run["steps"][1:])) if len(run["steps"]) > 1 else 0
+    steps = run["steps"]
+    gap = max((b - a for a, b in zip(steps, steps[1:], strict=False)), default=0)
     i = min(range(len(run["steps"])), key=lambda k: abs(run["steps"][k] - step))
     return run["error"][i] if abs(run["steps"][i] - step) <= gap else None
 
 
 def first_below(run: dict, threshold: float) -> float | None:
     """Wall time (s) of the first evaluation at or under `threshold`."""
-    return next((w for w, e in zip(run["wall"], run["error"]) if e <= threshold), None)
+    return next((w for w, e in zip(run["wall"], run["error"], strict=True) if e <= threshold), None)
 
 
 def fmt(v: float | None, spec: str = ".3f") -> str:
@@ -64,13 +65,17 @@ def fmt(v: float | None, spec: str = ".3f") -> str:
 
 
 def table(setups: dict[str, list[dict]], steps: list[float], threshold: float) -> str:
-    head = ["setup", "run"] + [f"{s / 1e6:g} M" for s in steps] + [
-        "end (m)",
-        "env steps",
-        "median s / iteration",
-        "env steps / s",
-        f"first eval ≤ {threshold} m (s)",
-    ]
+    head = (
+        ["setup", "run"]
+        + [f"{s / 1e6:g} M" for s in steps]
+        + [
+            "end (m)",
+            "env steps",
+            "median s / iteration",
+            "env steps / s",
+            f"first eval ≤ {threshold} m (s)",
+        ]
+    )
     rows = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for label, runs in setups.items():
         for r in runs:
@@ -107,7 +112,7 @@ def figure(setups: dict[str, list[dict]], out: Path) -> None:
         name = f"{label} ({len(runs)} seeds)"
         axes[0].plot(steps, mean, color=colour, lw=2, label=name)
         axes[1].plot(wall, mean, color=colour, lw=2, label=name)
-    for ax, x in zip(axes, ["env steps", "training wall time (s)"]):
+    for ax, x in zip(axes, ["env steps", "training wall time (s)"], strict=True):
         ax.set_xlabel(x)
         ax.set_yscale("log")
         ax.grid(True, which="both", alpha=0.3)

@@ -161,7 +161,7 @@ def test_decoupled_update_with_an_on_policy_batch_is_the_plain_update_bit_for_bi
     torch.testing.assert_close(batch_d.logp_prox, batch_d.logp, rtol=0, atol=0)
     s_plain = plain.update(batch, np.random.default_rng(0))
     s_dec = decoupled.update(batch_d, np.random.default_rng(0))
-    for a, b in zip(plain.actor.parameters(), decoupled.actor.parameters()):
+    for a, b in zip(plain.actor.parameters(), decoupled.actor.parameters(), strict=True):
         torch.testing.assert_close(a, b, rtol=0, atol=0)
     assert s_dec["behaviour_weight_mean"] == 1.0
     assert s_plain["clip_fraction"] == s_dec["clip_fraction"]
