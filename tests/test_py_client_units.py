@@ -140,18 +140,20 @@ def test_decoupled_policy_loss_weights_the_clipped_surrogate_by_prox_over_behavi
     assert float(cf) == pytest.approx(np.mean(np.abs(rho - 1) > 0.2))
 
 
-def _ppo_batch(seed: int):
+def _ppo_batch(seed: int, n: int = 128, epochs: int = 2):
+    """A PPO (5 obs, 2 actions, `epochs` x 2 minibatches) and an on-policy batch of `n`
+    samples whose advantage rewards the first action dimension."""
     torch.manual_seed(seed)
     cfg = Config().ppo
-    cfg.epochs, cfg.minibatches = 2, 2
+    cfg.epochs, cfg.minibatches = epochs, 2
     ppo = PPO(5, 2, cfg)
-    obs = torch.randn(128, 5)
+    obs = torch.randn(n, 5)
     with torch.no_grad():
         dist = ppo.actor.distribution(obs)
         actions = dist.sample()
         logp = dist.log_prob(actions).sum(-1)
     adv = actions[:, 0] - actions[:, 0].mean()
-    return ppo, Batch(obs, actions, logp, torch.zeros(128), adv, adv.clone())
+    return ppo, Batch(obs, actions, logp, torch.zeros(n), adv, adv.clone())
 
 
 def test_decoupled_update_with_an_on_policy_batch_is_the_plain_update_bit_for_bit():
@@ -207,17 +209,8 @@ def test_lr_schedules_and_explained_variance():
 
 
 def test_ppo_update_improves_the_surrogate_and_respects_fixed_std():
-    cfg = Config().ppo
-    cfg.epochs, cfg.minibatches = 4, 2
-    torch.manual_seed(0)
-    ppo = PPO(5, 2, cfg)
-    obs = torch.randn(256, 5)
-    with torch.no_grad():
-        dist = ppo.actor.distribution(obs)
-        actions = dist.sample()
-        logp = dist.log_prob(actions).sum(-1)
-    adv = actions[:, 0] - actions[:, 0].mean()  # rewards the first action dimension
-    batch = Batch(obs, actions, logp, torch.zeros(256), adv, adv.clone())
+    ppo, batch = _ppo_batch(0, n=256, epochs=4)
+    cfg, obs, actions, logp, adv = ppo.cfg, batch.obs, batch.actions, batch.logp, batch.advantages
     stats = ppo.update(batch, np.random.default_rng(0))
     with torch.no_grad():
         new_logp = ppo.actor.distribution(obs).log_prob(actions).sum(-1)
