@@ -31,7 +31,7 @@ env:
 collect:
   pipeline: false             # true: env groups, one stepped while the learner acts for another
   groups: 2
-  overlap: false              # true: the next rollout collected during this update
+  overlap: true               # the next rollout collected during this update (false: in turn)
 
 ppo:
   steps_per_iter: 32
@@ -57,7 +57,7 @@ disc:
   epochs: 1
   minibatch_size: 1024
   grad_penalty: 10.0
-  grad_penalty_samples: 0   # reference rows per step the penalty averages over (0: all)
+  grad_penalty_samples: 256 # reference rows per step the penalty averages over (0: all)
   logit_reg: 0.05
   weight_decay: 1.0e-4
   replay_size: 32768

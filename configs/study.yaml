@@ -21,6 +21,10 @@ eval_dataset: walk_eval
 threshold_m: 0.05          # "samples to first reach" this walk_eval pose error
 # --set overrides of train.py given to every run (the rest is configs/default.yaml).
 common:
+  # The study ran before collect.overlap and disc.grad_penalty_samples became defaults
+  # (2026-12-24): its runs keep the plain loop and the whole-minibatch penalty.
+  collect.overlap: false
+  disc.grad_penalty_samples: 0
   eval_every: 20
   checkpoint_every: 20
   keep_checkpoints: 2

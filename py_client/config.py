@@ -187,10 +187,10 @@ class CollectConfig:
     )
     groups: int = doc(2, "env groups of the pipelined collection (a session each per server)")
     overlap: bool = doc(
-        False,
+        True,
         "collect the next rollout while this iteration's update runs, with a copy of the "
-        "policy from before the update (one iteration old; PPO's ratios are taken against "
-        "it); not across checkpoint boundaries, so resuming stays exact",
+        "policy from before the update (one iteration old; see ppo.decoupled for how PPO "
+        "treats it); not across checkpoint boundaries, so resuming stays exact",
     )
 
 
@@ -211,7 +211,7 @@ class DiscConfig:
         10.0, "w_gp: loss += (w_gp/2) E_ref |grad_x D(x)|^2, x the normalised input"
     )
     grad_penalty_samples: int = doc(
-        0,
+        256,
         "reference samples of each step that E_ref |grad_x D|^2 is averaged over (the first "
         "ones of the step's random draw); 0: all of them. Fewer estimate the same expectation "
         "with more noise, at a cost that falls with them (the double backward)",

@@ -160,17 +160,16 @@ def _behaviour(m: dict) -> dict:
 
 
 def test_training_pipelined_does_not_depend_on_groups(servers, tmp_path):
-    two = _train(tmp_path, "g2", servers[0], "--collect.pipeline", "true")
-    three = _train(
-        tmp_path, "g3", servers[0], "--collect.pipeline", "true", "--collect.groups", "3"
-    )
+    pipelined = ["--collect.pipeline", "true", "--collect.overlap", "false"]
+    two = _train(tmp_path, "g2", servers[0], *pipelined)
+    three = _train(tmp_path, "g3", servers[0], *pipelined, "--collect.groups", "3")
     assert [_behaviour(m) for m in two] == [_behaviour(m) for m in three]
     assert all("perf/time/collect/step_s" in m for m in two)
 
 
 def test_overlapped_training_is_deterministic_and_starts_as_the_plain_one(servers, tmp_path):
     overlap = ["--collect.overlap", "true", "--checkpoint_every", "50"]
-    plain = _train(tmp_path, "plain", servers[0])
+    plain = _train(tmp_path, "plain", servers[0], "--collect.overlap", "false")
     a = _train(tmp_path, "a", servers[0], *overlap)
     b = _train(tmp_path, "b", servers[0], *overlap)
     assert [_behaviour(m) for m in a] == [_behaviour(m) for m in b]
