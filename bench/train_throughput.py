@@ -18,10 +18,11 @@ spell of the machine hits all of them. Per variant it reports:
         [--rounds 2] [--variants plain,pipeline,overlap,both,both_auto] [--json OUT]
 
 Variants (name: train.py flags):
-  plain       the plain loop, 1 torch thread (today's default)
+  plain       the plain loop, 1 torch thread, the whole-minibatch penalty (the default
+              before 2026-12-24)
   threads     the plain loop, torch_threads 0 (every CPU while the server idles)
   pipeline    collect.pipeline (2 groups), 1 thread
-  overlap     collect.overlap, 1 thread
+  overlap     collect.overlap, 1 thread (the whole-minibatch penalty)
   both        pipeline + overlap, 1 thread
   both_auto   pipeline + overlap, torch_threads 0 (CPUs - 1)
   no_gp       the plain loop with disc.grad_penalty 0 (timing only: what the penalty costs)
@@ -29,6 +30,8 @@ Variants (name: train.py flags):
               penalty on the overlapped path)
   overlap_gp256  overlap with the gradient penalty on 256 of each step's 1024 reference
               samples (disc.grad_penalty_samples)
+  default     configs/default.yaml as it is (since 2026-12-24: overlap_gp256 with
+              ppo.decoupled)
 
 needs target/release/server. Only meaningful on an otherwise idle machine: say what else ran.
 """
@@ -45,23 +48,24 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
+#: The plain loop of before 2026-12-24: rollout, then update, the whole-minibatch penalty.
+PLAIN = ["--collect.overlap", "false", "--disc.grad_penalty_samples", "0"]
+OVERLAP = ["--collect.overlap", "true", "--disc.grad_penalty_samples", "0"]
+PIPELINE = ["--collect.pipeline", "true"]
+AUTO_THREADS = ["--torch_threads", "0"]
+NO_PENALTY = ["--disc.grad_penalty", "0"]
+
 VARIANTS = {
-    "plain": [],
-    "threads": ["--torch_threads", "0"],
-    "pipeline": ["--collect.pipeline", "true"],
-    "overlap": ["--collect.overlap", "true"],
-    "both": ["--collect.pipeline", "true", "--collect.overlap", "true"],
-    "both_auto": [
-        "--collect.pipeline",
-        "true",
-        "--collect.overlap",
-        "true",
-        "--torch_threads",
-        "0",
-    ],
-    "no_gp": ["--disc.grad_penalty", "0"],
-    "overlap_no_gp": ["--collect.overlap", "true", "--disc.grad_penalty", "0"],
+    "plain": PLAIN,
+    "threads": PLAIN + AUTO_THREADS,
+    "pipeline": PLAIN + PIPELINE,
+    "overlap": OVERLAP,
+    "both": OVERLAP + PIPELINE,
+    "both_auto": OVERLAP + PIPELINE + AUTO_THREADS,
+    "no_gp": PLAIN + NO_PENALTY,
+    "overlap_no_gp": OVERLAP + NO_PENALTY,
     "overlap_gp256": ["--collect.overlap", "true", "--disc.grad_penalty_samples", "256"],
+    "default": [],
 }
 
 #: Breakdown rows: (label, phase name); nested phases are indented in the label.
@@ -185,7 +189,9 @@ def main() -> int:
     p.add_argument("--iterations", type=int, default=40)
     p.add_argument("--warmup", type=int, default=3)
     p.add_argument("--rounds", type=int, default=2)
-    p.add_argument("--variants", default="plain,threads,pipeline,overlap,both,both_auto,no_gp")
+    p.add_argument(
+        "--variants", default="plain,threads,pipeline,overlap,both,both_auto,no_gp,default"
+    )
     p.add_argument("--json", type=Path, default=None)
     args = p.parse_args()
     names = args.variants.split(",")
