@@ -277,20 +277,25 @@ def test_gradient_penalty_is_taken_wrt_the_normalised_input():
     assert float(terms["grad_penalty"].detach()) == pytest.approx(float(w.square().sum()), rel=1e-6)
 
 
+def _input_gradients_fd(net: DiscNet, x_norm: torch.Tensor, eps: float = 1e-6) -> np.ndarray:
+    """[B, D] central finite differences of the logit with respect to the normalised input."""
+    grads = np.zeros(tuple(x_norm.shape))
+    with torch.no_grad():
+        for j in range(x_norm.shape[1]):
+            e = torch.zeros(x_norm.shape[1], dtype=x_norm.dtype)
+            e[j] = eps
+            grads[:, j] = (
+                (net.from_normalised(x_norm + e) - net.from_normalised(x_norm - e)) / (2 * eps)
+            ).numpy()
+    return grads
+
+
 def test_gradient_penalty_matches_finite_differences_for_an_mlp():
     torch.manual_seed(2)
     net = DiscNet(5, [16, 16], norm_clip=0.0, logit_init=1.0).double()
     x = torch.randn(6, 5, dtype=torch.float64)
     gp = gradient_penalty(net.from_normalised, x)
-    eps = 1e-6
-    grads = np.zeros((6, 5))
-    with torch.no_grad():
-        for j in range(5):
-            e = torch.zeros(5, dtype=torch.float64)
-            e[j] = eps
-            grads[:, j] = (
-                (net.from_normalised(x + e) - net.from_normalised(x - e)) / (2 * eps)
-            ).numpy()
+    grads = _input_gradients_fd(net, x)
     assert float(gp.detach()) == pytest.approx(float((grads**2).sum(1).mean()), rel=1e-6)
 
 
@@ -302,17 +307,9 @@ def test_gradient_penalty_samples_average_over_the_first_reference_rows():
     x_ref = torch.randn(12, 5, dtype=torch.float64)
     x_pol = torch.randn(12, 5, dtype=torch.float64)
     cfg = Config().disc
-    eps = 1e-6
-    grads = np.zeros((12, 5))
     with torch.no_grad():
         x_n = net.norm(x_ref)
-        for j in range(5):
-            e = torch.zeros(5, dtype=torch.float64)
-            e[j] = eps
-            grads[:, j] = (
-                (net.from_normalised(x_n + e) - net.from_normalised(x_n - e)) / (2 * eps)
-            ).numpy()
-    sq = (grads**2).sum(1)
+    sq = (_input_gradients_fd(net, x_n) ** 2).sum(1)
     for n, want in ((0, sq.mean()), (12, sq.mean()), (40, sq.mean()), (4, sq[:4].mean())):
         cfg.grad_penalty_samples = n
         _, t = disc_loss_terms(net, x_ref, x_pol, cfg)
