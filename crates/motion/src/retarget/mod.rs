@@ -295,15 +295,7 @@ pub fn retarget(
     if options.in_place {
         let foot = |s: Side| corr.source_of(Canonical::Foot(s));
         if let (Some(l), Some(r)) = (foot(Side::Left), foot(Side::Right)) {
-            let feet: Vec<[DVec3; 2]> = globals
-                .iter()
-                .map(|g| [g[l].position, g[r].position])
-                .collect();
-            for (g, d) in globals.iter_mut().zip(root_motion::offsets(&feet)) {
-                for t in g.iter_mut() {
-                    t.position += d.extend(0.0);
-                }
-            }
+            root_motion::walk_from_stance(&mut globals, [l, r]);
         }
     }
     let global_rotations: Vec<Vec<DQuat>> = globals
@@ -393,6 +385,9 @@ pub fn retarget(
 
     // Foot pinning: a second IK pass with the feet held where they touched down.
     if options.pin_feet {
+        // Temporal consistency pins stance feet rigidly (position and yaw), the per-frame
+        // retarget of the study's clips by translation only.
+        let rigid_pins = options.temporal;
         let mut pins = Vec::new();
         // Only the legs move in this pass: every dof that does not move a foot is frozen.
         let frozen: Vec<bool> = (0..model.nv)
@@ -409,7 +404,7 @@ pub fn retarget(
             // Each pass starts with fresh pins at frame 0 and corrects what the last one missed.
             let t = t % frames.len();
             if t == 0 {
-                let pin = if options.temporal {
+                let pin = if rigid_pins {
                     ground::Pin::rigid()
                 } else {
                     ground::Pin::translation()
@@ -428,7 +423,7 @@ pub fn retarget(
                 foot_targets.push(data.xpos[b] + c.shift.extend(0.0));
                 // A rigid pin turns the foot as it stands now (the first pass followed the
                 // source); a translation-only one keeps the source's orientation target.
-                foot_orients.push(if options.temporal {
+                foot_orients.push(if rigid_pins {
                     DQuat::from_rotation_z(c.yaw) * data.xquat[b]
                 } else {
                     foot_rot[t][f]
@@ -448,7 +443,7 @@ pub fn retarget(
             for p in points.iter_mut() {
                 if let Some(f) = feet.iter().position(|&b| b == p.body) {
                     p.target = foot_targets[f];
-                    p.weight = if options.temporal {
+                    p.weight = if rigid_pins {
                         RIGID_PIN_WEIGHT
                     } else {
                         TRANSLATION_PIN_WEIGHT

@@ -72,22 +72,23 @@ impl Proportions {
         roles: &[Canonical],
         source: impl Fn(Canonical) -> DVec3,
     ) -> Vec<DVec3> {
-        let mut done: Vec<(Canonical, DVec3)> = vec![(Canonical::Hips, source(Canonical::Hips))];
+        // (role, its source position, its point), parents first.
+        let hips = source(Canonical::Hips);
+        let mut done: Vec<(Canonical, DVec3, DVec3)> = vec![(Canonical::Hips, hips, hips)];
         for &(r, parent, length) in &self.links {
-            let base = done
+            let &(_, s_parent, p_parent) = done
                 .iter()
-                .find(|(d, _)| *d == parent)
-                .map(|(_, p)| *p)
+                .find(|d| d.0 == parent)
                 .expect("links are listed parents first");
-            let dir = (source(r) - source(parent)).normalize_or_zero();
-            done.push((r, base + length * dir));
+            let s = source(r);
+            done.push((r, s, p_parent + length * (s - s_parent).normalize_or_zero()));
         }
         roles
             .iter()
             .map(|&r| {
                 done.iter()
-                    .find(|(d, _)| *d == r)
-                    .map_or_else(|| source(r), |(_, p)| *p)
+                    .find(|d| d.0 == r)
+                    .map_or_else(|| source(r), |d| d.2)
             })
             .collect()
     }

@@ -9,7 +9,22 @@
 //!
 //! and without a stance foot (a flight phase) by the step before. Heights are untouched.
 
+use crate::skeleton::JointTransform;
 use glam::{DVec2, DVec3};
+
+/// Moves every frame of `globals` (per frame, every joint's world transform; Z up, scaled) by
+/// its [`offsets`], from the two foot joints `feet = [left, right]`.
+pub fn walk_from_stance(globals: &mut [Vec<JointTransform>], feet: [usize; 2]) {
+    let positions: Vec<[DVec3; 2]> = globals
+        .iter()
+        .map(|g| [g[feet[0]].position, g[feet[1]].position])
+        .collect();
+    for (g, d) in globals.iter_mut().zip(offsets(&positions)) {
+        for t in g.iter_mut() {
+            t.position += d.extend(0.0);
+        }
+    }
+}
 
 /// Height above a foot's lowest point over the clip (m, after scaling) below which it stands.
 pub const STANCE_HEIGHT: f64 = 0.03;
