@@ -19,6 +19,7 @@ from py_client.config import (
     iter_fields,
     markdown_table,
     to_dict,
+    validate,
 )
 from py_client.discriminators import make_discriminator
 from py_client.discriminators.adaptive import (
@@ -659,6 +660,13 @@ def test_session_config_leaves_the_server_defaults_to_the_server():
 def test_default_yaml_matches_the_dataclass_defaults():
     """configs/default.yaml restates the documented defaults (no silent divergence)."""
     assert _parse([]) == Config()
+
+
+def test_a_negative_gradient_penalty_sample_count_is_refused_by_name():
+    cfg = Config()
+    cfg.disc.grad_penalty_samples = -1
+    with pytest.raises(ValueError, match="disc.grad_penalty_samples must be >= 0"):
+        validate(cfg)
 
 
 def test_every_config_field_is_documented():
