@@ -247,12 +247,8 @@ fn exact_step(
     let mut dphi = slope;
     let mut result = None;
     while !knees.is_empty() {
-        let (next, &(knee, change)) = knees
-            .iter()
-            .enumerate()
-            .min_by(|a, b| a.1 .0.total_cmp(&b.1 .0))
-            .expect("knees is not empty");
-        knees.swap_remove(next);
+        let next = first_smallest_knee(&knees);
+        let (knee, change) = knees.swap_remove(next);
         let root = from - dphi / second;
         if root <= knee {
             result = Some(root);
@@ -266,6 +262,20 @@ fn exact_step(
     data.servo_knees = knees;
     // Past the last knee φ″ ≥ dᵀM̂d > 0, so the root lies there if not before.
     result.unwrap_or(from - dphi / second).max(0.0)
+}
+
+/// Index of the first knee with the smallest α. Every α here is finite and > 0, so a plain `<`
+/// orders them as `f64::total_cmp` would, at a fraction of its cost (this scan runs once per
+/// knee passed, on every Newton iteration of every step).
+#[inline]
+fn first_smallest_knee(knees: &[(f64, f64)]) -> usize {
+    let mut best = 0;
+    for (k, knee) in knees.iter().enumerate().skip(1) {
+        if knee.0 < knees[best].0 {
+            best = k;
+        }
+    }
+    best
 }
 
 #[cfg(test)]
