@@ -37,7 +37,7 @@ use crate::clip::{Clip, JointGroup, JointLayout, MotionError};
 use crate::cycle::Cycle;
 use crate::quat::{rotate_z, slerp, yaw_quat};
 use crate::velocity::frame_velocities_in_cycle;
-use glam::DVec3;
+use glam::{DQuat, DVec3};
 use sim::data::{quat_from_q, quat_to_q};
 use sim::Model;
 use std::sync::Arc;
@@ -53,6 +53,9 @@ struct ClipData {
     /// `T × nv` velocities at the frames.
     qd: Vec<f64>,
     cycle: Cycle,
+    /// `T × (hinge triples)` rotations of the layout's triples at the frames
+    /// ([`triple_rotations`]), so that interpolating between two frames costs no `to_quat`.
+    triple_rot: Vec<DQuat>,
 }
 
 /// Clips on one model, with normalised weights; see the module docs for the interpolation,
@@ -179,8 +182,15 @@ impl MotionLibrary {
         for (clip, _) in clips {
             let cycle = Cycle::of(&lib.layout, &clip);
             let qd = frame_velocities_in_cycle(&lib.layout, &clip, &cycle);
+            let triple_rot = (0..clip.num_frames())
+                .flat_map(|f| triple_rotations(&lib.layout, clip.frame(f)))
+                .collect();
             lib.clips.push(clip);
-            lib.data.push(ClipData { qd, cycle });
+            lib.data.push(ClipData {
+                qd,
+                cycle,
+                triple_rot,
+            });
         }
         Ok(lib)
     }
@@ -282,7 +292,13 @@ impl MotionLibrary {
         for k in 0..nv {
             qd[k] = (1.0 - alpha) * va[k] + alpha * vb[k];
         }
-        interpolate_q(&self.layout, qa, qb, alpha, q);
+        let rot = &self.data[clip].triple_rot;
+        let triples = rot.len() / frames;
+        let (ra, rb) = (
+            &rot[i * triples..(i + 1) * triples],
+            &rot[(i + 1) * triples..(i + 2) * triples],
+        );
+        interpolate_q(&self.layout, qa, qb, ra, rb, alpha, q);
     }
 
     /// Applies `n` cycle transforms to the root of `(q, qd)`.
@@ -380,8 +396,32 @@ impl MotionLibrary {
     }
 }
 
-/// `q = interp(qa, qb, α)` group by group (module docs). Allocates nothing.
-pub fn interpolate_q(layout: &JointLayout, qa: &[f64], qb: &[f64], alpha: f64, q: &mut [f64]) {
+/// The rotation `axes.to_quat(θ − q0)` of each hinge triple of `layout` at the pose `q`, in the
+/// layout's order of triples.
+pub fn triple_rotations<'a>(
+    layout: &'a JointLayout,
+    q: &'a [f64],
+) -> impl Iterator<Item = DQuat> + 'a {
+    layout.groups.iter().filter_map(move |g| match *g {
+        JointGroup::Triple { qadr, q0, axes, .. } => {
+            Some(axes.to_quat([q[qadr[0]] - q0[0], q[qadr[1]] - q0[1], q[qadr[2]] - q0[2]]))
+        }
+        _ => None,
+    })
+}
+
+/// `q = interp(qa, qb, α)` group by group (module docs), given the rotations of the hinge
+/// triples at `qa` and `qb` ([`triple_rotations`]). Allocates nothing.
+fn interpolate_q(
+    layout: &JointLayout,
+    qa: &[f64],
+    qb: &[f64],
+    rot_a: &[DQuat],
+    rot_b: &[DQuat],
+    alpha: f64,
+    q: &mut [f64],
+) {
+    let mut triple = 0;
     for g in &layout.groups {
         match *g {
             JointGroup::Free { qadr, .. } => {
@@ -417,7 +457,8 @@ pub fn interpolate_q(layout: &JointLayout, qa: &[f64], qb: &[f64], alpha: f64, q
                     ta[1] + alpha * (tb[1] - ta[1]),
                     ta[2] + alpha * (tb[2] - ta[2]),
                 ];
-                let r = slerp(axes.to_quat(ta), axes.to_quat(tb), alpha);
+                let r = slerp(rot_a[triple], rot_b[triple], alpha);
+                triple += 1;
                 let rel = [0, 1, 2].map(|k| [range[k][0] - q0[k], range[k][1] - q0[k]]);
                 let th = axes.to_angles_ranged(r, near, rel);
                 for k in 0..3 {
