@@ -101,7 +101,11 @@ class EnvConfig:
         "fields: pose, velocity, end_effector, root and *_scale); a field not given keeps the "
         "server's default (what is in force: the run's session_config.json)",
     )
-    server_threads: int = doc(0, "physics threads of a server that train.py starts; 0 = all")
+    server_threads: int = doc(
+        0,
+        "physics threads of a server that train.py starts; 0 = all, or with collect.overlap "
+        "the CPUs the learner's threads leave (shared among env.local_servers)",
+    )
     servers: list[str] = doc(
         [],
         "HOST:PORT of running servers to split the envs across (as --server A,B does; added "

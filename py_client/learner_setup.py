@@ -119,7 +119,7 @@ def connect_server(cfg: Config) -> tuple[RolloutClient, ServerProcess | None]:
     address = (server_addresses(cfg) or [""])[0]
     if not address:
         proc = ServerProcess(
-            cfg.server_binary, threads=cfg.env.server_threads, extra_args=dataset_args(cfg)
+            cfg.server_binary, threads=local_server_threads(cfg), extra_args=dataset_args(cfg)
         )
         address = proc.start()
     client = RolloutClient(address)
@@ -203,11 +203,12 @@ def connect_servers(cfg: Config) -> Servers | None:
             raise ValueError("--server/env.servers and env.local_servers/cluster_servers")
         from py_client.rollout_cluster import LocalServers, RolloutCluster
 
-        args = (cfg.server_binary, e.server_threads, dataset_args(cfg))
         if e.cluster_servers > 0:
+            args = (cfg.server_binary, e.server_threads, dataset_args(cfg))
             pool = RolloutCluster(e.cluster_servers, *args, ray_address=e.ray_address)
         else:
-            pool = LocalServers(e.local_servers, *args)
+            threads = local_server_threads(cfg, e.local_servers)
+            pool = LocalServers(e.local_servers, cfg.server_binary, threads, dataset_args(cfg))
         pool.start()
         return Servers(pool.clients, pool)
     if len(addresses) <= 1:
@@ -228,14 +229,32 @@ def connect_servers(cfg: Config) -> Servers | None:
 # ============================================================================================
 
 
+def usable_cpus() -> int:
+    """The CPUs this process may run on."""
+    cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    return cpus or 1
+
+
 def learner_threads(cfg: Config) -> int:
     """PyTorch's intra-op threads: ``torch_threads``, or with 0 the CPUs this process may use
     (the server idles while the learner runs), one less with ``collect.overlap`` (the server
     then steps the next rollout meanwhile)."""
     if cfg.torch_threads:
         return cfg.torch_threads
-    cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
-    return max(1, (cpus or 1) - (1 if cfg.collect.overlap else 0))
+    return max(1, usable_cpus() - (1 if cfg.collect.overlap else 0))
+
+
+def local_server_threads(cfg: Config, servers: int = 1) -> int:
+    """Physics threads of each of `servers` servers train.py starts on this machine:
+    ``env.server_threads``, or with 0 every CPU (the server idles while the learner runs),
+    and with ``collect.overlap`` the CPUs the learner's threads leave, shared out (the update
+    and the next rollout run at the same time: more threads than CPUs slow both,
+    docs/benchmarks.md#training-throughput-on-one-machine)."""
+    if cfg.env.server_threads:
+        return cfg.env.server_threads
+    if not cfg.collect.overlap:
+        return 0
+    return max(1, (usable_cpus() - learner_threads(cfg)) // max(servers, 1))
 
 
 def seed_everything(seed: int) -> torch.Generator:

@@ -657,6 +657,30 @@ def test_session_config_leaves_the_server_defaults_to_the_server():
         session_config(cfg, seed=3)
 
 
+def test_threads_are_shared_between_learner_and_local_servers(monkeypatch):
+    """The plain loop gives a started server every CPU (it idles while the learner runs);
+    collect.overlap gives it the CPUs the learner's threads leave, shared among
+    env.local_servers, at least 1 each; an explicit env.server_threads is kept."""
+    from py_client import learner_setup
+    from py_client.learner_setup import learner_threads, local_server_threads
+
+    monkeypatch.setattr(learner_setup, "usable_cpus", lambda: 8)
+    cfg = Config()
+    cfg.collect.overlap, cfg.torch_threads, cfg.env.server_threads = False, 1, 0
+    assert (learner_threads(cfg), local_server_threads(cfg)) == (1, 0)
+    cfg.collect.overlap = True
+    assert local_server_threads(cfg) == 7
+    assert local_server_threads(cfg, servers=2) == 3
+    cfg.torch_threads = 0  # auto: every CPU but one under overlap
+    assert (learner_threads(cfg), local_server_threads(cfg)) == (7, 1)
+    assert local_server_threads(cfg, servers=4) == 1
+    cfg.env.server_threads = 5
+    assert local_server_threads(cfg) == 5
+    monkeypatch.setattr(learner_setup, "usable_cpus", lambda: 2)
+    cfg.env.server_threads, cfg.torch_threads = 0, 1
+    assert local_server_threads(cfg) == 1
+
+
 def test_default_yaml_matches_the_dataclass_defaults():
     """configs/default.yaml restates the documented defaults (no silent divergence)."""
     assert _parse([]) == Config()
