@@ -31,7 +31,11 @@ Variants (name: train.py flags):
   overlap_gp256  overlap with the gradient penalty on 256 of each step's 1024 reference
               samples (disc.grad_penalty_samples)
   default     configs/default.yaml as it is (since 2026-12-24: overlap_gp256 with
-              ppo.decoupled)
+              ppo.decoupled, the server on the CPUs the learner leaves)
+  default_t2  the defaults with 2 torch threads (with OMP_WAIT_POLICY=PASSIVE
+              set in the environment, idle OpenMP threads sleep instead of spinning)
+  default_server_all  the defaults with the server on every CPU (as before 2026-12-24's
+              second session: under overlap it now gets the CPUs the learner leaves)
 
 needs target/release/server. Only meaningful on an otherwise idle machine: say what else ran.
 """
@@ -40,6 +44,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import sys
 import tempfile
@@ -66,6 +71,8 @@ VARIANTS = {
     "overlap_no_gp": OVERLAP + NO_PENALTY,
     "overlap_gp256": ["--collect.overlap", "true", "--disc.grad_penalty_samples", "256"],
     "default": [],
+    "default_t2": ["--torch_threads", "2"],
+    "default_server_all": ["--env.server_threads", str(os.cpu_count() or 1)],
 }
 
 #: Breakdown rows: (label, phase name); nested phases are indented in the label.
