@@ -54,6 +54,15 @@ impl ReferenceSampler {
         &self.data
     }
 
+    /// The reference state of `clip` at time `t` (s) with body poses and link velocities only
+    /// ([`sim::forward::poses_and_velocities`]): all the features read.
+    fn reference_poses(&mut self, lib: &MotionLibrary, clip: usize, t: f64) {
+        lib.state_at(clip, t, &mut self.q, &mut self.qd);
+        self.data.q.copy_from_slice(&self.q);
+        self.data.qd.copy_from_slice(&self.qd);
+        sim::forward::poses_and_velocities(lib.model(), &mut self.data);
+    }
+
     /// Start time of a pair / end time of a window of span `span` in clip `clip` (module docs).
     fn place(lib: &MotionLibrary, clip: usize, u_time: f64, span: f64) -> f64 {
         let c = lib.clip(clip);
@@ -88,7 +97,7 @@ impl ReferenceSampler {
         );
         let model = lib.model().clone();
         for (i, ti) in [t, t + dt].into_iter().enumerate() {
-            self.reference_data(lib, clip, ti);
+            self.reference_poses(lib, clip, ti);
             local_features(&model, &self.data, cfg, &mut out[i * l..(i + 1) * l]);
         }
     }
@@ -123,7 +132,7 @@ impl ReferenceSampler {
         let model = lib.model().clone();
         for i in 0..k {
             let t = t_end - (k - 1 - i) as f64 * dt;
-            self.reference_data(lib, clip, t);
+            self.reference_poses(lib, clip, t);
             self.window[i] = frame_summary(&model, &self.data, cfg);
         }
         global_features(cfg, &self.window, dt, out);

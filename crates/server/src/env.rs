@@ -134,13 +134,14 @@ impl Scratch {
         }
     }
 
-    /// Puts the reference of `clip` at time `t` (s) into `refd`, kinematics and velocities
-    /// computed.
+    /// Puts the reference of `clip` at time `t` (s) into `refd`, body poses and link
+    /// velocities computed ([`sim::forward::poses_and_velocities`]: what the rewards, errors,
+    /// observations and features read; `refd`'s inertias are never computed).
     pub fn reference(&mut self, sh: &EnvShared, clip: usize, t: f64) {
         sh.dataset.state_at(clip, t, &mut self.q, &mut self.qd);
         self.refd.q.copy_from_slice(&self.q);
         self.refd.qd.copy_from_slice(&self.qd);
-        kinematics_and_velocities(&sh.model, &mut self.refd);
+        sim::forward::poses_and_velocities(&sh.model, &mut self.refd);
     }
 }
 

@@ -11,6 +11,15 @@ pub fn position_velocity(model: &Model, data: &mut Data) {
     passive::compute_passive(model, data);
 }
 
+/// Body poses and link velocities only (`xpos, xquat, xmat, xanchor, xaxis, cdof, cvel`):
+/// what the features, rewards and observations of a state read, without the inertias and
+/// `cdof_dot` that only the dynamics need (those are left as they were). For states that are
+/// looked at, never stepped: reference frames.
+pub fn poses_and_velocities(model: &Model, data: &mut Data) {
+    kinematics::body_poses(model, data);
+    velocity::compute_link_velocities(model, data);
+}
+
 /// Unconstrained forward dynamics with ABA: `qacc = M⁻¹ (qfrc_applied + qfrc_passive +
 /// qfrc_actuator − C)`. Fills `qacc` (and the stages before it); `qfrc_actuator` is used as it is.
 pub fn forward_dynamics_aba(model: &Model, data: &mut Data) {

@@ -16,13 +16,20 @@ use crate::model::{JointKind, Model};
 use crate::spatial::{RigidInertia, SpatialVec};
 use glam::{DMat3, DQuat, DVec3};
 
-/// Computes `xpos, xquat, xmat, xipos, cinert, xanchor, xaxis, cdof, dof_inertia` from `q`.
+/// Computes `xpos, xquat, xmat, xipos, cinert, xanchor, xaxis, cdof, dof_inertia` from `q`:
+/// [`body_poses`], then [`body_inertias`].
 pub fn forward_kinematics(model: &Model, data: &mut Data) {
+    body_poses(model, data);
+    body_inertias(model, data);
+}
+
+/// The kinematic half of [`forward_kinematics`]: `xpos, xquat, xmat, xanchor, xaxis, cdof`
+/// from `q` (what poses, features and link velocities read); `xipos, cinert, dof_inertia` are
+/// left as they were.
+pub fn body_poses(model: &Model, data: &mut Data) {
     data.xpos[0] = DVec3::ZERO;
     data.xquat[0] = DQuat::IDENTITY;
     data.xmat[0] = DMat3::IDENTITY;
-    data.xipos[0] = DVec3::ZERO;
-    data.cinert[0] = RigidInertia::ZERO;
 
     for b in 1..model.nbody() {
         let body = &model.bodies[b];
@@ -79,10 +86,20 @@ pub fn forward_kinematics(model: &Model, data: &mut Data) {
         }
 
         let rot = rot.normalize();
-        let mat = DMat3::from_quat(rot);
         data.xquat[b] = rot;
-        data.xmat[b] = mat;
+        data.xmat[b] = DMat3::from_quat(rot);
         data.xpos[b] = pos;
+    }
+}
+
+/// The inertial half of [`forward_kinematics`]: `xipos, cinert, dof_inertia` from the body
+/// poses of [`body_poses`].
+pub fn body_inertias(model: &Model, data: &mut Data) {
+    data.xipos[0] = DVec3::ZERO;
+    data.cinert[0] = RigidInertia::ZERO;
+    for b in 1..model.nbody() {
+        let body = &model.bodies[b];
+        let (pos, mat) = (data.xpos[b], data.xmat[b]);
         let com = pos + mat * body.com;
         data.xipos[b] = com;
         // Rotational inertia about the COM in world axes: R I_body Rᵀ.

@@ -12,7 +12,7 @@ use crate::spatial::SpatialVec;
 
 /// Computes `cvel` and `cdof_dot` from `cdof` (needs [`crate::kinematics::forward_kinematics`]).
 pub fn compute_velocities(model: &Model, data: &mut Data) {
-    link_velocities(model, &data.cdof, &data.qd, &mut data.cvel);
+    compute_link_velocities(model, data);
     for joint in &model.joints {
         let da = joint.dof_adr;
         let before = |d: usize| model.dof_parent[d].map_or(SpatialVec::ZERO, |p| data.cvel[p]);
@@ -37,6 +37,12 @@ pub fn compute_velocities(model: &Model, data: &mut Data) {
             }
         }
     }
+}
+
+/// `cvel` alone (needs [`crate::kinematics::body_poses`]): [`compute_velocities`] without
+/// `cdof_dot`, which only the dynamics read.
+pub fn compute_link_velocities(model: &Model, data: &mut Data) {
+    link_velocities(model, &data.cdof, &data.qd, &mut data.cvel);
 }
 
 /// `v_i = v_parent(i) + S_i q̇_i` for every dof at the dof velocities `qd` (`out`: nv link
