@@ -50,3 +50,38 @@ pub fn forward_dynamics_crba(model: &Model, data: &mut Data) -> bool {
     data.qacc = x;
     true
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `poses_and_velocities` computes its fields exactly as the full kinematics and velocities
+    /// do, and the inertias added afterwards complete them bit for bit.
+    #[test]
+    fn poses_and_velocities_are_the_full_kinematics_bit_for_bit() {
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../models/amp_humanoid.xml");
+        let model = crate::mjcf::load_file(path).expect("default humanoid");
+        let mut full = Data::new(&model);
+        for (k, q) in full.q.iter_mut().enumerate() {
+            *q = model.qpos0[k] + 0.4 * ((k * 7 % 11) as f64 / 11.0 - 0.5);
+        }
+        for (k, v) in full.qd.iter_mut().enumerate() {
+            *v = ((k * 5 % 13) as f64 - 6.0) / 3.0;
+        }
+        let mut part = full.clone();
+        kinematics::forward_kinematics(&model, &mut full);
+        velocity::compute_velocities(&model, &mut full);
+        poses_and_velocities(&model, &mut part);
+        assert_eq!(part.xpos, full.xpos);
+        assert_eq!(part.xquat, full.xquat);
+        assert_eq!(part.xmat, full.xmat);
+        assert_eq!(part.xanchor, full.xanchor);
+        assert_eq!(part.xaxis, full.xaxis);
+        assert_eq!(part.cdof, full.cdof);
+        assert_eq!(part.cvel, full.cvel);
+        kinematics::body_inertias(&model, &mut part);
+        assert_eq!(part.xipos, full.xipos);
+        assert_eq!(part.cinert, full.cinert);
+        assert_eq!(part.dof_inertia, full.dof_inertia);
+    }
+}
