@@ -44,7 +44,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import statistics
 import sys
 import tempfile
@@ -52,6 +51,8 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
+
+from py_client.learner_setup import usable_cpus  # noqa: E402
 
 #: The plain loop of before 2026-12-24: rollout, then update, the whole-minibatch penalty.
 PLAIN = ["--collect.overlap", "false", "--disc.grad_penalty_samples", "0"]
@@ -72,7 +73,7 @@ VARIANTS = {
     "overlap_gp256": ["--collect.overlap", "true", "--disc.grad_penalty_samples", "256"],
     "default": [],
     "default_t2": ["--torch_threads", "2"],
-    "default_server_all": ["--env.server_threads", str(os.cpu_count() or 1)],
+    "default_server_all": ["--env.server_threads", str(usable_cpus())],
 }
 
 #: Breakdown rows: (label, phase name); nested phases are indented in the label.

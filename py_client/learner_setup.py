@@ -204,8 +204,13 @@ def connect_servers(cfg: Config) -> Servers | None:
         from py_client.rollout_cluster import LocalServers, RolloutCluster
 
         if e.cluster_servers > 0:
-            args = (cfg.server_binary, e.server_threads, dataset_args(cfg))
-            pool = RolloutCluster(e.cluster_servers, *args, ray_address=e.ray_address)
+            pool = RolloutCluster(
+                e.cluster_servers,
+                cfg.server_binary,
+                e.server_threads,
+                dataset_args(cfg),
+                ray_address=e.ray_address,
+            )
         else:
             threads = local_server_threads(cfg, e.local_servers)
             pool = LocalServers(e.local_servers, cfg.server_binary, threads, dataset_args(cfg))

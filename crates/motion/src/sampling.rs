@@ -46,9 +46,7 @@ impl ReferenceSampler {
     /// kinematics and velocities computed (for reference state initialisation, rewards, ...).
     pub fn reference_data(&mut self, lib: &MotionLibrary, clip: usize, t: f64) -> &Data {
         let model = lib.model();
-        lib.state_at(clip, t, &mut self.q, &mut self.qd);
-        self.data.q.copy_from_slice(&self.q);
-        self.data.qd.copy_from_slice(&self.qd);
+        self.load_state(lib, clip, t);
         kinematics::forward_kinematics(model, &mut self.data);
         velocity::compute_velocities(model, &mut self.data);
         &self.data
@@ -57,10 +55,15 @@ impl ReferenceSampler {
     /// The reference state of `clip` at time `t` (s) with body poses and link velocities only
     /// ([`sim::forward::poses_and_velocities`]): all the features read.
     fn reference_poses(&mut self, lib: &MotionLibrary, clip: usize, t: f64) {
+        self.load_state(lib, clip, t);
+        sim::forward::poses_and_velocities(lib.model(), &mut self.data);
+    }
+
+    /// `q`, `qd` of `clip` at time `t` (s) into the scratch `Data`.
+    fn load_state(&mut self, lib: &MotionLibrary, clip: usize, t: f64) {
         lib.state_at(clip, t, &mut self.q, &mut self.qd);
         self.data.q.copy_from_slice(&self.q);
         self.data.qd.copy_from_slice(&self.qd);
-        sim::forward::poses_and_velocities(lib.model(), &mut self.data);
     }
 
     /// Start time of a pair / end time of a window of span `span` in clip `clip` (module docs).

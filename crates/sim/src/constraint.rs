@@ -1005,8 +1005,7 @@ mod tests {
     /// The default humanoid lowered into the floor with random velocities, up to `v*` and the
     /// factored `M̃` (what [`solve_constraints`] expects).
     fn humanoid_in_contact(seed: u64) -> (Model, Data) {
-        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../models/amp_humanoid.xml");
-        let model = crate::mjcf::load_file(path).expect("default humanoid");
+        let model = crate::test_humanoid();
         let mut data = Data::new(&model);
         data.q.copy_from_slice(&model.qpos0);
         data.q[2] -= 0.02;

@@ -337,8 +337,7 @@ mod tests {
     /// inner dofs and the root, one after another.
     #[test]
     fn diagonal_updates_match_refactorisation() {
-        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../models/amp_humanoid.xml");
-        let model = crate::mjcf::load_file(path).expect("default humanoid");
+        let model = crate::test_humanoid();
         let mut data = Data::new(&model);
         let mut s = 0x2545_F491_4F6C_DD1Du64;
         let mut uniform = || {
@@ -397,8 +396,7 @@ mod tests {
     /// the dense matrix of [`mass_matrix`].
     #[test]
     fn tree_product_and_momentum_match_dense_mass_matrix() {
-        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../models/amp_humanoid.xml");
-        let model = crate::mjcf::load_file(path).expect("default humanoid");
+        let model = crate::test_humanoid();
         let mut data = Data::new(&model);
         let nv = model.nv;
         for (k, q) in data.q.iter_mut().enumerate() {

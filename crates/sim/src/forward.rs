@@ -59,8 +59,7 @@ mod tests {
     /// do, and the inertias added afterwards complete them bit for bit.
     #[test]
     fn poses_and_velocities_are_the_full_kinematics_bit_for_bit() {
-        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../models/amp_humanoid.xml");
-        let model = crate::mjcf::load_file(path).expect("default humanoid");
+        let model = crate::test_humanoid();
         let mut full = Data::new(&model);
         for (k, q) in full.q.iter_mut().enumerate() {
             *q = model.qpos0[k] + 0.4 * ((k * 7 % 11) as f64 / 11.0 - 0.5);

@@ -58,6 +58,13 @@ pub mod state;
 pub mod step;
 pub mod velocity;
 
+/// The default humanoid (`models/amp_humanoid.xml`), for the unit tests.
+#[cfg(test)]
+pub(crate) fn test_humanoid() -> Model {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../models/amp_humanoid.xml");
+    mjcf::load_file(path).expect("default humanoid")
+}
+
 pub use actuation::ControlMode;
 pub use batch::Batch;
 pub use constraint::Constraints;
