@@ -163,8 +163,11 @@ def test_training_on_two_servers_matches_one(servers, tmp_path):
 def _children(pid: int) -> list[int]:
     out = []
     for task in Path(f"/proc/{pid}/task").iterdir():
-        with open(task / "children") as f:
-            out += [int(x) for x in f.read().split()]
+        try:
+            with open(task / "children") as f:
+                out += [int(x) for x in f.read().split()]
+        except FileNotFoundError:  # a thread that ended since the listing (overlap's collector)
+            continue
     return sorted(out)
 
 
